@@ -33,6 +33,9 @@ class SetPlace:
     maximum: float
     centre: Tensor
     width: Tensor | None = None
+    # Fixed sets still take part in the order hinge (a learned set must not overtake them), but
+    # their own width and position are the author's business, not the regulariser's.
+    learnable: bool = True
 
     @property
     def span(self) -> float:
@@ -45,7 +48,7 @@ def width_penalty(
     """Mean squared hinge on widths below `min_width` or above `max_width` (universe fractions)."""
     terms = []
     for place in places:
-        if place.width is None:
+        if place.width is None or not place.learnable:
             continue
         fraction = place.width / place.span
         collapse = torch.relu(1.0 - fraction / min_width)  # 1 at width 0, 0 from min_width on
@@ -59,6 +62,7 @@ def universe_penalty(places: Iterable[SetPlace]) -> Tensor:
     terms = [
         (torch.relu(p.minimum - p.centre) + torch.relu(p.centre - p.maximum)) ** 2 / p.span**2
         for p in places
+        if p.learnable
     ]
     return _mean(terms)
 

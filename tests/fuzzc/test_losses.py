@@ -56,3 +56,11 @@ def test_centre_outside_universe_is_penalised() -> None:
 def test_rule_sparsity_is_mean_absolute_weight() -> None:
     assert rule_sparsity([torch.tensor([0.5, 1.0]), torch.tensor(0.0)]).item() == 0.5
     assert rule_sparsity([]).item() == 0.0
+
+
+def test_fixed_sets_only_take_part_in_the_order() -> None:
+    fixed = SetPlace("x", "fixed", 0.0, 10.0, torch.tensor(12.0), torch.tensor(0.0), False)
+    learned = _place("learned", 11.0)
+    assert width_penalty([fixed]).item() == 0.0
+    assert universe_penalty([fixed]).item() == 0.0
+    assert order_penalty([learned, fixed], {"x": ["fixed", "learned"]}).item() > 0.0

@@ -36,7 +36,6 @@ from fuzzc.interop.common import (
     parse_number,
     refuse,
     unique_names,
-    valid_name,
 )
 
 # ------------------------------------------------------------------------------ vocabularies
@@ -307,7 +306,7 @@ class _Reader:
                 )
 
         name_value = keys.get("Name")
-        name = valid_name(self.string(name_value), "") if name_value else ""
+        name = self.string(name_value).strip() if name_value else ""
         inputs = [self.input(s) for s in _numbered(sections, "Input")]
         outputs = [
             self.output(s, len(inputs), fis_type, aggregation, defuzzifier)
@@ -331,7 +330,7 @@ class _Reader:
         keys = section.keys
         if "Name" not in keys:
             raise self.error(f"[{section.header}] has no Name", section.span)
-        name = valid_name(self.string(keys["Name"]))
+        name = self.string(keys["Name"]).strip() or section.header.lower()
         if "Range" not in keys:
             raise self.error(f"[{section.header}] ({name}) has no Range", section.span)
         lo, hi = self.range(keys["Range"])
@@ -405,7 +404,7 @@ class _Reader:
                 value.span,
             )
         name, mf, params_text = match.group(1), match.group(2).strip(), match.group(3)
-        name = valid_name(name)
+        name = name.strip() or "unnamed"
         if mf == FUNCTION_MF:
             return ir.Term(name, "function", formula=params_text.strip(), span=value.span)
         if mf not in MF_TO_KIND:
@@ -455,7 +454,7 @@ class _Reader:
             grouped[None] = []
         return [
             ir.RuleBlock(
-                name=valid_name(block, "") if block else "",
+                name=block or "",
                 rules=tuple(rules),
                 conjunction=conjunction,
                 disjunction=disjunction,
@@ -587,6 +586,7 @@ class _Writer:
         s = self.system
         if s.safety:
             raise refuse(FIS, "safety constraints", s.safety[0].span)
+        self.check_names()
         fis_type = self.system_type()
         block = self.operators()
         agg, defuzz = self.output_methods(fis_type)
@@ -616,6 +616,17 @@ class _Writer:
                 lines.append(f"# RuleBlock {rule_block.name}")
             lines += [self.rule(rule) for rule in rule_block.rules]
         return "\n".join(lines) + "\n"
+
+    def check_names(self) -> None:
+        s = self.system
+        named = [("system", s.name, s.span)]
+        for v in (*s.inputs, *s.outputs):
+            named.append(("variable", v.name, v.span))
+            named += [("term", t.name, t.span) for t in v.terms]
+        named += [("rule block", b.name, b.span) for b in s.rule_blocks]
+        for what, name, span in named:
+            if "'" in name or "\n" in name or (what == "rule block" and "#" in name):
+                raise refuse(FIS, f"the {what} name {name!r}", span, "FIS quotes names with '")
 
     # -- system-wide settings ----------------------------------------------------------------
     def system_type(self) -> str:

@@ -1,0 +1,809 @@
+"""IEC 61131-7 Fuzzy Control Language (`.fcl`), with jFuzzyLogic's and fuzzylite's dialects.
+
+    FUNCTION_BLOCK tipper
+    VAR_INPUT service : REAL; END_VAR
+    VAR_OUTPUT tip : REAL; END_VAR
+    FUZZIFY service RANGE := (0 .. 10); TERM poor := (0, 1) (4, 0); END_FUZZIFY
+    DEFUZZIFY tip TERM cheap := trian 0 5 10; METHOD : COG; DEFAULT := 0; END_DEFUZZIFY
+    RULEBLOCK No1 AND : MIN; ACT : MIN; ACCU : MAX;
+        RULE 1 : IF service IS poor THEN tip IS cheap WITH 0.8;
+    END_RULEBLOCK
+    END_FUNCTION_BLOCK
+
+Choices (documented in docs/interchange.md):
+- Terms: point lists, singletons (a number), jFuzzyLogic's lower-case shapes (`trian`, `trape`,
+  `gauss`, `gauss2`, `gbell`, `sigm`, `dsigm`, `cosine`) and fuzzylite's class names with
+  fuzzylite's parameter order (`Gaussian 0 1.5`, `Linear 1 2 3`, `Function sin(x)`).
+- A point list is a `discrete` term, except that exactly (a,0) (b,h) (c,0) with a < b < c is
+  `triangle(a, b, c)` of height h and (a,0) (b,h) (c,h) (d,0) with a < b < c < d is
+  `trapezoid(a, b, c, d)`. The writer writes such triangles and trapezoids as those points and
+  every other shape in fuzzylite's dialect, so that reading back gives the same term.
+- `ACCU` may stand in DEFUZZIFY (fuzzylite, per output) or RULEBLOCK (the standard: every output
+  the block concludes on); the writer puts it in DEFUZZIFY.
+- Rules take fuzzylite's hedges (`IS very x`, `IS NOT x`) and parentheses; AND binds tighter
+  than OR. Rule labels that are not numbers are kept as rule names.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+
+from fuzzc import ir
+from fuzzc.errors import FuzzcError, suggest
+from fuzzc.interop.common import (
+    fmt_number,
+    is_takagi_sugeno,
+    name_from_file,
+    parse_number,
+    refuse,
+    unique_names,
+)
+from fuzzc.terms import FLL_NAMES, TERM_KINDS
+
+FCL = "FCL"
+
+TNORMS = {
+    "MIN": "minimum",
+    "PROD": "algebraic_product",
+    "BDIF": "bounded_difference",
+    "DPROD": "drastic_product",
+    "EPROD": "einstein_product",
+    "HPROD": "hamacher_product",
+    "NMIN": "nilpotent_minimum",
+    # jFuzzyLogic's names
+    "DMIN": "drastic_product",
+    "NIPMIN": "nilpotent_minimum",
+    "HAMACHER": "hamacher_product",
+}
+SNORMS = {
+    "MAX": "maximum",
+    "ASUM": "algebraic_sum",
+    "BSUM": "bounded_sum",
+    "NSUM": "normalized_sum",
+    "DSUM": "drastic_sum",
+    "ESUM": "einstein_sum",
+    "HSUM": "hamacher_sum",
+    "NMAX": "nilpotent_maximum",
+    "SUM": "unbounded_sum",
+    # jFuzzyLogic's names
+    "PROBOR": "algebraic_sum",
+    "DMAX": "drastic_sum",
+    "NIPMAX": "nilpotent_maximum",
+    "EINSTEIN": "einstein_sum",
+}
+DEFUZZIFIERS = {
+    "COG": "centroid",
+    "COA": "bisector",
+    "LM": "smallest_of_maximum",
+    "RM": "largest_of_maximum",
+    "MM": "mean_of_maximum",
+    "COGS": "weighted_average",
+    "COGF": "weighted_average",  # jFuzzyLogic: centre of gravity of functions (Sugeno)
+    "COGSS": "weighted_sum",  # fuzzylite
+}
+TNORM_TO_FCL = {v: k for k, v in TNORMS.items() if k not in ("DMIN", "NIPMIN", "HAMACHER")}
+SNORM_TO_FCL = {
+    v: k for k, v in SNORMS.items() if k not in ("PROBOR", "DMAX", "NIPMAX", "EINSTEIN")
+}
+DEFUZZIFIER_TO_FCL = {v: k for k, v in DEFUZZIFIERS.items() if k != "COGF"}
+
+# jFuzzyLogic's shapes: (fuzzc kind, index of each fuzzc parameter in the FCL list)
+JFUZZYLOGIC_TERMS: dict[str, tuple[str, tuple[int, ...]]] = {
+    "trian": ("triangle", (0, 1, 2)),
+    "trape": ("trapezoid", (0, 1, 2, 3)),
+    "gauss": ("gaussian", (0, 1)),  # mean, standard deviation
+    "gauss2": ("gaussian_product", (0, 1, 2, 3)),
+    "gbell": ("bell", (2, 0, 1)),  # a (width), b (slope), mean
+    "sigm": ("sigmoid", (1, 0)),  # gain, centre
+    "dsigm": ("sigmoid_difference", (1, 0, 2, 3)),  # gain1, centre1, gain2, centre2
+    "cosine": ("cosine", (1, 0)),  # net_max (width), offset (centre)
+}
+HEDGES = frozenset(h for h in ir.HEDGES if h not in ("not", "any"))
+
+_TOKEN = re.compile(
+    r"""
+    (?P<comment>\(\*.*?\*\)|/\*.*?\*/|//[^\n]*|\#[^\n]*)
+  | (?P<space>\s+)
+  | (?P<number>[+-]?(?:\d+(?:\.\d+)?|\.\d+)(?:[eE][+-]?\d+)?(?![A-Za-z_]))
+  | (?P<word>[A-Za-z_][A-Za-z0-9_.]*(?<!\.))
+  | (?P<symbol>:=|\.\.|[:;(),|+\-*/^%<>=!&~])
+    """,
+    re.VERBOSE | re.DOTALL,
+)
+BLOCK_KEYWORDS = {"VAR_INPUT", "VAR_OUTPUT", "FUZZIFY", "DEFUZZIFY", "RULEBLOCK"}
+
+
+@dataclass(frozen=True)
+class _Token:
+    kind: str
+    text: str
+    span: ir.Span
+    start: int  # offset in the text, for formulas taken verbatim
+    end: int
+
+    @property
+    def upper(self) -> str:
+        return self.text.upper()
+
+
+# ------------------------------------------------------------------------------------ reader
+
+
+class _Parser:
+    def __init__(self, text: str, file: str) -> None:
+        self.text = text
+        self.file = file
+        self.tokens = self.tokenize()
+        self.i = 0
+
+    # -- tokens -------------------------------------------------------------------------------
+    def tokenize(self) -> list[_Token]:
+        tokens = []
+        line, line_start, pos = 1, 0, 0
+        while pos < len(self.text):
+            match = _TOKEN.match(self.text, pos)
+            column = pos - line_start + 1
+            if not match:
+                span = ir.Span(self.file, line, column, line, column + 1)
+                raise self.error(f"unexpected character {self.text[pos]!r}", span)
+            kind = match.lastgroup or ""
+            value = match.group()
+            if kind not in ("comment", "space"):
+                span = ir.Span(self.file, line, column, line, column + len(value))
+                tokens.append(_Token(kind, value, span, pos, match.end()))
+            newlines = value.count("\n")
+            if newlines:
+                line += newlines
+                line_start = pos + value.rfind("\n") + 1
+            pos = match.end()
+        end = ir.Span(self.file, line, pos - line_start + 1)
+        tokens.append(_Token("end", "", end, pos, pos))
+        return tokens
+
+    def error(self, message: str, span: ir.Span, hint: str | None = None) -> FuzzcError:
+        return FuzzcError(message, span, hint, source=self.text)
+
+    @property
+    def token(self) -> _Token:
+        return self.tokens[self.i]
+
+    def next(self) -> _Token:
+        token = self.tokens[self.i]
+        if token.kind != "end":
+            self.i += 1
+        return token
+
+    def at(self, *words: str) -> bool:
+        return self.token.kind == "word" and self.token.upper in words
+
+    def at_symbol(self, symbol: str) -> bool:
+        return self.token.kind == "symbol" and self.token.text == symbol
+
+    def expect_word(self, *words: str) -> _Token:
+        if not self.at(*words):
+            raise self.error(
+                f"expected {' or '.join(words)}, found {self.describe()}", self.token.span
+            )
+        return self.next()
+
+    def expect_symbol(self, symbol: str) -> _Token:
+        if not self.at_symbol(symbol):
+            raise self.error(f"expected '{symbol}', found {self.describe()}", self.token.span)
+        return self.next()
+
+    def optional_semicolon(self) -> None:
+        if self.at_symbol(";"):
+            self.next()
+
+    def name(self, what: str) -> _Token:
+        if self.token.kind != "word":
+            raise self.error(f"expected {what}, found {self.describe()}", self.token.span)
+        return self.next()
+
+    def number(self) -> float:
+        token = self.token
+        if token.kind == "number" or (token.kind == "word" and token.upper in ("NAN", "INF")):
+            self.next()
+            return parse_number(token.text)
+        if token.kind == "symbol" and token.text == "-" and self.tokens[self.i + 1].upper == "INF":
+            self.next()
+            self.next()
+            return -math.inf
+        raise self.error(f"expected a number, found {self.describe()}", token.span)
+
+    def describe(self) -> str:
+        return "the end of the file" if self.token.kind == "end" else repr(self.token.text)
+
+    # -- structure ----------------------------------------------------------------------------
+    def read(self) -> ir.FuzzySystem:
+        start = self.expect_word("FUNCTION_BLOCK")
+        name = ""
+        if self.token.kind == "word" and self.token.upper not in BLOCK_KEYWORDS:
+            name = self.next().text
+        self.inputs: dict[str, dict] = {}
+        self.outputs: dict[str, dict] = {}
+        blocks: list[ir.RuleBlock] = []
+        while not self.at("END_FUNCTION_BLOCK"):
+            if self.at("VAR_INPUT", "VAR_OUTPUT"):
+                self.declarations()
+            elif self.at("FUZZIFY"):
+                self.fuzzify()
+            elif self.at("DEFUZZIFY"):
+                self.defuzzify()
+            elif self.at("RULEBLOCK"):
+                blocks.append(self.rule_block())
+            else:
+                raise self.error(
+                    f"expected VAR_INPUT, VAR_OUTPUT, FUZZIFY, DEFUZZIFY, RULEBLOCK or "
+                    f"END_FUNCTION_BLOCK, found {self.describe()}",
+                    self.token.span,
+                )
+        self.next()
+        return self.build(name or name_from_file(self.file), blocks, start.span)
+
+    def declarations(self) -> None:
+        section = self.next()
+        table = self.inputs if section.upper == "VAR_INPUT" else self.outputs
+        while not self.at("END_VAR"):
+            name = self.name("a variable name")
+            self.expect_symbol(":")
+            self.name("a type such as REAL")
+            if self.at_symbol(":="):  # an initial value: no meaning for a fuzzy system
+                self.next()
+                self.number()
+            self.optional_semicolon()
+            if name.text in self.inputs or name.text in self.outputs:
+                raise self.error(f"variable {name.text!r} is declared twice", name.span)
+            table[name.text] = {"span": name.span, "terms": [], "term_spans": {}}
+        self.next()
+
+    def variable(self, table: dict[str, dict], kind: str) -> tuple[str, dict]:
+        name = self.name(f"the name of an {kind} variable")
+        if name.text not in table:
+            raise self.error(
+                f"{name.text!r} is not declared in VAR_{kind.upper()}",
+                name.span,
+                suggest(name.text, table),
+            )
+        return name.text, table[name.text]
+
+    def fuzzify(self) -> None:
+        self.next()
+        _, entry = self.variable(self.inputs, "input")
+        while not self.at("END_FUZZIFY"):
+            if not self.common_property(entry):
+                raise self.error(
+                    f"expected TERM, RANGE, LOCK or ENABLED, found {self.describe()}",
+                    self.token.span,
+                )
+        self.next()
+
+    def defuzzify(self) -> None:
+        self.next()
+        _, entry = self.variable(self.outputs, "output")
+        while not self.at("END_DEFUZZIFY"):
+            if self.common_property(entry):
+                continue
+            keyword = self.expect_word("METHOD", "ACCU", "DEFAULT")
+            if keyword.upper == "METHOD":
+                self.expect_symbol(":")
+                entry["method"] = self.method(DEFUZZIFIERS, "defuzzification method")
+            elif keyword.upper == "ACCU":
+                self.expect_symbol(":")
+                entry["accu"] = self.method(SNORMS, "accumulation method")
+            else:
+                self.expect_symbol(":=")
+                entry["default"] = self.number()
+                if self.at_symbol("|"):
+                    self.next()
+                    self.expect_word("NC")
+                    entry["lock_previous"] = True
+            self.optional_semicolon()
+        self.next()
+
+    def common_property(self, entry: dict) -> bool:
+        """TERM, RANGE, LOCK and ENABLED, which FUZZIFY and DEFUZZIFY share."""
+        if self.at("TERM"):
+            self.next()
+            term = self.term()
+            if term.name in entry["term_spans"]:
+                # fuzzylite writes MATLAB's repeated names as they are and its rules mean the
+                # first term of that name; a suffix keeps that meaning and makes names unique
+                renamed = unique_names([*entry["term_spans"], term.name])[-1]
+                term = ir.Term(
+                    renamed, term.kind, term.params, term.height, term.formula, span=term.span
+                )
+            entry["term_spans"][term.name] = term.span
+            entry["terms"].append(term)
+        elif self.at("RANGE"):
+            self.next()
+            self.expect_symbol(":=")
+            self.expect_symbol("(")
+            lo = self.number()
+            self.expect_symbol("..")
+            hi = self.number()
+            self.expect_symbol(")")
+            entry["range"] = (lo, hi)
+        elif self.at("LOCK"):
+            self.next()
+            self.expect_symbol(":")
+            while True:
+                flag = self.expect_word("PREVIOUS", "RANGE")
+                entry["lock_" + flag.upper.lower()] = True
+                if not self.at_symbol("|"):
+                    break
+                self.next()
+        elif self.at("ENABLED"):
+            self.next()
+            self.expect_symbol(":")
+            entry["enabled"] = self.expect_word("TRUE", "FALSE").upper == "TRUE"
+        else:
+            return False
+        self.optional_semicolon()
+        return True
+
+    def method(self, names: dict[str, str], what: str) -> str | None:
+        token = self.name(f"a {what}")
+        if token.upper == "NONE":
+            return None
+        if token.upper not in names:
+            raise self.error(
+                f"unknown {what} {token.text!r}",
+                token.span,
+                suggest(token.upper, names) or f"expected one of {', '.join(names)}",
+            )
+        return names[token.upper]
+
+    # -- terms --------------------------------------------------------------------------------
+    def term(self) -> ir.Term:
+        name = self.name("a term name")
+        self.expect_symbol(":=")
+        span = name.span
+        if self.at_symbol("("):
+            term = self.points(name.text, span)
+        elif self.token.kind == "number" or self.at_symbol("-") or self.at("NAN", "INF"):
+            term = ir.Term(name.text, "constant", (self.number(),), span=span)
+        elif self.token.kind == "word" and self.token.text == "Function":
+            self.next()
+            start = self.token.start
+            while not (self.at_symbol(";") or self.at("TERM", "END_FUZZIFY", "END_DEFUZZIFY")):
+                if self.token.kind == "end":
+                    raise self.error("the formula has no ';' at its end", span)
+                self.next()
+            formula = self.text[start : self.token.start].strip()
+            term = ir.Term(name.text, "function", formula=formula, span=span)
+        else:
+            term = self.shape(name.text, span)
+        self.optional_semicolon()
+        return term
+
+    def shape(self, name: str, span: ir.Span) -> ir.Term:
+        kind_token = self.name("a term type")
+        params: list[float] = []
+        while not self.at_symbol(";") and not self.at("TERM", "END_FUZZIFY", "END_DEFUZZIFY"):
+            if self.at_symbol(",") or self.at_symbol("(") or self.at_symbol(")"):
+                self.next()  # jFuzzyLogic allows "trian 0, 5, 10"
+                continue
+            params.append(self.number())
+        word = kind_token.text
+        if word in JFUZZYLOGIC_TERMS:
+            kind, order = JFUZZYLOGIC_TERMS[word]
+            if len(params) != len(order):
+                raise self.error(
+                    f"{word} takes {len(order)} parameters, found {len(params)}", kind_token.span
+                )
+            return ir.Term(name, kind, tuple(params[i] for i in order), span=span)
+        if word == "singletons":
+            raise self.error(
+                "jFuzzyLogic's 'singletons' terms are not supported",
+                kind_token.span,
+                "write one singleton term per value",
+            )
+        if word not in FLL_NAMES:
+            known = [*JFUZZYLOGIC_TERMS, *FLL_NAMES]
+            raise self.error(
+                f"unknown term type {word!r}",
+                kind_token.span,
+                suggest(word, known) or f"expected one of {', '.join(known)}",
+            )
+        kind = FLL_NAMES[word]
+        spec = TERM_KINDS[kind]
+        height = 1.0
+        if not spec.variadic and spec.has_height and len(params) == len(spec.params) + 1:
+            height = params.pop()
+        if not spec.variadic and len(params) != len(spec.params):
+            raise self.error(
+                f"{word} takes {len(spec.params)} parameters, found {len(params)}", kind_token.span
+            )
+        if kind == "discrete" and len(params) % 2:
+            raise self.error("Discrete takes x y pairs: an even count of numbers", kind_token.span)
+        return ir.Term(name, kind, tuple(params), height, span=span)
+
+    def points(self, name: str, span: ir.Span) -> ir.Term:
+        xs: list[float] = []
+        ys: list[float] = []
+        while self.at_symbol("("):
+            self.next()
+            xs.append(self.number())
+            self.expect_symbol(",")
+            ys.append(self.number())
+            self.expect_symbol(")")
+        return points_term(name, xs, ys, span)
+
+    # -- rules --------------------------------------------------------------------------------
+    def rule_block(self) -> ir.RuleBlock:
+        start = self.next()
+        name = ""
+        if self.token.kind == "word" and self.token.upper not in (
+            "AND", "OR", "ACT", "ACCU", "RULE", "ENABLED", "END_RULEBLOCK"
+        ):  # fmt: skip
+            name = self.next().text
+        settings: dict = {}
+        rules: list[ir.Rule] = []
+        while not self.at("END_RULEBLOCK"):
+            keyword = self.expect_word("AND", "OR", "ACT", "ACCU", "RULE", "ENABLED")
+            if keyword.upper == "RULE":
+                rules.append(self.rule(keyword.span))
+                continue
+            self.expect_symbol(":")
+            if keyword.upper == "AND":
+                settings["conjunction"] = self.method(TNORMS, "AND method (t-norm)")
+            elif keyword.upper == "OR":
+                settings["disjunction"] = self.method(SNORMS, "OR method (s-norm)")
+            elif keyword.upper == "ACT":
+                settings["implication"] = self.method(TNORMS, "ACT method (t-norm)")
+            elif keyword.upper == "ACCU":
+                accu = self.method(SNORMS, "ACCU method (s-norm)")
+                settings.setdefault("accu", (accu, keyword.span))
+            else:
+                settings["enabled"] = self.expect_word("TRUE", "FALSE").upper == "TRUE"
+            self.optional_semicolon()
+        self.next()
+        if "accu" in settings:  # the standard's place: it applies to this block's outputs
+            accu, _ = settings.pop("accu")
+            for rule in rules:
+                for consequent in rule.consequents:
+                    entry = self.outputs.get(consequent.variable)
+                    if entry is not None:
+                        entry.setdefault("accu", accu)
+        return ir.RuleBlock(
+            name=name,
+            rules=tuple(rules),
+            conjunction=settings.get("conjunction"),
+            disjunction=settings.get("disjunction"),
+            implication=settings.get("implication"),
+            enabled=settings.get("enabled", True),
+            span=start.span,
+        )
+
+    def rule(self, span: ir.Span) -> ir.Rule:
+        label = self.next()
+        rule_name = None if label.kind == "number" else label.text
+        self.expect_symbol(":")
+        self.expect_word("IF")
+        antecedent = self.disjunction()
+        self.expect_word("THEN")
+        consequents = [self.proposition()]
+        while self.at("AND"):
+            self.next()
+            consequents.append(self.proposition())
+        weight = 1.0
+        if self.at("WITH"):
+            self.next()
+            weight = self.number()
+        self.optional_semicolon()
+        return ir.Rule(antecedent, tuple(consequents), weight, name=rule_name, span=span)
+
+    def disjunction(self) -> ir.Expression:
+        left = self.conjunction()
+        while self.at("OR"):
+            token = self.next()
+            left = ir.Or(left, self.conjunction(), span=token.span)
+        return left
+
+    def conjunction(self) -> ir.Expression:
+        left = self.negation()
+        while self.at("AND"):
+            token = self.next()
+            left = ir.And(left, self.negation(), span=token.span)
+        return left
+
+    def negation(self) -> ir.Expression:
+        if self.at("NOT"):
+            token = self.next()
+            return ir.Not(self.negation(), span=token.span)
+        if self.at_symbol("("):
+            self.next()
+            inner = self.disjunction()
+            self.expect_symbol(")")
+            return inner
+        return self.proposition()
+
+    def proposition(self) -> ir.Proposition:
+        variable = self.name("a variable name")
+        self.expect_word("IS")
+        hedges: list[str] = []
+        while self.token.kind == "word" and self.token.text.lower() in (*HEDGES, "not", "any"):
+            word = self.token.text.lower()
+            following = self.tokens[self.i + 1]
+            # a hedge is followed by another word; `x IS any` alone is the hedge any
+            if word != "any" and not (following.kind == "word" and following.upper not in (
+                "AND", "OR", "THEN", "WITH"
+            )):  # fmt: skip
+                break
+            hedges.append(word)
+            self.next()
+            if word == "any":
+                return ir.Proposition(variable.text, None, tuple(hedges), span=variable.span)
+        term = self.name("a term name")
+        return ir.Proposition(variable.text, term.text, tuple(hedges), span=variable.span)
+
+    # -- the system ---------------------------------------------------------------------------
+    def build(self, name: str, blocks: list[ir.RuleBlock], span: ir.Span) -> ir.FuzzySystem:
+        inputs = []
+        for var_name, e in self.inputs.items():
+            lo, hi = self.universe(var_name, e)
+            inputs.append(
+                ir.InputVariable(
+                    var_name,
+                    lo,
+                    hi,
+                    tuple(e["terms"]),
+                    enabled=e.get("enabled", True),
+                    lock_range=e.get("lock_range", False),
+                    span=e["span"],
+                )
+            )
+        outputs = []
+        for var_name, e in self.outputs.items():
+            lo, hi = self.universe(var_name, e)
+            method = e.get("method", "centroid")
+            if method in ir.WEIGHTED_DEFUZZIFIERS:
+                defuzzifier = ir.Defuzzifier(method, ts_type="automatic")
+                aggregation = e.get("accu")
+            else:
+                defuzzifier = ir.Defuzzifier(method)
+                aggregation = e.get("accu", "maximum")
+            outputs.append(
+                ir.OutputVariable(
+                    var_name,
+                    lo,
+                    hi,
+                    tuple(e["terms"]),
+                    enabled=e.get("enabled", True),
+                    aggregation=aggregation,
+                    defuzzifier=defuzzifier,
+                    default=e.get("default", ir.NAN),
+                    lock_previous=e.get("lock_previous", False),
+                    lock_range=e.get("lock_range", False),
+                    span=e["span"],
+                )
+            )
+        return ir.FuzzySystem(name, tuple(inputs), tuple(outputs), tuple(blocks), span=span)
+
+    def universe(self, name: str, entry: dict) -> tuple[float, float]:
+        if "range" in entry:
+            return entry["range"]
+        # The standard leaves RANGE optional: take the span of the terms' points and knots.
+        values = [p for t in entry["terms"] for p in _knots(t)]
+        if not values:
+            raise self.error(
+                f"variable {name!r} has no RANGE and no terms to infer it from",
+                entry["span"],
+                "add RANGE := (min .. max);",
+            )
+        return min(values), max(values)
+
+
+def _knots(term: ir.Term) -> list[float]:
+    if term.kind == "discrete":
+        return list(term.params[0::2])
+    if term.kind in ("triangle", "trapezoid", "constant", "rectangle"):
+        return list(term.params)
+    return []
+
+
+def points_term(name: str, xs: list[float], ys: list[float], span: ir.Span | None) -> ir.Term:
+    """A point list as a term: a triangle or trapezoid when it is exactly one, else discrete."""
+    increasing = all(a < b for a, b in zip(xs, xs[1:], strict=False))
+    if increasing and len(xs) == 3 and ys[0] == ys[2] == 0.0 and 0.0 < ys[1] <= 1.0:
+        return ir.Term(name, "triangle", tuple(xs), ys[1], span=span)
+    if (
+        increasing
+        and len(xs) == 4
+        and ys[0] == ys[3] == 0.0
+        and ys[1] == ys[2]
+        and 0.0 < ys[1] <= 1.0
+    ):
+        return ir.Term(name, "trapezoid", tuple(xs), ys[1], span=span)
+    params = tuple(v for pair in zip(xs, ys, strict=True) for v in pair)
+    return ir.Term(name, "discrete", params, span=span)
+
+
+def read(text: str, file: str = "<string>") -> ir.FuzzySystem:
+    """A .fcl file as IR."""
+    return _Parser(text, file).read()
+
+
+# ------------------------------------------------------------------------------------ writer
+
+_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*$")
+_RESERVED = {
+    "IF", "THEN", "AND", "OR", "NOT", "IS", "WITH", "TERM", "RANGE", "METHOD", "ACCU", "ACT",
+    "DEFAULT", "RULE", "LOCK", "ENABLED", "NC", "END_VAR", "END_FUZZIFY", "END_DEFUZZIFY",
+    "END_RULEBLOCK", "END_FUNCTION_BLOCK", "FUNCTION_BLOCK", "VAR_INPUT", "VAR_OUTPUT",
+    "FUZZIFY", "DEFUZZIFY", "RULEBLOCK",
+    *(h.upper() for h in ir.HEDGES),
+}  # fmt: skip
+
+
+def write(system: ir.FuzzySystem) -> str:
+    """The system as a .fcl file; FuzzcError for what FCL cannot express (construct and line)."""
+    return _Writer(system).write()
+
+
+class _Writer:
+    def __init__(self, system: ir.FuzzySystem) -> None:
+        self.system = system
+
+    def identifier(self, name: str, what: str, span: ir.Span | None) -> str:
+        if not _IDENTIFIER.match(name) or name.upper() in _RESERVED:
+            raise refuse(
+                FCL,
+                f"the {what} name {name!r}",
+                span,
+                "FCL names are plain identifiers (letters, digits, _) that are not keywords",
+            )
+        return name
+
+    def write(self) -> str:
+        s = self.system
+        if s.safety:
+            raise refuse(FCL, "safety constraints", s.safety[0].span)
+        lines = [f"FUNCTION_BLOCK {self.identifier(s.name, 'system', s.span)}", ""]
+        lines.append("VAR_INPUT")
+        lines += [f"  {self.identifier(v.name, 'variable', v.span)} : REAL;" for v in s.inputs]
+        lines += ["END_VAR", "", "VAR_OUTPUT"]
+        lines += [f"  {self.identifier(v.name, 'variable', v.span)} : REAL;" for v in s.outputs]
+        lines += ["END_VAR", ""]
+        for variable in s.inputs:
+            lines += [f"FUZZIFY {variable.name}", *self.common(variable), "END_FUZZIFY", ""]
+        for variable in s.outputs:
+            lines += [f"DEFUZZIFY {variable.name}", *self.common(variable)]
+            lines += [*self.defuzzify(variable), "END_DEFUZZIFY", ""]
+        for block in s.rule_blocks:
+            lines += [*self.rule_block(block), ""]
+        lines.append("END_FUNCTION_BLOCK")
+        return "\n".join(lines) + "\n"
+
+    def common(self, variable: ir.Variable) -> list[str]:
+        lines = [f"  RANGE := ({fmt_number(variable.minimum)} .. {fmt_number(variable.maximum)});"]
+        lines += [
+            f"  TERM {self.identifier(t.name, 'term', t.span)} := {self.term(t)};"
+            for t in variable.terms
+        ]
+        locks = []
+        if isinstance(variable, ir.OutputVariable) and variable.lock_previous:
+            locks.append("PREVIOUS")
+        if variable.lock_range:
+            locks.append("RANGE")
+        if locks:
+            lines.append(f"  LOCK : {' | '.join(locks)};")
+        if not variable.enabled:
+            lines.append("  ENABLED : FALSE;")
+        return lines
+
+    def term(self, term: ir.Term) -> str:
+        p = term.params
+        if term.kind == "constant":
+            return fmt_number(p[0])
+        if term.kind == "function":
+            if not term.formula or ";" in term.formula:
+                raise refuse(FCL, f"the formula of term {term.name!r}", term.span)
+            return f"Function {term.formula}"
+        if term.kind == "discrete":
+            pairs = [
+                f"({fmt_number(x)}, {fmt_number(y)})" for x, y in zip(p[0::2], p[1::2], strict=True)
+            ]
+            if points_term(term.name, list(p[0::2]), list(p[1::2]), None).kind != "discrete":
+                # these points would read back as a triangle or trapezoid: same numbers, but
+                # keep the discrete kind by writing fuzzylite's class name
+                return f"Discrete {' '.join(fmt_number(v) for v in p)}"
+            return " ".join(pairs)
+        h = term.height
+        if term.kind == "triangle" and p[0] < p[1] < p[2] and 0.0 < h <= 1.0:
+            return (
+                f"({fmt_number(p[0])}, 0) ({fmt_number(p[1])}, {fmt_number(h)}) "
+                f"({fmt_number(p[2])}, 0)"
+            )
+        if term.kind == "trapezoid" and p[0] < p[1] < p[2] < p[3] and 0.0 < h <= 1.0:
+            return " ".join(
+                f"({fmt_number(x)}, {fmt_number(y)})"
+                for x, y in zip(p, (0.0, h, h, 0.0), strict=True)
+            )
+        values = [fmt_number(v) for v in p]
+        if term.height != 1.0:
+            values.append(fmt_number(term.height))
+        return " ".join([TERM_KINDS[term.kind].fll, *values])
+
+    def defuzzify(self, variable: ir.OutputVariable) -> list[str]:
+        d = variable.defuzzifier
+        if d is None:
+            raise refuse(FCL, f"output {variable.name!r} without a defuzzifier", variable.span)
+        if d.kind in ir.INTEGRAL_DEFUZZIFIERS and (d.resolution, d.sampling) != (1000, "midpoint"):
+            raise refuse(
+                FCL,
+                f"resolution {d.resolution} ({d.sampling}) of output {variable.name!r}",
+                variable.span,
+                "FCL states no resolution; readers integrate at 1000 midpoints",
+            )
+        lines = [f"  METHOD : {DEFUZZIFIER_TO_FCL[d.kind]};"]
+        if variable.aggregation is not None:
+            if variable.aggregation not in SNORM_TO_FCL:
+                raise refuse(FCL, f"aggregation {variable.aggregation!r}", variable.span)
+            lines.append(f"  ACCU : {SNORM_TO_FCL[variable.aggregation]};")
+        elif d.kind in ir.INTEGRAL_DEFUZZIFIERS:
+            lines.append("  ACCU : NONE;")
+        if d.kind in ir.WEIGHTED_DEFUZZIFIERS and d.ts_type not in (None, "automatic"):
+            # FCL has no Takagi-Sugeno/Tsukamoto flag: fuzzylite infers it from the terms
+            inferred = "takagi_sugeno" if is_takagi_sugeno(variable) else None
+            if d.ts_type != inferred and not (d.ts_type == "tsukamoto" and inferred is None):
+                raise refuse(
+                    FCL, f"the weighted type {d.ts_type!r} of {variable.name!r}", variable.span
+                )
+        lines.append(f"  DEFAULT := {fmt_number(variable.default)};")
+        return lines
+
+    def rule_block(self, block: ir.RuleBlock) -> list[str]:
+        if block.activation.kind != "general":
+            raise refuse(FCL, f"activation {block.activation.kind!r}", block.span)
+        if block.role or block.fusion:
+            raise refuse(FCL, f"the role of rule block {block.name!r}", block.span)
+        name = self.identifier(block.name, "rule block", block.span) if block.name else ""
+        lines = [f"RULEBLOCK {name}".rstrip()]
+        for keyword, attribute, names in (
+            ("AND", "conjunction", TNORM_TO_FCL),
+            ("OR", "disjunction", SNORM_TO_FCL),
+            ("ACT", "implication", TNORM_TO_FCL),
+        ):
+            value = getattr(block, attribute)
+            if value is not None:
+                lines.append(f"  {keyword} : {names[value]};")
+        if not block.enabled:
+            lines.append("  ENABLED : FALSE;")
+        for k, rule in enumerate(block.rules, start=1):
+            lines.append(f"  {self.rule(rule, k)}")
+        lines.append("END_RULEBLOCK")
+        return lines
+
+    def rule(self, rule: ir.Rule, index: int) -> str:
+        if not rule.enabled:
+            raise refuse(FCL, "a disabled rule", rule.span)
+        label = self.identifier(rule.name, "rule", rule.span) if rule.name else str(index)
+        then = " AND ".join(self.proposition(c) for c in rule.consequents)
+        text = f"RULE {label} : IF {self.expression(rule.antecedent, 0)} THEN {then}"
+        if rule.weight != 1.0:
+            text += f" WITH {fmt_number(rule.weight)}"
+        return text + ";"
+
+    def expression(self, node: ir.Expression, context: int) -> str:
+        """Infix text with parentheses only where precedence (NOT > AND > OR) needs them."""
+        if isinstance(node, ir.Proposition):
+            return self.proposition(node)
+        if isinstance(node, ir.Not):
+            return f"NOT ({self.expression(node.operand, 0)})"
+        level = 2 if isinstance(node, ir.And) else 1
+        word = "AND" if level == 2 else "OR"
+        # the right operand of a left-associative chain needs parentheses at the same level
+        text = (
+            f"{self.expression(node.left, level)} {word} {self.expression(node.right, level + 1)}"
+        )
+        return f"({text})" if context > level else text
+
+    def proposition(self, p: ir.Proposition) -> str:
+        words = [h if h != "not" else "NOT" for h in p.hedges]
+        if p.term is not None:
+            words.append(p.term)
+        return f"{p.variable} IS {' '.join(words)}"

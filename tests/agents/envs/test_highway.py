@@ -1,0 +1,40 @@
+"""Highway: a handful of steps only (highway-env runs at tens of steps per second)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from agents.envs.catalog import FEATURES
+
+pytest.importorskip("highway_env")
+
+
+def test_highway_continuous_actions_features_and_abrupt_braking() -> None:
+    env = gym.make("fuzzc/Highway-v0", shift={"kind": "abrupt", "abrupt_steps": (2,)})
+    assert env.action_space.shape == (2,)
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    assert tuple(info["features"]) == FEATURES["fuzzc/Highway-v0"]
+    assert 0 < info["features"]["front_gap"] <= 100 and info["features"]["speed"] > 0
+    events = []
+    for _ in range(3):
+        obs, reward, terminated, truncated, info = env.step(np.array([0.0, 0.0], np.float32))
+        events.append(info["shift_event"])
+        if terminated or truncated:
+            break
+    assert "front_brakes" in events
+    assert isinstance(info["crashed"], bool)
+    env.close()
+
+
+def test_highway_reset_with_seed_is_reproducible() -> None:
+    env = gym.make("fuzzc/Highway-v0")
+    first, _ = env.reset(seed=3)
+    step_a = env.step(np.array([0.2, 0.0], np.float32))[0]
+    second, _ = env.reset(seed=3)
+    step_b = env.step(np.array([0.2, 0.0], np.float32))[0]
+    np.testing.assert_array_equal(first, second)
+    np.testing.assert_array_equal(step_a, step_b)
+    env.close()

@@ -26,7 +26,7 @@ from fuzzc.ir import FuzzySystem
 FORMAT = "fuzzc-fit-checkpoint"
 VERSION = 1
 LAST = "last.pt"
-BEST = "best.pt"
+SAMPLE_ROWS = 10_000
 
 
 @dataclass
@@ -52,6 +52,10 @@ class Checkpoint:
     history: list[dict[str, float]] = field(default_factory=list)
     data_digest: str = ""
     finished: bool = False
+    # For export: the .fz source (its comments go back into the learned file) and up to
+    # SAMPLE_ROWS training inputs (to measure what rounding or simplifying costs, and rule use).
+    source: str = ""
+    sample: torch.Tensor | None = None
 
     def to_data(self) -> dict[str, Any]:
         return {
@@ -70,6 +74,8 @@ class Checkpoint:
             "history": list(self.history),
             "data_digest": self.data_digest,
             "finished": self.finished,
+            "source": self.source,
+            "sample": self.sample,
         }
 
     @classmethod
@@ -96,6 +102,8 @@ class Checkpoint:
                 history=list(data["history"]),
                 data_digest=str(data["data_digest"]),
                 finished=bool(data["finished"]),
+                source=str(data.get("source", "")),
+                sample=data.get("sample"),
             )
         except KeyError as err:
             raise FuzzcError(f"{where}: checkpoint lacks the field {err.args[0]!r}") from None

@@ -1,9 +1,252 @@
-"""CLI commands: learning (filled in by its issue)."""
+"""CLI commands: learning from data and reading the result back as rules.
+
+    fuzzc fit RULES.fz DATA.csv --target COL -o LEARNED.fz     train, write the learned rules
+    fuzzc export-learned RUN/last.pt -o LEARNED.fz [--digits N] [--simplify]
+    fuzzc diff BEFORE.fz AFTER.fz                               how the sets and rules moved
+
+Thin wrappers: the work is in `fuzzc.fit`, `fuzzc.export`, `fuzzc.simplify` and `fuzzc.diff`.
+"""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from fuzzc.commands.common import console, err_console, reporting, write_atomic
+
+Debug = Annotated[bool, typer.Option("--debug", help="Show the traceback of an error.")]
 
 
 def register(app: typer.Typer) -> None:
     """Add this group's commands to the app."""
+    app.command("fit")(fit_command)
+    app.command("export-learned")(export_learned_command)
+    app.command("diff")(diff_command)
+
+
+def fit_command(
+    rules: Annotated[Path, typer.Argument(help="The .fz file to learn from.")],
+    data: Annotated[Path, typer.Argument(help="CSV with a header row: inputs and targets.")],
+    target: Annotated[
+        list[str],
+        typer.Option("--target", "-t", help="Column to fit: COLUMN (an output) or OUTPUT=COLUMN."),
+    ],
+    output: Annotated[Path, typer.Option("--output", "-o", help="Where to write the .fz.")],
+    run_dir: Annotated[
+        Path | None, typer.Option(help="Checkpoint directory (default: LEARNED.run beside -o).")
+    ] = None,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Continue from the run's last checkpoint.")
+    ] = False,
+    epochs: Annotated[int, typer.Option(help="Most epochs to run.")] = 2000,
+    lr: Annotated[float, typer.Option(help="Adam learning rate.")] = 0.01,
+    batch_size: Annotated[int, typer.Option(help="Rows per step; 0 = all training rows.")] = 0,
+    beta: Annotated[float, typer.Option(help="Weight of L_reg (set width/order/universe).")] = 0.01,
+    eta: Annotated[float, typer.Option(help="Weight of L_interp (L1 on rule weights).")] = 0.001,
+    val_fraction: Annotated[float, typer.Option(help="Share of rows held out.")] = 0.2,
+    patience: Annotated[int, typer.Option(help="Epochs without improvement to stop.")] = 200,
+    seed: Annotated[int, typer.Option(help="Seed of the split and batch order.")] = 0,
+    threads: Annotated[int, typer.Option(help="Torch threads (1: bit-reproducible).")] = 1,
+    checkpoint_every: Annotated[int, typer.Option(help="Epochs between checkpoints.")] = 10,
+    simplify: Annotated[
+        bool, typer.Option("--simplify", help="Simplify the learned rules on export.")
+    ] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    debug: Debug = False,
+) -> None:
+    """Fit a rule file's learnable parameters to data and write the learned rules.
+
+    Example: fuzzc fit examples/sinc/sinc.fz train.csv --target z -o sinc.learned.fz
+    """
+    from fuzzc.api import load_system
+    from fuzzc.export import export_text
+    from fuzzc.fit import FitConfig, fit, make_dataset, read_table
+
+    with reporting(debug):
+        system = load_system(rules)
+        header, rows = read_table(data)
+        dataset = make_dataset(system, header, rows, target, where=str(data))
+        config = FitConfig(
+            epochs=epochs,
+            lr=lr,
+            batch_size=batch_size,
+            beta=beta,
+            eta=eta,
+            val_fraction=val_fraction,
+            patience=patience,
+            seed=seed,
+            threads=threads,
+            checkpoint_every=checkpoint_every,
+        )
+        run = run_dir if run_dir is not None else output.with_suffix(".run")
+        with _progress(quiet) as on_epoch:
+            result = fit(system, dataset, config, run_dir=run, resume=resume, on_epoch=on_epoch)
+        exported = export_text(
+            system, result.learned, sample=dataset.inputs, simplify_rules=simplify
+        )
+        write_atomic(output, exported.text)
+        _print_export_notes(exported)
+        val = f"{result.val_rmse:.6g}" if result.val_rmse is not None else "-"
+        stop = "early stop" if result.stopped_early else "epoch budget"
+        err_console.print(
+            f"fit: {result.epochs} epochs ({stop}), best at epoch {result.best_epoch}; "
+            f"RMSE train {result.train_rmse:.6g}, validation {val}; "
+            f"wrote {output} (checkpoints in {run})"
+        )
+
+
+def export_learned_command(
+    checkpoint: Annotated[Path, typer.Argument(help="A fit's checkpoint or run directory.")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="Where to write the .fz.")],
+    digits: Annotated[
+        int | None, typer.Option(help="Round learned numbers to N significant digits.")
+    ] = None,
+    simplify: Annotated[
+        bool, typer.Option("--simplify", help="Merge, drop and prune (Setnes 1998).")
+    ] = False,
+    similarity: Annotated[float, typer.Option(help="Merge sets with Jaccard above this.")] = 0.8,
+    min_weight: Annotated[float, typer.Option(help="Prune rules weighing less.")] = 0.05,
+    min_firing: Annotated[float, typer.Option(help="Prune rules firing less on average.")] = 0.01,
+    debug: Debug = False,
+) -> None:
+    """Write the rules a fit learned, with the original structure and names and new numbers.
+
+    Example: fuzzc export-learned sinc.learned.run -o sinc.learned.fz --digits 4
+    """
+    from fuzzc.export import export_checkpoint
+    from fuzzc.simplify import SimplifyConfig
+
+    with reporting(debug):
+        exported = export_checkpoint(
+            checkpoint,
+            digits=digits,
+            simplify_config=SimplifyConfig(similarity, min_weight, min_firing)
+            if simplify
+            else None,
+        )
+        write_atomic(output, exported.text)
+        _print_export_notes(exported)
+        err_console.print(f"wrote {output}")
+
+
+def diff_command(
+    before: Annotated[Path, typer.Argument(help="The rules before (e.g. hand-written).")],
+    after: Annotated[Path, typer.Argument(help="The rules after (e.g. learned).")],
+    debug: Debug = False,
+) -> None:
+    """Show how each set moved and which rules were added, removed or reweighted.
+
+    Example: fuzzc diff examples/sinc/sinc.fz sinc.learned.fz
+    """
+    from fuzzc.api import load_system
+    from fuzzc.diff import diff_systems
+
+    with reporting(debug):
+        changes = diff_systems(load_system(before), load_system(after))
+        console.print(_sets_table(changes, before, after))
+        if changes.rules:
+            console.print(_rules_table(changes))
+        else:
+            console.print("rules: no rule added, removed or reweighted")
+
+
+# ------------------------------------------------------------------------------------ helpers
+
+
+class _progress:
+    """A rich progress bar on stderr showing the losses; yields the fit's epoch callback."""
+
+    def __init__(self, quiet: bool) -> None:
+        self.quiet = quiet
+        self.bar = Progress(
+            TextColumn("[bold]fit"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[losses]}"),
+            TimeElapsedColumn(),
+            console=err_console,
+            transient=False,
+            disable=quiet,
+        )
+        self.task: int | None = None
+
+    def __enter__(self):  # type: ignore[no-untyped-def]
+        self.bar.__enter__()
+        return self.on_epoch
+
+    def __exit__(self, *exc: object) -> None:
+        self.bar.__exit__(*exc)  # type: ignore[arg-type]
+
+    def on_epoch(self, epoch: int, total: int, stats: dict[str, float]) -> None:
+        if self.task is None:
+            self.task = self.bar.add_task("fit", total=total, completed=epoch - 1, losses="")
+        losses = f"train {stats['train']:.4g}  val {stats['val']:.4g}  reg {stats['reg']:.3g}"
+        self.bar.update(self.task, completed=epoch, losses=losses)
+
+
+def _print_export_notes(exported) -> None:  # type: ignore[no-untyped-def]
+    for warning in exported.warnings:
+        err_console.print(f"warning: {warning}", style="yellow", markup=False)
+    for line in exported.report:
+        err_console.print(line, markup=False)
+
+
+def _number(value: float | None) -> str:
+    return "-" if value is None else f"{value:.4g}"
+
+
+def _sets_table(changes, before: Path, after: Path) -> Table:  # type: ignore[no-untyped-def]
+    table = Table(title=f"sets: {before} -> {after}")
+    for column in ("variable", "term", "change", "centre", "width", "jaccard"):
+        table.add_column(column, justify="right" if column in ("jaccard",) else "left")
+    styles = {"added": "green", "removed": "red", "moved": "yellow", "reshaped": "magenta"}
+    for change in changes.sets:
+        if change.centre_before is not None or change.centre_after is not None:
+            centre = f"{_number(change.centre_before)} -> {_number(change.centre_after)}"
+        else:
+            centre = _params(change.params_before) + " -> " + _params(change.params_after)
+        width = (
+            f"{_number(change.width_before)} -> {_number(change.width_after)}"
+            if change.width_before is not None or change.width_after is not None
+            else "-"
+        )
+        table.add_row(
+            change.variable,
+            change.term,
+            change.status,
+            centre,
+            width,
+            _number(change.jaccard),
+            style=styles.get(change.status),
+        )
+    return table
+
+
+def _params(params: tuple[float, ...]) -> str:
+    return "(" + ", ".join(f"{p:.4g}" for p in params) + ")" if params else "-"
+
+
+def _rules_table(changes) -> Table:  # type: ignore[no-untyped-def]
+    table = Table(title="rules")
+    for column in ("block", "rule", "change", "weight", "consequents"):
+        table.add_column(column)
+    styles = {"added": "green", "removed": "red", "reweighted": "yellow"}
+    for change in changes.rules:
+        consequents = (
+            f"{change.consequents_before} -> {change.consequents_after}"
+            if change.status == "consequent changed"
+            else ""
+        )
+        table.add_row(
+            change.block,
+            change.rule,
+            change.status,
+            f"{_number(change.weight_before)} -> {_number(change.weight_after)}",
+            consequents,
+            style=styles.get(change.status),
+        )
+    return table

@@ -1,0 +1,528 @@
+"""The compiler: an IR `FuzzySystem` becomes a `torch.nn.Module`.
+
+    module = compile_system(system, mode="exact")      # fuzzylite's semantics, float32/64
+    y = module(x)                                      # (N, n_inputs) -> (N, n_outputs)
+    y, trace = module(x, trace=True)
+
+Parameters are stored unconstrained and mapped so that every set stays valid while training:
+
+- ordered knots (triangle, trapezoid, rectangle, s/z/pi shapes, semi-ellipse, discrete x's) are
+  the leftmost knot plus cumulative softplus offsets, or, within finite bounds, a stick-breaking
+  softmax of the gaps between the lower bound, the knots and the upper bound;
+- widths and standard deviations (gaussian, two-sided gaussian, bell width, cosine, spike) pass
+  through softplus;
+- other locations (centres, inflections, ramp/arc/concave ends, constants) pass through a sigmoid
+  scaled to the bounds;
+- discrete y's through a sigmoid into [0, 1]; slopes and linear coefficients are free.
+
+Bounds are `Learn.bounds` where declared, otherwise the variable's universe, widened to take in
+the initial values. Knots that start equal (a shoulder `triangle(0, 0, 4)`) or on a bound start a
+small gap apart (1e-3 of the span) so the offset has a gradient. Fixed terms and weights are
+buffers holding their exact values, so a system with nothing to learn computes exactly what its
+IR says. Names read `inputs.<variable>.<term>.<param>`, `outputs.<variable>.<term>.<param>` and
+`rules.<block>.<index>.weight`; a name that is not a valid attribute gets a trailing `_`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from fuzzc import ir, serialize
+from fuzzc.errors import FuzzcError
+from fuzzc.inference import ExactInference, Trace
+from fuzzc.terms import TERM_KINDS, parameter_names
+
+MODES = ("exact", "smooth")
+ARTIFACT_FORMAT = "fuzzc-module"
+ARTIFACT_VERSION = 1
+
+# Parameter roles (how the unconstrained value maps to the constrained one).
+FREE, POSITIVE, LOCATION, UNIT = "free", "positive", "location", "unit"
+
+_ROLES: dict[str, tuple[str, ...]] = {
+    "triangle": (LOCATION,) * 3,
+    "trapezoid": (LOCATION,) * 4,
+    "rectangle": (LOCATION,) * 2,
+    "gaussian": (LOCATION, POSITIVE),
+    "gaussian_product": (LOCATION, POSITIVE, LOCATION, POSITIVE),
+    "bell": (LOCATION, POSITIVE, FREE),
+    "sigmoid": (LOCATION, FREE),
+    "sigmoid_difference": (LOCATION, FREE, FREE, LOCATION),
+    "sigmoid_product": (LOCATION, FREE, FREE, LOCATION),
+    "s_shape": (LOCATION, LOCATION),
+    "z_shape": (LOCATION, LOCATION),
+    "pi_shape": (LOCATION,) * 4,
+    "ramp": (LOCATION, LOCATION),
+    "cosine": (LOCATION, POSITIVE),
+    "concave": (LOCATION, LOCATION),
+    "spike": (LOCATION, POSITIVE),
+    "binary": (LOCATION, "fixed"),  # the direction only says which side: it never learns
+    "arc": (LOCATION, LOCATION),
+    "semi_ellipse": (LOCATION, LOCATION),
+    "constant": (LOCATION,),
+}
+# Kinds whose location parameters are knots that must stay in order.
+_ORDERED = frozenset(
+    {"triangle", "trapezoid", "rectangle", "s_shape", "z_shape", "pi_shape", "semi_ellipse"}
+)
+_GAP = 1e-3  # smallest starting gap between knots, as a fraction of the span
+_SLACK = 0.01  # how far the universe is widened when it bounds the learning of a term
+_EDGE = 1e-3  # how far inside its bounds a sigmoid-mapped value starts, as a fraction
+
+
+def _softplus_inverse(y: float) -> float:
+    return y + math.log(-math.expm1(-y))
+
+
+def _logit(p: float) -> float:
+    return math.log(p) - math.log1p(-p)
+
+
+def safe_key(name: str) -> str:
+    """A name usable as an nn.Module attribute: '.' becomes '_', clashes get a trailing '_'."""
+    key = name.replace(".", "_") or "_"
+    while hasattr(nn.Module, key) or key in ("T_destination", "dump_patches"):
+        key += "_"
+    return key
+
+
+class _Namespace(nn.Module):
+    """A plain container so that parameter names read like the system's structure."""
+
+    def forward(self, *args: Any) -> None:  # pragma: no cover - never called
+        raise RuntimeError("a namespace is not callable")
+
+
+# ------------------------------------------------------------------------ term parameters
+
+
+@dataclass(frozen=True)
+class TermSpec:
+    """How one term's parameters are stored and mapped (decided once, at compile time)."""
+
+    group: str  # "inputs" | "outputs"
+    variable: str
+    term: str
+    kind: str
+    names: tuple[str, ...]
+    roles: tuple[str, ...]  # per parameter; "fixed" for buffers inside a learnable term
+    chain: tuple[int, ...]  # indices of ordered knots (cumulative offsets), may be empty
+    lower: float
+    upper: float
+    learnable: bool
+
+
+def _term_spec(
+    system: ir.FuzzySystem,
+    group: str,
+    variable: ir.InputVariable | ir.OutputVariable,
+    term: ir.Term,
+) -> TermSpec:
+    learn = system.term_learn(variable, term)
+    inputs = tuple(v.name for v in system.inputs)
+    names = parameter_names(term.kind, len(term.params), inputs)
+    if term.kind == "discrete":
+        # x's are ordered knots; y's stay free (a sigmoid could never start at exactly 0 or 1).
+        roles = tuple(LOCATION if i % 2 == 0 else FREE for i in range(len(term.params)))
+    elif term.kind == "linear":
+        roles = (FREE,) * len(term.params)
+    elif term.kind == "function":
+        roles = ()
+    else:
+        roles = _ROLES[term.kind]
+    values = term.params
+    bounds = learn.bounds or (variable.minimum, variable.maximum)
+    locations = [v for v, r in zip(values, roles, strict=True) if r == LOCATION]
+    lower = min([bounds[0], *locations])
+    upper = max([bounds[1], *locations])
+    if learn.bounds is None and math.isfinite(upper - lower):
+        # The universe is a natural limit, not a hard one: a little slack keeps sets that sit on
+        # its edges (a gaussian centred on the minimum) exactly where they are at the start.
+        lower, upper = lower - _SLACK * (upper - lower), upper + _SLACK * (upper - lower)
+    chain: tuple[int, ...] = ()
+    if learn.enabled and (term.kind in _ORDERED or term.kind == "discrete"):
+        knots = tuple(i for i, r in enumerate(roles) if r == LOCATION)
+        if all(values[a] <= values[b] for a, b in zip(knots, knots[1:], strict=False)):
+            chain = knots
+    final_roles = []
+    for v, r in zip(values, roles, strict=True):
+        # A value the mapping cannot represent (a negative width, y above 1) stays free.
+        if (r == POSITIVE and not v > 0) or (r == UNIT and not 0 <= v <= 1) or not math.isfinite(v):
+            r = FREE if r != "fixed" else r
+        final_roles.append(r)
+    return TermSpec(
+        group,
+        variable.name,
+        term.name,
+        term.kind,
+        names,
+        tuple(final_roles),
+        chain,
+        lower,
+        upper,
+        learn.enabled and bool(values),
+    )
+
+
+def _bounded(spec: TermSpec) -> bool:
+    return math.isfinite(spec.lower) and math.isfinite(spec.upper) and spec.upper > spec.lower
+
+
+def _unconstrained(spec: TermSpec, values: Sequence[float]) -> list[float]:
+    """The stored values for a term's parameters (the inverse of `TermParameters.constrained`)."""
+    if not spec.learnable:
+        return list(values)
+    raw = list(values)
+    span = spec.upper - spec.lower if _bounded(spec) else 0.0
+    if spec.chain:
+        knots = [values[i] for i in spec.chain]
+        if _bounded(spec):
+            gaps = [knots[0] - spec.lower]
+            gaps += [b - a for a, b in zip(knots, knots[1:], strict=False)]
+            gaps.append(spec.upper - knots[-1])
+            gaps = [max(g, _GAP * span) for g in gaps]
+            for i, g in zip(spec.chain, gaps, strict=False):
+                raw[i] = math.log(g) - math.log(gaps[-1])
+        else:
+            scale = max(knots[-1] - knots[0], 1.0)
+            raw[spec.chain[0]] = knots[0]
+            for i, a, b in zip(spec.chain[1:], knots, knots[1:], strict=False):
+                raw[i] = _softplus_inverse(max(b - a, _GAP * scale))
+    for i, (v, role) in enumerate(zip(values, spec.roles, strict=True)):
+        if i in spec.chain:
+            continue
+        if role == POSITIVE:
+            raw[i] = _softplus_inverse(v)
+        elif role == LOCATION and _bounded(spec):
+            p = (v - spec.lower) / span
+            raw[i] = _logit(min(max(p, _EDGE), 1 - _EDGE))
+        elif role == UNIT:
+            raw[i] = _logit(min(max(v, _EDGE), 1 - _EDGE))
+    return raw
+
+
+class TermParameters(nn.Module):
+    """One term's stored parameters: `nn.Parameter`s when it learns, buffers when fixed."""
+
+    def __init__(self, spec: TermSpec, values: Sequence[float], height: float, dtype: torch.dtype):
+        super().__init__()
+        self.spec = spec
+        self.keys_ = [safe_key(n) for n in spec.names]
+        raw = _unconstrained(spec, values)
+        for key, value, role in zip(self.keys_, raw, spec.roles, strict=True):
+            tensor = torch.tensor(value, dtype=dtype)
+            if spec.learnable and role != "fixed":
+                self.register_parameter(key, nn.Parameter(tensor))
+            else:
+                self.register_buffer(key, tensor)
+        self.register_buffer("height", torch.tensor(height, dtype=dtype), persistent=False)
+        self.register_buffer("lower", torch.tensor(spec.lower, dtype=dtype), persistent=False)
+        self.register_buffer("upper", torch.tensor(spec.upper, dtype=dtype), persistent=False)
+
+    def raw(self) -> Tensor:
+        if not self.keys_:
+            return self.height.new_zeros(0)
+        return torch.stack([getattr(self, k) for k in self.keys_])
+
+    def constrained(self) -> Tensor:
+        """The parameter values the membership function sees, in kind order."""
+        raw = self.raw()
+        spec = self.spec
+        if not spec.learnable:
+            return raw
+        columns: list[Tensor | None] = [None] * len(spec.names)
+        bounded = _bounded(spec)
+        if spec.chain:
+            knots = raw[list(spec.chain)]
+            if bounded:
+                logits = torch.cat([knots, knots.new_zeros(1)])
+                fractions = torch.cumsum(torch.softmax(logits, dim=0), dim=0)[:-1]
+                positions = self.lower + (self.upper - self.lower) * fractions
+            else:
+                offsets = torch.cumsum(F.softplus(knots[1:]), dim=0)
+                positions = torch.cat([knots[:1], knots[0] + offsets])
+            for j, i in enumerate(spec.chain):
+                columns[i] = positions[j]
+        for i, role in enumerate(spec.roles):
+            if columns[i] is not None:
+                continue
+            r = raw[i]
+            if role == POSITIVE:
+                columns[i] = F.softplus(r)
+            elif role == LOCATION and bounded:
+                columns[i] = self.lower + (self.upper - self.lower) * torch.sigmoid(r)
+            elif role == UNIT:
+                columns[i] = torch.sigmoid(r)
+            else:
+                columns[i] = r
+        return torch.stack(columns)  # type: ignore[arg-type]
+
+
+class RuleWeights(nn.Module):
+    """Rule weights, one submodule per rule so names read `rules.<block>.<index>.weight`."""
+
+    def __init__(self, system: ir.FuzzySystem, dtype: torch.dtype) -> None:
+        super().__init__()
+        self.paths: list[tuple[str, str]] = []
+        learn, lower, upper = [], [], []
+        for b, block in enumerate(system.rule_blocks):
+            block_key = safe_key(block.name or str(b))
+            if block_key not in self._modules:
+                self.add_module(block_key, _Namespace())
+            holder = self._modules[block_key]
+            assert holder is not None
+            for r, rule in enumerate(block.rules):
+                setting = system.weight_learn(rule)
+                # Undeclared: [0, 1] with slack above, so a weight of 1 starts exactly at 1.
+                lo, hi = setting.bounds or (0.0, 1.0 + _SLACK)
+                lo, hi = min(lo, rule.weight), max(hi, rule.weight)
+                cell = _Namespace()
+                if setting.enabled and hi > lo:
+                    p = (rule.weight - lo) / (hi - lo)
+                    value = _logit(min(max(p, _EDGE), 1 - _EDGE))
+                    cell.register_parameter(
+                        "weight", nn.Parameter(torch.tensor(value, dtype=dtype))
+                    )
+                else:
+                    cell.register_buffer("weight", torch.tensor(rule.weight, dtype=dtype))
+                holder.add_module(str(r), cell)
+                self.paths.append((block_key, str(r)))
+                learn.append(setting.enabled and hi > lo)
+                lower.append(lo)
+                upper.append(hi)
+        self.register_buffer("learn", torch.tensor(learn, dtype=torch.bool), persistent=False)
+        self.register_buffer("lower", torch.tensor(lower, dtype=dtype), persistent=False)
+        self.register_buffer("upper", torch.tensor(upper, dtype=dtype), persistent=False)
+
+    def forward(self) -> Tensor:
+        if not self.paths:
+            return self.lower
+        raw = torch.stack([self._modules[b]._modules[r].weight for b, r in self.paths])
+        mapped = self.lower + (self.upper - self.lower) * torch.sigmoid(raw)
+        return torch.where(self.learn, mapped, raw)
+
+
+# -------------------------------------------------------------------------------- the module
+
+
+class FuzzyModule(nn.Module):
+    """A compiled fuzzy system: `forward(x[N, n_inputs]) -> y[N, n_outputs]`.
+
+    `input_names`, `output_names` and `system` (the IR it came from) describe it; `to_ir()` gives
+    the IR with the current parameter values; `term_parameters()` the constrained values as
+    differentiable tensors (for regularisers). Outputs with lock-previous keep the last value of
+    each call in the `previous_outputs` buffer (fuzzylite's state across `process()` calls);
+    `reset()` forgets it.
+    """
+
+    def __init__(
+        self,
+        system: ir.FuzzySystem,
+        mode: str = "exact",
+        dtype: torch.dtype = torch.float32,
+        clamp: bool | None = None,
+        nan_policy: str = "default",
+    ) -> None:
+        super().__init__()
+        if mode not in MODES:
+            raise FuzzcError(f"unknown mode {mode!r}", hint="use exact or smooth")
+        self.system = system
+        self.mode = mode
+        self.dtype = dtype
+        self.clamp = clamp
+        self.input_names = tuple(v.name for v in system.inputs)
+        self.output_names = tuple(v.name for v in system.outputs)
+        self.inputs = _Namespace()
+        self.outputs = _Namespace()
+        # By (variable, term name); with repeated names the last term wins, as in fuzzylite.
+        self._terms: dict[tuple[str, str], TermParameters] = {}
+        self._positions: dict[tuple[str, int], TermParameters] = {}
+        for group, variables in (("inputs", system.inputs), ("outputs", system.outputs)):
+            container = getattr(self, group)
+            for variable in variables:
+                holder = _Namespace()
+                container.add_module(safe_key(variable.name), holder)
+                for index, term in enumerate(variable.terms):
+                    spec = _term_spec(system, group, variable, term)
+                    module = TermParameters(spec, term.params, term.height, dtype)
+                    key = safe_key(term.name)
+                    while key in holder._modules:  # a repeated name keeps its own parameters
+                        key += "_"
+                    holder.add_module(key, module)
+                    self._terms[(variable.name, term.name)] = module
+                    self._positions[(variable.name, index)] = module
+        self.rules = RuleWeights(system, dtype)
+        self.register_buffer(
+            "previous_outputs",
+            torch.full((len(system.outputs),), math.nan, dtype=dtype),
+            persistent=False,
+        )
+        if mode == "exact":
+            self.engine: Any = ExactInference(system, clamp=clamp, nan_policy=nan_policy)
+        else:
+            from fuzzc.smooth import SmoothInference
+
+            self.engine = SmoothInference(system, clamp=True if clamp is None else clamp)
+
+    # -- parameters ----------------------------------------------------------------------------
+    def term_parameters(self) -> dict[tuple[str, str], Tensor]:
+        """Constrained parameter values per (variable, term), differentiable."""
+        return {key: module.constrained() for key, module in self._terms.items()}
+
+    def rule_weights(self) -> Tensor:
+        """Constrained rule weights in system order, differentiable."""
+        return self.rules()
+
+    def _term_values(self) -> dict[tuple[str, str], tuple[list[Tensor], Tensor]]:
+        return {
+            key: (list(module.constrained().unbind()), module.height)
+            for key, module in self._terms.items()
+        }
+
+    def reset(self) -> None:
+        """Forget the lock-previous state."""
+        self.previous_outputs.fill_(math.nan)
+
+    # -- evaluation ----------------------------------------------------------------------------
+    def forward(self, x: Tensor, trace: bool = False) -> Tensor | tuple[Tensor, Trace]:
+        if x.dim() != 2 or x.shape[1] != len(self.input_names):
+            raise FuzzcError(
+                f"expected inputs of shape (N, {len(self.input_names)}) for "
+                f"{', '.join(self.input_names)}, got {tuple(x.shape)}"
+            )
+        x = x.to(self.previous_outputs.dtype)
+        if self.mode == "exact":
+            y, tr, state = self.engine(x, self._term_values(), self.rules(), self.previous_outputs)
+            with torch.no_grad():
+                self.previous_outputs.copy_(state.detach())
+        else:
+            y, tr = self.engine(x, self, trace)
+        return (y, tr) if trace else y
+
+    # -- back to the IR ------------------------------------------------------------------------
+    def to_ir(self) -> ir.FuzzySystem:
+        """The system with the current (learned) parameter values, same structure as compiled."""
+        with torch.no_grad():
+            values = {k: [float(v) for v in m.constrained()] for k, m in self._positions.items()}
+            weights = [float(w) for w in self.rules()]
+
+        def variable(v):  # type: ignore[no-untyped-def]
+            terms = tuple(
+                _with_params(t, values[(v.name, i)]) if t.params else t
+                for i, t in enumerate(v.terms)
+            )
+            return replace(v, terms=terms)
+
+        index = 0
+        blocks = []
+        for block in self.system.rule_blocks:
+            rules = []
+            for rule in block.rules:
+                w = weights[index]
+                index += 1
+                rules.append(rule if w == rule.weight else replace(rule, weight=w))
+            blocks.append(replace(block, rules=tuple(rules)))
+        return replace(
+            self.system,
+            inputs=tuple(variable(v) for v in self.system.inputs),
+            outputs=tuple(variable(v) for v in self.system.outputs),
+            rule_blocks=tuple(blocks),
+        )
+
+    def extra_repr(self) -> str:
+        return f"system={self.system.name!r}, mode={self.mode!r}"
+
+
+def _with_params(term: ir.Term, values: list[float]) -> ir.Term:
+    # Keep the IR's own floats where nothing changed, so to_ir() of a fixed system is identical.
+    if all(a == b for a, b in zip(term.params, values, strict=True)):
+        return term
+    return replace(term, params=tuple(values))
+
+
+def compile_system(
+    system: ir.FuzzySystem,
+    mode: str = "exact",
+    dtype: torch.dtype = torch.float32,
+    clamp: bool | None = None,
+    *,
+    nan_policy: str = "default",
+) -> FuzzyModule:
+    """Compile an IR system to a torch module.
+
+    mode: "exact" (fuzzylite's semantics) or "smooth" (fast and differentiable, for learning).
+    clamp: None follows each input's lock-range (exact) or clamps (smooth); True/False overrides.
+    nan_policy: "default" (NaN inputs give the declared default and a warning) or "propagate"
+    (fuzzylite's behaviour, used by conformance).
+    """
+    for variable in (*system.inputs, *system.outputs):
+        for term in variable.terms:
+            if term.kind not in TERM_KINDS:
+                raise FuzzcError(f"unknown term kind {term.kind!r}", term.span)
+    return FuzzyModule(system, mode=mode, dtype=dtype, clamp=clamp, nan_policy=nan_policy)
+
+
+# ------------------------------------------------------------------------------- artifacts
+
+
+def save_artifact(module: FuzzyModule, path: str | Path) -> None:
+    """Write IR (plain data) + state dict; loadable with torch.load(weights_only=True)."""
+    import io
+
+    from fuzzc.commands.common import write_atomic
+
+    payload = {
+        "format": ARTIFACT_FORMAT,
+        "version": ARTIFACT_VERSION,
+        "system": serialize.system_to_data(module.system),
+        "mode": module.mode,
+        "dtype": str(module.dtype).removeprefix("torch."),
+        "clamp": module.clamp,
+        "state_dict": {k: v.detach().cpu() for k, v in module.state_dict().items()},
+    }
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    write_atomic(path, buffer.getvalue())
+
+
+def load_artifact(path: str | Path, map_location: str | torch.device | None = "cpu") -> FuzzyModule:
+    """Read a compiled artifact; refuse anything that would need pickled code."""
+    import pickle
+
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except FileNotFoundError:
+        raise FuzzcError(f"{path}: no such file") from None
+    except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, AttributeError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise FuzzcError(
+            f"{path}: not a fuzzc artifact, or it holds pickled code that is never loaded "
+            f"({first[:160]})"
+        ) from None
+    if not isinstance(payload, dict) or payload.get("format") != ARTIFACT_FORMAT:
+        raise FuzzcError(f"{path}: not a fuzzc artifact (no 'format: {ARTIFACT_FORMAT}')")
+    if payload.get("version") != ARTIFACT_VERSION:
+        raise FuzzcError(f"{path}: artifact version {payload.get('version')!r} is not supported")
+    system = serialize.system_from_data(payload["system"])
+    dtype = getattr(torch, str(payload.get("dtype", "float32")), torch.float32)
+    module = compile_system(system, payload.get("mode", "exact"), dtype, payload.get("clamp"))
+    try:
+        module.load_state_dict(payload["state_dict"])
+    except (RuntimeError, KeyError) as err:
+        raise FuzzcError(f"{path}: the state dict does not fit the system ({err})") from None
+    return module
+
+
+def count_parameters(module: FuzzyModule) -> tuple[int, int]:
+    """(learnable, fixed) scalar parameter counts, for summaries."""
+    learnable = sum(p.numel() for p in module.parameters())
+    fixed = sum(b.numel() for name, b in module.named_buffers() if name in module.state_dict())
+    return learnable, fixed

@@ -227,43 +227,54 @@ class TermParameters(nn.Module):
         self.register_buffer("lower", torch.tensor(spec.lower, dtype=dtype), persistent=False)
         self.register_buffer("upper", torch.tensor(spec.upper, dtype=dtype), persistent=False)
 
+    def parameters_in_order(self) -> list[Tensor]:
+        """The stored tensors (parameters and buffers) in kind order."""
+        return [getattr(self, k) for k in self.keys_]
+
     def raw(self) -> Tensor:
         if not self.keys_:
             return self.height.new_zeros(0)
-        return torch.stack([getattr(self, k) for k in self.keys_])
+        return torch.stack(self.parameters_in_order())
 
     def constrained(self) -> Tensor:
         """The parameter values the membership function sees, in kind order."""
-        raw = self.raw()
-        spec = self.spec
-        if not spec.learnable:
-            return raw
-        columns: list[Tensor | None] = [None] * len(spec.names)
-        bounded = _bounded(spec)
-        if spec.chain:
-            knots = raw[list(spec.chain)]
-            if bounded:
-                logits = torch.cat([knots, knots.new_zeros(1)])
-                fractions = torch.cumsum(torch.softmax(logits, dim=0), dim=0)[:-1]
-                positions = self.lower + (self.upper - self.lower) * fractions
-            else:
-                offsets = torch.cumsum(F.softplus(knots[1:]), dim=0)
-                positions = torch.cat([knots[:1], knots[0] + offsets])
-            for j, i in enumerate(spec.chain):
-                columns[i] = positions[j]
-        for i, role in enumerate(spec.roles):
-            if columns[i] is not None:
-                continue
-            r = raw[i]
-            if role == POSITIVE:
-                columns[i] = F.softplus(r)
-            elif role == LOCATION and bounded:
-                columns[i] = self.lower + (self.upper - self.lower) * torch.sigmoid(r)
-            elif role == UNIT:
-                columns[i] = torch.sigmoid(r)
-            else:
-                columns[i] = r
-        return torch.stack(columns)  # type: ignore[arg-type]
+        return map_parameters(self.spec, self.raw()[None], self.lower[None], self.upper[None])[0]
+
+
+def map_parameters(spec: TermSpec, raw: Tensor, lower: Tensor, upper: Tensor) -> Tensor:
+    """Stored (n, k) values of n terms that share `spec`'s mapping -> constrained (n, k) values.
+
+    `lower`/`upper` are (n,) bounds. Vectorised so smooth mode maps all terms of a kind at once.
+    """
+    if not spec.learnable:
+        return raw
+    columns: list[Tensor | None] = [None] * len(spec.names)
+    bounded = _bounded(spec)
+    lo, span = lower[:, None], (upper - lower)[:, None]
+    if spec.chain:
+        knots = raw[:, list(spec.chain)]
+        if bounded:
+            logits = torch.cat([knots, knots.new_zeros(knots.shape[0], 1)], dim=1)
+            fractions = torch.cumsum(torch.softmax(logits, dim=1), dim=1)[:, :-1]
+            positions = lo + span * fractions
+        else:
+            offsets = torch.cumsum(F.softplus(knots[:, 1:]), dim=1)
+            positions = torch.cat([knots[:, :1], knots[:, :1] + offsets], dim=1)
+        for j, i in enumerate(spec.chain):
+            columns[i] = positions[:, j]
+    for i, role in enumerate(spec.roles):
+        if columns[i] is not None:
+            continue
+        r = raw[:, i]
+        if role == POSITIVE:
+            columns[i] = F.softplus(r)
+        elif role == LOCATION and bounded:
+            columns[i] = lower + (upper - lower) * torch.sigmoid(r)
+        elif role == UNIT:
+            columns[i] = torch.sigmoid(r)
+        else:
+            columns[i] = r
+    return torch.stack(columns, dim=1)  # type: ignore[arg-type]
 
 
 class RuleWeights(nn.Module):

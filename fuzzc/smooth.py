@@ -1,11 +1,461 @@
-"""Smooth inference (placeholder until the fast differentiable form lands)."""
+"""Smooth inference: the fast differentiable form of a fuzzy system, for learning.
+
+From the same IR as exact mode, but built for gradients and speed:
+
+- memberships of all terms of one kind are evaluated together (one call per kind), and kept as
+  log-memberships: analytically for gaussian, bell and sigmoid (so a narrow set never underflows
+  to zero), `log` elsewhere with exact zeros mapped to a large negative floor;
+- the conjunction is the product t-norm in log space: the firing strengths of all rules are ONE
+  matrix product of the (N, literals) log-memberships by a (literals x rules) incidence matrix;
+  hedges are powers there (`very` doubles, `somewhat` halves a log-membership; `not`, `extremely`
+  and `seldom` are computed from the membership, then logged);
+- rules whose antecedent holds OR or NOT(...) take a slower path, evaluated rule by rule with the
+  product t-norm and the probabilistic sum (a + b - ab), NOT as 1 - x;
+- each output is a weighted average normalised in log space (softmax over its rules):
+  Takagi-Sugeno consequents (constant, linear, function, and Tsukamoto inverses) weighted by
+  firing strength; Mamdani consequents by firing strength times the term's area, at the term's
+  centroid, which is the centroid of the product-implication, sum-aggregation fuzzy set;
+- inputs are clamped to their universes by default.
+
+What differs from exact mode: the declared conjunction, disjunction, implication, aggregation
+and activation method are not used (product / probabilistic sum / sum, all rules active); integral
+defuzzifiers are all treated as the centroid of the sum-product set; lock-previous is not
+applied; outputs cannot be read by antecedents (compile such chained systems in exact mode).
+A row where no rule fires (every rule has a membership that is exactly zero) or an input is NaN
+takes the output's default, as in exact mode.
+"""
 
 from __future__ import annotations
 
-from fuzzc import ir
+import math
+import warnings
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+from fuzzc import expression, ir
 from fuzzc.errors import FuzzcError
+from fuzzc.inference import Trace, rule_labels, sample_points, term_of
+from fuzzc.membership import MONOTONIC, Context, membership, tsukamoto
+from fuzzc.norms import HEDGES
+
+# Log-membership of an exact zero. Finite so that 0 * floor stays 0 in the incidence product.
+LOG_ZERO = -1e30
+_FIRED = LOG_ZERO / 1e3  # a rule whose log firing is below this has a zero membership
+_CENTROID_POINTS = 1000
 
 
-class SmoothInference:
+def _safe_log(mu: Tensor) -> Tensor:
+    positive = mu > 0
+    return torch.where(positive, torch.log(torch.where(positive, mu, 1.0)), LOG_ZERO)
+
+
+def _log_membership(kind: str, x: Tensor, params: list[Tensor], height: Tensor) -> Tensor:
+    """log(membership), analytically where fuzzylite's formula allows it, without underflow."""
+    log_h = _safe_log(height)
+    if kind == "gaussian":
+        mean, sigma = params
+        return log_h - torch.square(x - mean) / (2.0 * sigma**2)
+    if kind == "bell":
+        center, width, slope = params
+        return log_h - torch.log1p(torch.pow(torch.abs((x - center) / width), 2.0 * slope))
+    if kind == "sigmoid":
+        inflection, slope = params
+        return log_h - nn.functional.softplus(-slope * (x - inflection))
+    return _safe_log(membership(kind, x, params, height))
+
+
+def _log1m(log_mu: Tensor) -> Tensor:
+    """log(1 - mu) from log(mu)."""
+    one_minus = -torch.expm1(log_mu)
+    return _safe_log(one_minus)
+
+
+@dataclass(frozen=True)
+class _Literal:
+    """`input is [hedges] term` as a column of the literal matrix."""
+
+    input: int
+    term: int  # index in the input's terms; -1 for `any`
+    hedges: tuple[str, ...]
+
+
+@dataclass
+class _KindGroup:
+    """Input terms of one kind whose parameters map alike, evaluated in one call."""
+
+    kind: str
+    keys: list[tuple[str, str]]
+    columns: list[int]  # column of each term in the base log-membership matrix
+    inputs: list[int]  # input index of each term
+
+
+class SmoothInference(nn.Module):
+    """The smooth form of a system (see the module docstring). Holds buffers, no parameters."""
+
     def __init__(self, system: ir.FuzzySystem, clamp: bool = True) -> None:
-        raise FuzzcError("smooth mode is not available yet; use mode='exact'")
+        super().__init__()
+        self.system = system
+        self.clamp = clamp
+        self.rules_labels = rule_labels(system)
+        input_index = {v.name: i for i, v in enumerate(system.inputs)}
+        outputs = {o.name for o in system.outputs}
+        self._build_inputs(system)
+        self.register_buffer(
+            "lower", torch.tensor([v.minimum for v in system.inputs]), persistent=False
+        )
+        self.register_buffer(
+            "upper", torch.tensor([v.maximum for v in system.inputs]), persistent=False
+        )
+        literals: dict[_Literal, int] = {}
+        self.fast: list[tuple[int, dict[int, int]]] = []  # (rule index, literal -> count)
+        self.slow: list[tuple[int, ir.Expression]] = []
+        self.active: list[int] = []
+        self.consequents: list[tuple[int, ir.Proposition]] = []
+        index = -1
+        for block in system.rule_blocks:
+            for rule in block.rules:
+                index += 1
+                if not (block.enabled and rule.enabled):
+                    continue
+                for p in ir.propositions(rule.antecedent):
+                    if p.variable in outputs:
+                        raise FuzzcError(
+                            f"smooth mode cannot read the output {p.variable!r} in an antecedent",
+                            p.span or rule.span,
+                            hint="compile chained systems with mode='exact'",
+                        )
+                self.active.append(index)
+                counts = self._conjunction(rule.antecedent, input_index, literals)
+                if counts is None:
+                    self.slow.append((index, rule.antecedent))
+                else:
+                    self.fast.append((index, counts))
+                for c in rule.consequents:
+                    self.consequents.append((index, c))
+        self.literals = list(literals)
+        self.n_rules = index + 1
+        incidence = torch.zeros(len(self.literals), len(self.fast))
+        for j, (_, counts) in enumerate(self.fast):
+            for literal, count in counts.items():
+                incidence[literal, j] = float(count)
+        self.register_buffer("incidence", incidence, persistent=False)
+        self.formulas = {
+            (v.name, t.name): expression.parse_formula(t.formula or "", t.span)
+            for v in (*system.inputs, *system.outputs)
+            for t in v.terms
+            if t.kind == "function"
+        }
+        for (variable, term), formula in self.formulas.items():
+            read = set(expression.variables(formula)) & outputs
+            if read:
+                raise FuzzcError(
+                    f"smooth mode cannot evaluate term {term!r} of {variable!r}: its formula "
+                    f"reads the output {sorted(read)[0]!r}",
+                    system.variable(variable).term(term).span,
+                    hint="compile chained systems with mode='exact'",
+                )
+
+    # -- structure -----------------------------------------------------------------------------
+    def _build_inputs(self, system: ir.FuzzySystem) -> None:
+        self.base_columns: dict[tuple[int, int], int] = {}
+        groups: dict[str, _KindGroup] = {}
+        column = 0
+        for i, variable in enumerate(system.inputs):
+            for t, term in enumerate(variable.terms):
+                self.base_columns[(i, t)] = column
+                if term.kind in ("discrete", "linear", "function"):
+                    kind = f"{term.kind}:{variable.name}:{term.name}"  # one term per call
+                else:
+                    kind = term.kind
+                group = groups.setdefault(kind, _KindGroup(term.kind, [], [], []))
+                group.keys.append((variable.name, term.name))
+                group.columns.append(column)
+                group.inputs.append(i)
+                column += 1
+        self.n_base = column
+        self.groups = list(groups.values())
+        order = [c for g in self.groups for c in g.columns]
+        inverse = torch.empty(len(order), dtype=torch.long)
+        inverse[torch.tensor(order, dtype=torch.long)] = torch.arange(len(order))
+        self.register_buffer("base_order", inverse, persistent=False)
+        for g, group in enumerate(self.groups):
+            self.register_buffer(
+                f"group_inputs_{g}", torch.tensor(group.inputs, dtype=torch.long), persistent=False
+            )
+
+    def _literal(self, p: ir.Proposition, input_index: dict[str, int]) -> _Literal:
+        i = input_index[p.variable]
+        if p.hedges and p.hedges[-1] == "any":
+            return _Literal(i, -1, p.hedges)
+        variable = self.system.inputs[i]
+        term = term_of(variable, p.term or "")
+        t = max(k for k, candidate in enumerate(variable.terms) if candidate is term)
+        return _Literal(i, t, p.hedges)
+
+    def _conjunction(
+        self, node: ir.Expression, input_index: dict[str, int], literals: dict[_Literal, int]
+    ) -> dict[int, int] | None:
+        """Literal counts of a pure conjunction, or None when OR / NOT need the slow path."""
+        if isinstance(node, ir.Proposition):
+            literal = self._literal(node, input_index)
+            column = literals.setdefault(literal, len(literals))
+            return {column: 1}
+        if isinstance(node, ir.And):
+            left = self._conjunction(node.left, input_index, literals)
+            right = self._conjunction(node.right, input_index, literals)
+            if left is None or right is None:
+                return None
+            for k, v in right.items():
+                left[k] = left.get(k, 0) + v
+            return left
+        return None
+
+    # -- evaluation ----------------------------------------------------------------------------
+    def forward(
+        self, x: Tensor, module: nn.Module, trace: bool = False
+    ) -> tuple[Tensor, Trace | None]:
+        system = self.system
+        terms = module._terms  # type: ignore[attr-defined]
+        if self.clamp:
+            x = torch.maximum(torch.minimum(x, self.upper.to(x.dtype)), self.lower.to(x.dtype))
+        base = self._base_log_memberships(x, terms)
+        literals = self._literal_matrix(base)
+        log_weights = _safe_log(module.rules())  # type: ignore[attr-defined]
+        log_firing = self._log_firing(x, literals, base, terms, log_weights)
+        context = Context(x, {v.name: x[:, i] for i, v in enumerate(system.inputs)})
+        ys, fell_back = [], []
+        for j, out in enumerate(system.outputs):
+            y, none_fired = self._output(j, out, x, log_firing, terms, context)
+            ys.append(y)
+            fell_back.append(none_fired)
+        y = torch.stack(ys, dim=1) if ys else x[:, :0]
+        fell = torch.stack(fell_back, dim=1) if fell_back else torch.zeros_like(y, dtype=torch.bool)
+        y, fell = self._nan_inputs(x, y, fell)
+        if not trace:
+            return y, None
+        memberships = {}
+        for i, variable in enumerate(system.inputs):
+            cols = [self.base_columns[(i, t)] for t in range(len(variable.terms))]
+            memberships[variable.name] = torch.exp(base[:, cols]) if cols else x[:, :0]
+        return y, Trace(
+            memberships,
+            torch.exp(log_firing),
+            self.rules_labels,
+            fell,
+            tuple(o.name for o in system.outputs),
+        )
+
+    def _base_log_memberships(self, x: Tensor, terms) -> Tensor:  # type: ignore[no-untyped-def]
+        pieces = []
+        for g, group in enumerate(self.groups):
+            modules = [terms[k] for k in group.keys]
+            values = _stack_constrained(modules)
+            heights = torch.stack([m.height for m in modules])
+            columns = x.index_select(1, getattr(self, f"group_inputs_{g}"))
+            params = list(values.unbind(dim=1))
+            if group.kind == "discrete":
+                mu = membership("discrete", columns, list(values[0].unbind()), heights[0])
+                pieces.append(_safe_log(mu))
+            elif group.kind in ("linear", "function"):
+                key = group.keys[0]
+                context = Context(x, {v.name: x[:, i] for i, v in enumerate(self.system.inputs)})
+                mu = membership(
+                    group.kind,
+                    columns[:, 0],
+                    list(values[0].unbind()),
+                    heights[0],
+                    self.formulas.get(key),
+                    context,
+                )
+                pieces.append(_safe_log(mu)[:, None])
+            else:
+                pieces.append(_log_membership(group.kind, columns, params, heights))
+        if not pieces:
+            return x.new_zeros(x.shape[0], 0)
+        return torch.cat(pieces, dim=1).index_select(1, self.base_order)
+
+    def _literal_matrix(self, base: Tensor) -> Tensor:
+        columns = []
+        for literal in self.literals:
+            if literal.term < 0:
+                value = base.new_zeros(base.shape[0])
+                if literal.hedges[:-1]:
+                    value = _safe_log(_apply(literal.hedges[:-1], torch.exp(value)))
+                columns.append(value)
+                continue
+            value = base[:, self.base_columns[(literal.input, literal.term)]]
+            columns.append(_log_hedges(literal.hedges, value))
+        if not columns:
+            return base.new_zeros(base.shape[0], 0)
+        return torch.stack(columns, dim=1)
+
+    def _log_firing(self, x, literals, base, terms, log_weights) -> Tensor:  # type: ignore[no-untyped-def]
+        n = x.shape[0]
+        pieces, order = [], []
+        if self.fast:
+            pieces.append(literals @ self.incidence.to(literals.dtype))
+            order.extend(r for r, _ in self.fast)
+        for r, antecedent in self.slow:
+            pieces.append(self._slow(antecedent, base)[:, None])
+            order.append(r)
+        full = torch.full((n, self.n_rules), LOG_ZERO, dtype=x.dtype, device=x.device)
+        if pieces:
+            index = torch.tensor(order, dtype=torch.long, device=x.device)
+            full = full.index_copy(1, index, torch.cat(pieces, dim=1))
+        return full + log_weights
+
+    def _slow(self, node: ir.Expression, base: Tensor) -> Tensor:
+        if isinstance(node, ir.Proposition):
+            i = next(k for k, v in enumerate(self.system.inputs) if v.name == node.variable)
+            literal = self._literal(node, {node.variable: i})
+            if literal.term < 0:
+                return _safe_log(_apply(node.hedges, torch.zeros_like(base[:, 0])))
+            return _log_hedges(node.hedges, base[:, self.base_columns[(i, literal.term)]])
+        if isinstance(node, ir.Not):
+            return _log1m(self._slow(node.operand, base))
+        left, right = self._slow(node.left, base), self._slow(node.right, base)
+        if isinstance(node, ir.And):
+            return left + right
+        # probabilistic sum: 1 - (1 - a)(1 - b), in log space
+        return _log1m(_log1m(left) + _log1m(right))
+
+    def _output(self, j, out, x, log_firing, terms, context):  # type: ignore[no-untyped-def]
+        rules = [(r, p) for r, p in self.consequents if p.variable == out.name]
+        nan = torch.full((x.shape[0],), math.nan, dtype=x.dtype, device=x.device)
+        if not rules or not out.enabled:
+            fallback = torch.full_like(nan, out.default)
+            return fallback, torch.ones_like(nan, dtype=torch.bool)
+        index = torch.tensor([r for r, _ in rules], dtype=torch.long, device=x.device)
+        logits = log_firing.index_select(1, index)
+        for k, (_, p) in enumerate(rules):
+            if p.hedges:  # hedges on a conclusion act on its firing strength
+                logits = logits.clone()
+                logits[:, k] = _log_hedges(p.hedges, logits[:, k])
+        term_list = [term_of(out, p.term or "") for _, p in rules]
+        d = out.defuzzifier
+        none_fired = logits.amax(dim=1) <= _FIRED
+        if d is None or d.kind in ir.INTEGRAL_DEFUZZIFIERS:
+            centroids, log_areas = self._centroids(out, term_list, terms, x)
+            weights = torch.softmax(logits + log_areas, dim=1)
+            y = weights @ centroids
+        else:
+            z = self._consequent_values(out, term_list, terms, context, logits)
+            if d.kind == "weighted_sum":
+                y = (torch.exp(logits) * z).sum(dim=1)
+            else:
+                y = (torch.softmax(logits, dim=1) * z).sum(dim=1)
+        y = torch.where(none_fired | torch.isnan(y), out.default, y)
+        if out.lock_range:
+            y = torch.clamp(y, out.minimum, out.maximum)
+        return y, none_fired
+
+    def _centroids(self, out, term_list, terms, x):  # type: ignore[no-untyped-def]
+        d = out.defuzzifier or ir.Defuzzifier("centroid")
+        grid_spec = ir.Defuzzifier(d.kind, min(d.resolution, _CENTROID_POINTS), d.sampling)
+        grid = sample_points(grid_spec, out.minimum, out.maximum, x.dtype, x.device)
+        unique: dict[str, int] = {}
+        for term in term_list:
+            unique.setdefault(term.name, len(unique))
+        rows = []
+        for name in unique:
+            module = terms[(out.name, name)]
+            term = term_of(out, name)
+            rows.append(
+                membership(
+                    term.kind,
+                    grid,
+                    list(module.constrained().unbind()),
+                    module.height,
+                    self.formulas.get((out.name, name)),
+                    Context(x, {}),
+                )
+            )
+        mu = torch.stack(rows)  # (terms, points)
+        area = mu.sum(dim=1)
+        centroid = (mu * grid).sum(dim=1) / area
+        pick = torch.tensor([unique[t.name] for t in term_list], dtype=torch.long, device=x.device)
+        return centroid.index_select(0, pick), _safe_log(area).index_select(0, pick)
+
+    def _consequent_values(self, out, term_list, terms, context, logits):  # type: ignore[no-untyped-def]
+        d = out.defuzzifier
+        ts_type = d.ts_type if d is not None else None
+        kinds = {t.kind for t in term_list}
+        if ts_type is None or ts_type == "automatic":
+            ts_type = "tsukamoto" if kinds <= MONOTONIC else "takagi_sugeno"
+        if kinds == {"linear"} and ts_type == "takagi_sugeno":
+            # All rules' linear consequents at once: (N, inputs) @ (inputs, rules) + constants.
+            coefficients = _stack_constrained([terms[(out.name, t.name)] for t in term_list])
+            return context.inputs @ coefficients[:, :-1].T + coefficients[:, -1]
+        if kinds == {"constant"} and ts_type == "takagi_sugeno":
+            values = _stack_constrained([terms[(out.name, t.name)] for t in term_list])[:, 0]
+            return values.expand(logits.shape[0], -1)
+        columns = []
+        for k, term in enumerate(term_list):
+            module = terms[(out.name, term.name)]
+            params = list(module.constrained().unbind())
+            w = torch.exp(logits[:, k])
+            if ts_type == "tsukamoto":
+                columns.append(tsukamoto(term.kind, w, params, module.height))
+            else:
+                formula = self.formulas.get((out.name, term.name))
+                columns.append(membership(term.kind, w, params, module.height, formula, context))
+        return torch.stack(columns, dim=1)
+
+    def _nan_inputs(self, x: Tensor, y: Tensor, fell: Tensor) -> tuple[Tensor, Tensor]:
+        rows = torch.isnan(x).any(dim=1)
+        if not bool(rows.any()):
+            return y, fell
+        defaults = torch.tensor(
+            [o.default for o in self.system.outputs], dtype=y.dtype, device=y.device
+        )
+        warnings.warn(
+            f"{int(rows.sum())} input row(s) hold NaN: outputs set to the declared default there",
+            RuntimeWarning,
+            stacklevel=4,
+        )
+        return torch.where(rows[:, None], defaults, y), fell | rows[:, None]
+
+
+def _stack_constrained(modules: list) -> Tensor:  # type: ignore[type-arg]
+    """Constrained (n, k) values of n terms, mapped in one go when they share a mapping."""
+    from fuzzc.compile import _bounded, map_parameters
+
+    if len(modules) == 1:
+        return modules[0].constrained()[None]
+    specs = {
+        (m.spec.kind, m.spec.roles, m.spec.chain, m.spec.learnable, _bounded(m.spec))
+        for m in modules
+    }
+    if len(specs) == 1:
+        raw = torch.stack([p for m in modules for p in m.parameters_in_order()])
+        raw = raw.view(len(modules), -1)
+        if not modules[0].spec.learnable:
+            return raw
+        lower = torch.stack([m.lower for m in modules])
+        upper = torch.stack([m.upper for m in modules])
+        return map_parameters(modules[0].spec, raw, lower, upper)
+    return torch.stack([m.constrained() for m in modules])
+
+
+def _apply(hedges: tuple[str, ...], mu: Tensor) -> Tensor:
+    for hedge in reversed(hedges):
+        mu = HEDGES[hedge](mu)
+    return mu
+
+
+def _log_hedges(hedges: tuple[str, ...], log_mu: Tensor) -> Tensor:
+    """Hedges on a log-membership: powers stay in log space; the others go through mu."""
+    for hedge in reversed(hedges):
+        if hedge == "very":
+            log_mu = 2.0 * log_mu
+        elif hedge == "somewhat":
+            log_mu = 0.5 * log_mu
+        elif hedge == "not":
+            log_mu = _log1m(log_mu)
+        elif hedge == "any":
+            log_mu = torch.zeros_like(log_mu)
+        else:
+            log_mu = _safe_log(HEDGES[hedge](torch.exp(log_mu)))
+    return log_mu

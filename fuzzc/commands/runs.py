@@ -1,9 +1,68 @@
-"""CLI commands: runs (filled in by its issue)."""
+"""CLI commands: runs (`fuzzc run`: drive an environment with the compiled rules alone)."""
 
 from __future__ import annotations
 
+import math
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
 import typer
+from rich.table import Table
+
+from fuzzc.commands.common import console, reporting
+
+
+class Shift(str, Enum):
+    none = "none"
+    drift = "drift"
+    abrupt = "abrupt"
+    both = "both"
+
+
+def _format(value: float) -> str:
+    if math.isnan(value):
+        return "-"
+    return f"{value:,.3f}" if abs(value) < 1000 else f"{value:,.1f}"
+
+
+def run(
+    rules: Annotated[Path, typer.Argument(help="The .fz rule file.")],
+    env: Annotated[
+        str | None,
+        typer.Option("--env", help="Environment id (default: the file's `environment`)."),
+    ] = None,
+    episodes: Annotated[int, typer.Option("--episodes", "-n", help="How many episodes.")] = 10,
+    seed: Annotated[int, typer.Option("--seed", help="Episode i is reset with seed S + i.")] = 0,
+    shift: Annotated[
+        Shift, typer.Option("--shift", help="The environment's shift schedule.")
+    ] = Shift.none,
+    mode: Annotated[str, typer.Option("--mode", help="Compile mode: exact or smooth.")] = "exact",
+    debug: Annotated[bool, typer.Option("--debug", help="Show the traceback of an error.")] = False,
+) -> None:
+    """Drive an environment with the rules alone and print its episode metrics.
+
+    Example: fuzzc run rules/control.fz --env fuzzc/DriftCartPole-v0 --episodes 20 --shift drift
+    """
+    with reporting(debug):
+        from agents.controller import run_rules
+        from fuzzc.api import load_system
+
+        system = load_system(rules)
+        report = run_rules(system, env, episodes=episodes, seed=seed, shift=shift.value, mode=mode)
+        table = Table(
+            title=f"{rules}: {report.env_id}, {episodes} episodes, shift={report.shift}, "
+            f"seeds {seed}..{seed + episodes - 1}"
+        )
+        table.add_column("metric")
+        table.add_column("mean", justify="right")
+        table.add_column("std", justify="right")
+        table.add_column("episodes", justify="right")
+        for name, (mean, std, count) in report.summary().items():
+            table.add_row(name, _format(mean), _format(std), str(count))
+        console.print(table)
 
 
 def register(app: typer.Typer) -> None:
     """Add this group's commands to the app."""
+    app.command("run")(run)

@@ -1,0 +1,301 @@
+"""Driving an environment with a compiled fuzzy system alone: features -> module -> action.
+
+    controller = RuleController.build(system, "fuzzc/DriftCartPole-v0")
+    action = controller.act(info["features"])
+    report = run_rules(system, "fuzzc/DriftCartPole-v0", episodes=20, seed=0, shift="none")
+
+Bindings: an input reads the environment feature named by `from <feature>` (or, without it, the
+feature with the input's own name); an output drives the action dimension named by
+`to action N` (or, without it, the dimension with the output's name; otherwise it is advisory
+only and ignored here).
+
+Safety: the `safety` section is applied to the outputs in declaration order before they become
+actions. An unconditional constraint always clips (`<=` caps, `>=` floors, `in` clips into the
+interval). A conditional constraint clips only where its condition's firing degree is at least
+`SAFETY_THRESHOLD` (0.5: the condition is "more true than false"). The degree is computed by the
+compiler itself in the same forward pass: each condition becomes a one-rule block with the first
+block's operators and a weighted-sum output whose value is exactly the rule's firing degree, so
+hedges and norms mean in conditions what they mean in rules.
+
+Actions: Box dimensions are clipped into the action space (dimensions no output drives get 0,
+clipped into bounds); a Discrete action is the driving output rounded to the nearest index.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import torch
+
+from agents.envs.catalog import ACTIONS, FEATURES
+from fuzzc import ir
+from fuzzc.errors import FuzzcError, suggest
+
+SAFETY_THRESHOLD = 0.5
+
+
+@dataclass(frozen=True)
+class Binding:
+    """Which feature feeds each input (in system order) and which action each output drives."""
+
+    features: tuple[str, ...]
+    actions: tuple[int | None, ...]
+
+
+def bind(system: ir.FuzzySystem, env_id: str) -> Binding:
+    """Resolve a system's `from` and `to action` bindings against an environment's catalogue."""
+    if env_id not in FEATURES:
+        raise FuzzcError(
+            f"unknown environment {env_id!r}",
+            hint=suggest(env_id, FEATURES) or f"known: {', '.join(FEATURES)}",
+        )
+    names, dims = FEATURES[env_id], ACTIONS[env_id]
+    features = []
+    for variable in system.inputs:
+        feature = variable.feature or variable.name
+        if feature not in names:
+            raise FuzzcError(
+                f"input {variable.name!r} reads feature {feature!r}, which {env_id} does not have",
+                variable.span,
+                hint=suggest(feature, names) or f"features: {', '.join(names)}",
+            )
+        features.append(feature)
+    actions: list[int | None] = []
+    for variable in system.outputs:
+        index = variable.action
+        if index is None and variable.name in dims:
+            index = dims.index(variable.name)
+        if index is not None and not 0 <= index < len(dims):
+            raise FuzzcError(
+                f"output {variable.name!r} drives action {index}, but {env_id} has "
+                f"{len(dims)} action dimension(s): {', '.join(dims)}",
+                variable.span,
+            )
+        actions.append(index)
+    if all(index is None for index in actions):
+        raise FuzzcError(
+            f"no output of {system.name!r} drives an action of {env_id}",
+            system.span,
+            hint=f"add `to action N` to an output (actions: {', '.join(dims)})",
+        )
+    return Binding(tuple(features), tuple(actions))
+
+
+def with_conditions(system: ir.FuzzySystem) -> ir.FuzzySystem:
+    """The system plus one output per conditional safety constraint: its condition's degree.
+
+    The extra outputs come after the system's own, in the order of the constraints; their rule
+    block touches only them, so the system's outputs are computed exactly as before.
+    """
+    conditional = [c for c in system.safety if c.condition is not None]
+    if not conditional:
+        return system
+    inputs = {v.name for v in system.inputs}
+    template = system.rule_blocks[0] if system.rule_blocks else ir.RuleBlock("safety")
+    outputs, rules = [], []
+    for i, constraint in enumerate(conditional):
+        for p in ir.propositions(constraint.condition):
+            if p.variable not in inputs:
+                raise FuzzcError(
+                    f"safety condition reads {p.variable!r}, which is not an input",
+                    p.span or constraint.span,
+                    hint="conditions are evaluated on the inputs, before any output exists",
+                )
+        # Not a valid .fz identifier, so it cannot clash with a variable of the file.
+        name = f"safety condition {i}"
+        outputs.append(
+            ir.OutputVariable(
+                name,
+                0.0,
+                1.0,
+                terms=(ir.Term("holds", "constant", (1.0,)),),
+                aggregation=None,
+                defuzzifier=ir.Defuzzifier("weighted_sum", ts_type="takagi_sugeno"),
+                default=0.0,
+            )
+        )
+        rules.append(ir.Rule(constraint.condition, (ir.Proposition(name, "holds"),)))
+    block = ir.RuleBlock(
+        "safety conditions",
+        tuple(rules),
+        conjunction=template.conjunction,
+        disjunction=template.disjunction,
+        implication=template.implication,
+    )
+    return replace(
+        system,
+        outputs=(*system.outputs, *outputs),
+        rule_blocks=(*system.rule_blocks, block),
+    )
+
+
+@dataclass
+class RuleController:
+    """A compiled fuzzy system bound to one environment's features and actions."""
+
+    system: ir.FuzzySystem
+    env_id: str
+    binding: Binding
+    module: torch.nn.Module  # the system with its safety conditions (see `with_conditions`)
+    action_space: Any
+    limits: list[tuple[int, float, float, int | None]] = field(default_factory=list)
+
+    @classmethod
+    def build(
+        cls,
+        system: ir.FuzzySystem,
+        env_id: str,
+        action_space: Any = None,
+        mode: str = "exact",
+    ) -> RuleController:
+        from fuzzc.compile import compile_system
+
+        binding = bind(system, env_id)
+        if action_space is None:
+            import gymnasium as gym
+
+            import agents.envs  # noqa: F401  (registers fuzzc/)
+
+            env = gym.make(env_id)
+            action_space = env.action_space
+            env.close()
+        outputs = [v.name for v in system.outputs]
+        limits: list[tuple[int, float, float, int | None]] = []
+        conditional = 0
+        for constraint in system.safety:
+            if constraint.output not in outputs:
+                raise FuzzcError(
+                    f"safety constraint on {constraint.output!r}, which is not an output",
+                    constraint.span,
+                    hint=suggest(constraint.output, outputs),
+                )
+            lo, hi = constraint.bounds
+            if constraint.op == "<=":
+                lo = -math.inf
+            elif constraint.op == ">=":
+                hi = math.inf
+            condition = None
+            if constraint.condition is not None:
+                condition, conditional = conditional, conditional + 1
+            limits.append((outputs.index(constraint.output), lo, hi, condition))
+        module = compile_system(with_conditions(system), mode=mode)
+        return cls(system, env_id, binding, module, action_space, limits)
+
+    # ------------------------------------------------------------------------------- acting
+    def features_matrix(self, features: Sequence[Mapping[str, float]]) -> torch.Tensor:
+        rows = [[row[name] for name in self.binding.features] for row in features]
+        return torch.tensor(rows, dtype=torch.float32)
+
+    @torch.no_grad()
+    def outputs(self, x: torch.Tensor) -> torch.Tensor:
+        """The outputs (N, n_outputs) after the safety section."""
+        full = self.module(x)
+        count = len(self.system.outputs)
+        y, degrees = full[:, :count].clone(), full[:, count:]
+        for column, lo, hi, condition in self.limits:
+            clipped = y[:, column].clamp(lo, hi)
+            if condition is not None:
+                applies = degrees[:, condition] >= SAFETY_THRESHOLD
+                clipped = torch.where(applies, clipped, y[:, column])
+            y[:, column] = clipped
+        return y
+
+    def actions(self, features: Sequence[Mapping[str, float]]) -> list[Any]:
+        """One action per feature dict, in the action space's own type."""
+        y = self.outputs(self.features_matrix(features)).numpy().astype(np.float64)
+        return [self._to_action(row) for row in y]
+
+    def act(self, features: Mapping[str, float]) -> Any:
+        return self.actions([features])[0]
+
+    def _to_action(self, row: np.ndarray) -> Any:
+        space = self.action_space
+        if hasattr(space, "n"):  # Discrete
+            value = next(
+                row[i] for i, index in enumerate(self.binding.actions) if index is not None
+            )
+            value = 0.0 if math.isnan(value) else value
+            return int(min(max(round(value), 0), int(space.n) - 1)) + int(space.start)
+        action = np.zeros(space.shape, dtype=np.float64)
+        for i, index in enumerate(self.binding.actions):
+            if index is not None and not math.isnan(row[i]):
+                action[index] = row[i]
+        return np.clip(action, space.low, space.high).astype(space.dtype)
+
+
+# --------------------------------------------------------------------------------- episodes
+
+
+@dataclass
+class RunReport:
+    """The metrics of every episode of a rules-only run, and their summary."""
+
+    env_id: str
+    shift: str
+    seed: int
+    episodes: list[dict[str, float]]
+
+    def summary(self) -> dict[str, tuple[float, float, int]]:
+        """metric -> (mean, standard deviation, episodes with a value); NaNs are left out."""
+        result = {}
+        for name in self.episodes[0]:
+            values = [e[name] for e in self.episodes if not math.isnan(e[name])]
+            if values:
+                mean = sum(values) / len(values)
+                std = math.sqrt(sum((v - mean) ** 2 for v in values) / len(values))
+            else:
+                mean, std = math.nan, math.nan
+            result[name] = (mean, std, len(values))
+        return result
+
+
+def run_rules(
+    system: ir.FuzzySystem,
+    env_id: str | None = None,
+    episodes: int = 10,
+    seed: int = 0,
+    shift: str = "none",
+    mode: str = "exact",
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> RunReport:
+    """Run `episodes` episodes (seeds seed, seed+1, ...) driven by the rules alone.
+
+    The episodes run side by side, so the fuzzy module evaluates one batch per time step.
+    """
+    import gymnasium as gym
+
+    import agents.envs  # noqa: F401  (registers fuzzc/)
+
+    env_id = env_id or system.environment
+    if env_id is None:
+        raise FuzzcError(
+            f"no environment to run {system.name!r} on: pass --env ID",
+            hint='or add an `environment "fuzzc/..."` line to the file',
+        )
+    if episodes < 1:
+        raise FuzzcError("--episodes must be at least 1")
+    bind(system, env_id)  # fail on bindings before making any environment
+    torch.set_num_threads(1)
+    envs = [gym.make(env_id, shift=shift, **dict(env_kwargs or {})) for _ in range(episodes)]
+    controller = RuleController.build(system, env_id, envs[0].action_space, mode=mode)
+    features = [env.reset(seed=seed + i)[1]["features"] for i, env in enumerate(envs)]
+    results: list[dict[str, float] | None] = [None] * episodes
+    running = list(range(episodes))
+    while running:
+        actions = controller.actions([features[i] for i in running])
+        still = []
+        for i, action in zip(running, actions, strict=True):
+            _, _, terminated, truncated, info = envs[i].step(action)
+            features[i] = info["features"]
+            if terminated or truncated:
+                results[i] = {k: float(v) for k, v in info["metrics"].items()}
+            else:
+                still.append(i)
+        running = still
+    for env in envs:
+        env.close()
+    return RunReport(env_id, shift, seed, [r for r in results if r is not None])

@@ -1,0 +1,115 @@
+"""Rules-only control: bindings, the safety section, action conversion, and real controllers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+
+from agents.controller import RuleController, bind, run_rules, with_conditions
+from fuzzc.api import parse_text
+from fuzzc.errors import FuzzcError
+
+FORCE = """
+system clipped
+environment "fuzzc/DriftCartPoleContinuous-v0"
+input angle [-1, 1] from pole_angle
+    term low   z_shape(-1, 1)
+    term high  s_shape(-1, 1)
+end
+output force [-1, 1] to action 0
+    term full  constant(1)
+    defuzzifier weighted_average takagi_sugeno
+    default 0
+end
+rules push role advisory additive
+    if angle is any then force is full
+end
+safety
+    force <= 0.8
+    gentle: if angle is high then force <= 0.2
+end
+"""
+
+
+def test_conditional_constraint_applies_from_degree_one_half() -> None:
+    system = parse_text(FORCE)
+    controller = RuleController.build(system, "fuzzc/DriftCartPoleContinuous-v0")
+    # s_shape(-1, 1) is 0.5 at 0: just below it the limit is off, at and above it is on.
+    y = controller.outputs(torch.tensor([[-0.9], [-0.05], [0.0], [0.9]]))
+    np.testing.assert_allclose(y[:, 0].numpy(), [0.8, 0.8, 0.2, 0.2])
+
+
+def test_condition_degrees_come_from_the_compiler() -> None:
+    from fuzzc.compile import compile_system
+
+    system = parse_text(FORCE)
+    module = compile_system(with_conditions(system))
+    y = module(torch.tensor([[-1.0], [0.0], [0.5], [1.0]]))
+    assert y.shape == (4, 2)
+    np.testing.assert_allclose(y[:, 1].detach().numpy(), [0.0, 0.5, 0.875, 1.0], atol=1e-6)
+
+
+def test_unknown_feature_is_located_with_a_hint() -> None:
+    system = parse_text(FORCE.replace("from pole_angle", "from pole_angel"), "f.fz")
+    with pytest.raises(FuzzcError) as err:
+        bind(system, "fuzzc/DriftCartPoleContinuous-v0")
+    assert "pole_angel" in err.value.message and err.value.span.line == 4
+    assert "pole_angle" in err.value.hint
+
+
+def test_action_index_beyond_the_environment_is_refused() -> None:
+    system = parse_text(FORCE.replace("to action 0", "to action 1"), "f.fz")
+    with pytest.raises(FuzzcError, match="1 action dimension"):
+        bind(system, "fuzzc/DriftCartPoleContinuous-v0")
+
+
+def test_unknown_environment_suggests_the_closest() -> None:
+    with pytest.raises(FuzzcError) as err:
+        bind(parse_text(FORCE), "fuzzc/DriftCartpole-v0")
+    assert "DriftCartPole-v0" in err.value.hint
+
+
+def test_discrete_actions_are_rounded_and_clipped() -> None:
+    controller = RuleController.build(
+        parse_text(FORCE), "fuzzc/DriftCartPoleContinuous-v0", action_space=spaces.Discrete(2)
+    )
+    assert controller._to_action(np.array([0.8])) == 1
+    assert controller._to_action(np.array([0.3])) == 0
+    assert controller._to_action(np.array([-3.0])) == 0
+    assert isinstance(controller.act({"pole_angle": 0.0, "other": 1.0}), int)
+
+
+def test_box_actions_are_clipped_into_the_space() -> None:
+    space = spaces.Box(-0.5, 0.5, shape=(1,), dtype=np.float32)
+    controller = RuleController.build(
+        parse_text(FORCE), "fuzzc/DriftCartPoleContinuous-v0", action_space=space
+    )
+    action = controller.act({"pole_angle": -1.0})
+    assert action.dtype == np.float32 and action.tolist() == [0.5]
+
+
+def test_safety_on_an_unknown_output_is_refused() -> None:
+    system = parse_text(FORCE.replace("    force <= 0.8", "    forse <= 0.8"), "f.fz")
+    with pytest.raises(FuzzcError) as err:
+        RuleController.build(system, "fuzzc/DriftCartPoleContinuous-v0")
+    assert "forse" in err.value.message and err.value.hint == "did you mean 'force'?"
+
+
+def test_run_needs_an_environment_and_episodes() -> None:
+    system = parse_text(FORCE.replace('environment "fuzzc/DriftCartPoleContinuous-v0"', ""))
+    with pytest.raises(FuzzcError, match="--env"):
+        run_rules(system, episodes=1)
+    with pytest.raises(FuzzcError, match="--episodes"):
+        run_rules(parse_text(FORCE), episodes=0)
+
+
+def test_run_is_reproducible_and_reports_every_episode() -> None:
+    system = parse_text(FORCE)
+    first = run_rules(system, episodes=3, seed=4)
+    second = run_rules(system, episodes=3, seed=4)
+    np.testing.assert_equal(first.episodes, second.episodes)  # NaN equals NaN here
+    assert len(first.episodes) == 3
+    mean, std, count = first.summary()["failure"]
+    assert mean == 1.0 and std == 0.0 and count == 3  # pushing right always drops the pole

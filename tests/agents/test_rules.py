@@ -1,0 +1,42 @@
+"""The shipped rule files are real controllers on shift-free settings (small budgets here;
+the full figures come from `fuzzc run` with more episodes)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from agents.controller import run_rules
+from fuzzc.api import parse_text
+
+RULES = Path(__file__).resolve().parents[2] / "rules"
+
+
+def load(name: str):  # type: ignore[no-untyped-def]
+    path = RULES / name
+    return parse_text(path.read_text(), str(path))
+
+
+def test_cartpole_rules_balance_for_200_steps() -> None:
+    report = run_rules(load("control.fz"), episodes=4, seed=100)
+    assert report.summary()["length"][0] >= 200
+
+
+def test_navigation_rules_reach_the_goal_in_half_the_episodes() -> None:
+    report = run_rules(load("nav.fz"), episodes=8, seed=100)
+    assert report.summary()["success"][0] >= 0.5
+
+
+def test_cluster_rules_keep_sla_violations_below_30_percent() -> None:
+    report = run_rules(load("cluster.fz"), episodes=2, seed=100)
+    assert report.summary()["sla_violation_rate"][0] < 0.3
+
+
+@pytest.mark.parametrize(
+    ("name", "metric", "limit"),
+    [("steer.fz", "failure", 0.0), ("pendulum.fz", "failure", 0.5)],
+)
+def test_control_rules_rarely_fail(name: str, metric: str, limit: float) -> None:
+    report = run_rules(load(name), episodes=4, seed=100)
+    assert report.summary()[metric][0] <= limit

@@ -459,6 +459,20 @@ def _with_params(term: ir.Term, values: list[float]) -> ir.Term:
     return replace(term, params=tuple(values))
 
 
+def with_sampling(system: ir.FuzzySystem, samples: int) -> ir.FuzzySystem:
+    """The system with every integral defuzzifier sampling `samples` points, both ends included
+    (MATLAB evalfis's NumSamplePoints, 101 by default there)."""
+    if samples < 2:
+        raise FuzzcError(f"--samples: need at least 2 points, got {samples}")
+    outputs = []
+    for out in system.outputs:
+        d = out.defuzzifier
+        if d is not None and d.kind in ir.INTEGRAL_DEFUZZIFIERS:
+            out = replace(out, defuzzifier=replace(d, resolution=samples, sampling="linspace"))
+        outputs.append(out)
+    return replace(system, outputs=tuple(outputs))
+
+
 def compile_system(
     system: ir.FuzzySystem,
     mode: str = "exact",

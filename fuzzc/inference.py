@@ -311,7 +311,7 @@ class ExactInference:
                 f"{count} input row(s) hold NaN: {', '.join(sorted(affected_names))} set to "
                 "the declared default there",
                 RuntimeWarning,
-                stacklevel=4,
+                stacklevel=6,  # the caller of module(x), past torch's Module.__call__
             )
         trace.fell_back = fell_back
         return torch.stack(columns, dim=1), trace

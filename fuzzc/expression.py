@@ -29,8 +29,9 @@ from fuzzc.ir import Span
 
 
 def _truth(value: Tensor, like: Tensor) -> Tensor:
-    # fuzzylite's logical results are booleans that numpy promotes to 0.0/1.0 in arithmetic.
-    return value.to(like.dtype)
+    # fuzzylite's comparisons and logical operators give numpy booleans; keep them boolean so
+    # arithmetic on two of them follows numpy (see `_BOOLEAN`).
+    return value
 
 
 def _isclose_exact(a: Tensor, b: Tensor) -> Tensor:
@@ -336,4 +337,25 @@ def evaluate(node: Node, values: Mapping[str, Tensor], like: Tensor) -> Tensor:
     args = [evaluate(a, values, like) for a in node.args]
     if element.arity == 2:
         args = list(torch.broadcast_tensors(*args))
+    booleans = [a.dtype == torch.bool for a in args]
+    if all(booleans) and node.name in _BOOLEAN:
+        return _BOOLEAN[node.name](*args)
+    if all(booleans) and node.name in ("-", "~", ".-"):
+        raise FuzzcError(f"{node.name!r} on the booleans of comparisons (numpy refuses it)")
+    if node.name not in _LOGICAL:
+        args = [a.to(like.dtype) if b else a for a, b in zip(args, booleans, strict=True)]
     return element.method(*args)
+
+
+# numpy's arithmetic on two booleans, which fuzzylite inherits: `+` is OR and `*` is AND.
+_BOOLEAN: dict[str, Callable[[Tensor, Tensor], Tensor]] = {
+    "+": torch.logical_or,
+    "*": torch.logical_and,
+}
+_LOGICAL = frozenset({"!", "and", "or", "min", "max"})
+
+
+def evaluate_float(node: Node, values: Mapping[str, Tensor], like: Tensor) -> Tensor:
+    """`evaluate`, with a boolean result (a bare comparison) as 0.0/1.0 in `like`'s dtype."""
+    result = evaluate(node, values, like)
+    return result.to(like.dtype) if result.dtype == torch.bool else result

@@ -262,7 +262,7 @@ def function(x: Tensor, formula: expression.Node, context: Context) -> Tensor:
     if x.dim() > 1:  # on an (N, R) grid each row reads its own variable values
         values = {k: v.reshape(-1, *([1] * (x.dim() - 1))) for k, v in values.items()}
     values["x"] = x
-    y = expression.evaluate(formula, values, x)
+    y = expression.evaluate_float(formula, values, x)
     return y.expand(torch.broadcast_shapes(y.shape, x.shape)).to(x.dtype)
 
 

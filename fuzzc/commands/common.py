@@ -12,8 +12,10 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
-console = Console()
-err_console = Console(stderr=True, highlight=False)
+# Piped output (CI logs, `| tee`) gets a wide console so tables are not cut to 80 columns.
+_WIDTH = None if sys.stdout.isatty() else int(os.environ.get("COLUMNS", "160"))
+console = Console(width=_WIDTH)
+err_console = Console(stderr=True, highlight=False, width=_WIDTH)
 
 
 @contextmanager

@@ -6,7 +6,7 @@ properties computed from the current masses and length: Gymnasium computes them 
 `__init__`, so drifting the mass there silently keeps the old dynamics.
 
 Shifts (see `agents.envs.shifts`): the drift ramps pole mass (+100%), half-length (+50%) and both
-friction coefficients (x5) by `drift_scale`; an abrupt event pushes the pole (+0.4 rad/s on the
+friction coefficients (x5) by `drift_scale`; an abrupt event pushes the pole (+1 rad/s on the
 angular velocity) and doubles the pole mass from then on, both scaled by `abrupt_scale`.
 Metrics: return, failure (terminated before the time limit), length, recovery_steps (steps until
 |pole angle| is back within a band of its level before each push).
@@ -158,7 +158,7 @@ class DriftCartPoleEnv(gym.Env):
         if self.clock.abrupt_now():
             event = "push"
             self.recovery.disturb()
-            theta_dot += 0.4 * self.schedule.abrupt_scale
+            theta_dot += 1.0 * self.schedule.abrupt_scale
             self._mass_jump = 1.0 + self.schedule.abrupt_scale
             self._apply_drift(self.clock.drift_level())
         self.state = (x, x_dot, theta, theta_dot)

@@ -55,7 +55,7 @@ def test_push_and_mass_jump_on_the_abrupt_step() -> None:
     _, _, _, _, info = env.step(0)
     assert info["shift_event"] == "push"
     assert env.masspole == pytest.approx(0.2)
-    assert env.state[3] > before + 0.3  # the push outweighs one step of gravity and force
+    assert env.state[3] > before + 0.8  # the push outweighs one step of gravity and force
 
 
 def test_matches_gymnasium_cartpole_without_friction_or_shift() -> None:

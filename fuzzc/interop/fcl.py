@@ -418,7 +418,7 @@ class _Parser:
                 f"{word} takes {len(spec.params)} parameters, found {len(params)}", kind_token.span
             )
         if kind == "discrete" and len(params) % 2:
-            raise self.error("Discrete takes x y pairs: an even count of numbers", kind_token.span)
+            height = params.pop()  # x y pairs, then the height
         return ir.Term(name, kind, tuple(params), height, span=span)
 
     def points(self, name: str, span: ir.Span) -> ir.Term:
@@ -707,10 +707,12 @@ class _Writer:
             pairs = [
                 f"({fmt_number(x)}, {fmt_number(y)})" for x, y in zip(p[0::2], p[1::2], strict=True)
             ]
-            if points_term(term.name, list(p[0::2]), list(p[1::2]), None).kind != "discrete":
-                # these points would read back as a triangle or trapezoid: same numbers, but
-                # keep the discrete kind by writing fuzzylite's class name
-                return f"Discrete {' '.join(fmt_number(v) for v in p)}"
+            shaped = points_term(term.name, list(p[0::2]), list(p[1::2]), None).kind != "discrete"
+            if shaped or term.height != 1.0:
+                # Points that would read back as a triangle or trapezoid (same numbers, another
+                # kind), or a height a point list has no place for: fuzzylite's class name.
+                values = [*p, term.height] if term.height != 1.0 else list(p)
+                return f"Discrete {' '.join(fmt_number(v) for v in values)}"
             return " ".join(pairs)
         h = term.height
         if term.kind == "triangle" and p[0] < p[1] < p[2] and 0.0 < h <= 1.0:

@@ -431,7 +431,7 @@ class _Reader:
         if order is not None:
             params = [params[i] for i in order]
         elif kind == "discrete" and len(params) % 2:
-            raise self.error("discretemf takes x y pairs: an even count of numbers", value.span)
+            height = params.pop()  # x y pairs, then fuzzylite's height
         return ir.Term(name, kind, tuple(params), height, span=value.span)
 
     # -- rules --------------------------------------------------------------------------------
@@ -842,7 +842,7 @@ class _Writer:
             if operand.variable not in codes:
                 raise refuse(
                     FIS,
-                    f"a {part} on {operand.variable!r}"
+                    f"{'an' if part == 'antecedent' else 'a'} {part} on {operand.variable!r}"
                     + (" (an output used as an input)" if part == "antecedent" else ""),
                     operand.span or rule.span,
                 )

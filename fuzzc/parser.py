@@ -26,6 +26,7 @@ from lark.exceptions import LarkError, UnexpectedInput
 from fuzzc import ir
 from fuzzc.errors import FuzzcError, suggest
 from fuzzc.operators import DEFUZZIFIER_ALIASES, resolve_snorm, resolve_tnorm
+from fuzzc.printer import Comment
 from fuzzc.terms import ALIASES, TERM_KINDS
 
 GRAMMAR_PATH = Path(__file__).with_name("grammar.lark")
@@ -808,7 +809,11 @@ def _resolve_linear(
 
 # ---------------------------------------------------------------------------------- entry
 
-_LOCK = threading.Lock()
+_LOCK = threading.RLock()
+
+
+# Comment tokens of the parse in progress (under `_LOCK`), for `parse_with_comments`.
+_COMMENTS: list[Token] = []
 
 
 @cache
@@ -820,12 +825,38 @@ def _parser() -> tuple[Lark, _ToIR]:
         lexer="contextual",
         transformer=transformer,
         maybe_placeholders=True,
+        lexer_callbacks={"COMMENT": _COMMENTS.append},
     )
     return lark, transformer
 
 
+def parse_with_comments(text: str, file: str = "<string>") -> tuple[ir.FuzzySystem, list[Comment]]:
+    """Like `parse`, and the source's comments, for `fuzzc fmt` to put back."""
+    with _LOCK:
+        _COMMENTS.clear()
+        try:
+            system = _parse_locked(text, file)
+            tokens = list(_COMMENTS)
+        finally:
+            _COMMENTS.clear()
+    comments = []
+    for token in tokens:
+        line_start = text.rfind("\n", 0, token.start_pos) + 1
+        trailing = bool(text[line_start : token.start_pos].strip())
+        comments.append(Comment(token.line, str(token).rstrip(), trailing))
+    return system, comments
+
+
 def parse(text: str, file: str = "<string>") -> ir.FuzzySystem:
     """Parse `.fz` source into a FuzzySystem; any failure is a located FuzzcError."""
+    with _LOCK:
+        try:
+            return _parse_locked(text, file)
+        finally:
+            _COMMENTS.clear()
+
+
+def _parse_locked(text: str, file: str) -> ir.FuzzySystem:
     from fuzzc.syntax_errors import translate
 
     try:
@@ -835,9 +866,8 @@ def parse(text: str, file: str = "<string>") -> ir.FuzzySystem:
                 ir.Span(file, 1, 1),
             )
         lark, transformer = _parser()
-        with _LOCK:
-            transformer.file = file
-            return lark.parse(text)  # type: ignore[return-value]
+        transformer.file = file
+        return lark.parse(text)  # type: ignore[return-value]
     except FuzzcError as err:
         err.source = text
         if err.span is None:

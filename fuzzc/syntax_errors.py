@@ -161,6 +161,23 @@ def _unexpected_token(err: UnexpectedToken, text: str, file: str) -> FuzzcError:
         hint = f"add `end` after the last line of '{keyword}{name}'"
         return FuzzcError(message, span, hint=hint, source=text)
 
+    from fuzzc.parser import RESERVED
+
+    if previous is not None and previous.type == "NAME" and previous.lower() in RESERVED:
+        # The contextual lexer read a keyword where only a name could stand (`if x is then`).
+        where = ir.Span(
+            file, previous.line, previous.column, previous.end_line, previous.end_column
+        )
+        before = stack[-2] if len(stack) > 1 else None
+        hedges = {"VERY", "SOMEWHAT", "EXTREMELY", "SELDOM", "NOT", "IS"}
+        after_is = before.type in hedges if isinstance(before, Token) else before is not None
+        if after_is:
+            message = f"expected a term name after 'is', found '{previous}'"
+        else:
+            message = f"expected a name, found the keyword '{previous}'"
+        hint = f"to use '{previous}' as a name, write it in backquotes: `{previous}`"
+        return FuzzcError(message, where, hint=hint, source=text)
+
     found = _describe_token(token)
     if previous is not None and previous.type == "IS" and expected & {"NAME", "QUOTED_NAME"}:
         message = f"expected a term name after 'is', found {found}"

@@ -24,8 +24,9 @@ INDENT = "    "
 _PLAIN_NAME = re.compile(r"(?!\d)\w+(?:\.\w+)*")
 # Words of the language that would read as keywords (or numbers) where a name stands; `none`
 # stays bare because no name position ever takes the keyword `none`.
-_LANGUAGE_WORDS = """if then and or with is end not any very somewhat extremely seldom term input output
-    rules rule safety system learn fixed within in inf infinity nan on off true false yes no
+_LANGUAGE_WORDS = """
+    if then and or with is end not any very somewhat extremely seldom term input output rules
+    rule safety system learn fixed within in inf infinity nan on off true false yes no
     default disabled threshold role fusion advisory gating supervisory additive multiplicative
     mixture automatic takagi_sugeno tsukamoto inverse_tsukamoto description unit from to action
     clamp enabled aggregation defuzzifier resolution samples keep previous height conjunction

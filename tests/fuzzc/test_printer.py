@@ -83,7 +83,8 @@ def test_names_are_quoted_only_when_needed(name: str, printed: str) -> None:
 @pytest.mark.parametrize(
     ("value", "printed"),
     [(4.0, "4"), (-0.5, "-0.5"), (0.1, "0.1"), (1e-300, "1e-300"), (1e20, "1e+20"),
-     (float("inf"), "inf"), (float("-inf"), "-inf"), (ir.NAN, "nan"), (1 / 3, "0.3333333333333333")],
+     (float("inf"), "inf"), (float("-inf"), "-inf"), (ir.NAN, "nan"),
+     (1 / 3, "0.3333333333333333")],
 )  # fmt: skip
 def test_numbers_keep_full_precision(value: float, printed: str) -> None:
     assert format_number(value) == printed

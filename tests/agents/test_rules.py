@@ -34,9 +34,20 @@ def test_cluster_rules_keep_sla_violations_below_30_percent() -> None:
 
 
 @pytest.mark.parametrize(
-    ("name", "metric", "limit"),
-    [("steer.fz", "failure", 0.0), ("pendulum.fz", "failure", 0.5)],
+    ("name", "limit"),
+    [("steer.fz", 0.0), ("pendulum.fz", 0.5), ("control_force.fz", 0.0)],
 )
-def test_control_rules_rarely_fail(name: str, metric: str, limit: float) -> None:
+def test_control_rules_rarely_fail(name: str, limit: float) -> None:
     report = run_rules(load(name), episodes=4, seed=100)
-    assert report.summary()[metric][0] <= limit
+    assert report.summary()["failure"][0] <= limit
+
+
+def test_highway_rules_drive_one_episode_without_crashing() -> None:
+    pytest.importorskip("highway_env")
+    # highway-env steps at tens per second here: a 10-step episode keeps this test short.
+    report = run_rules(
+        load("highway.fz"), episodes=1, seed=100, env_kwargs={"config": {"duration": 10}}
+    )
+    assert report.summary()["length"][0] == 10
+    assert report.summary()["crash"][0] == 0.0
+    assert report.summary()["mean_speed"][0] > 15.0

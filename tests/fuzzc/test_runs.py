@@ -1,0 +1,64 @@
+"""`fuzzc run`: the metrics table, and one red message (exit 1) for every user error."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from fuzzc.cli import app
+
+pytest.importorskip("fuzzc.check")  # `fuzzc run` loads rules through the checker
+
+RULES = Path(__file__).resolve().parents[2] / "rules"
+runner = CliRunner()
+
+
+def test_run_prints_the_metrics_table() -> None:
+    result = runner.invoke(app, ["run", str(RULES / "control.fz"), "--episodes", "2"])
+    assert result.exit_code == 0, result.output
+    assert "fuzzc/DriftCartPole-v0" in result.output
+    for metric in ("return", "failure", "length", "recovery_steps"):
+        assert metric in result.output
+    assert "500.000" in result.output
+
+
+def test_run_with_a_shift_and_an_explicit_env() -> None:
+    result = runner.invoke(
+        app,
+        [
+            "run",
+            str(RULES / "control.fz"),
+            "--env",
+            "fuzzc/DriftCartPole-v0",
+            "-n",
+            "1",
+            "--shift",
+            "abrupt",
+            "--seed",
+            "3",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert "shift=abrupt" in result.output and "seeds 3..3" in result.output
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--env", "fuzzc/NoSuchEnv-v0"], "unknown environment"),
+        (["--env", "fuzzc/ClusterAlloc-v0"], "does not have"),
+        (["--episodes", "0"], "--episodes"),
+    ],
+)
+def test_user_errors_are_one_message_and_exit_1(args: list[str], message: str) -> None:
+    result = runner.invoke(app, ["run", str(RULES / "control.fz"), *args])
+    assert result.exit_code == 1
+    assert message in result.output
+    assert "Traceback" not in result.output
+
+
+def test_missing_file_is_reported(tmp_path: Path) -> None:
+    result = runner.invoke(app, ["run", str(tmp_path / "absent.fz")])
+    assert result.exit_code == 1 and "cannot read" in result.output

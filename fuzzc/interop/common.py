@@ -36,16 +36,25 @@ def name_from_file(file: str) -> str:
 
 
 def unique_names(names: list[str]) -> list[str]:
-    """Rename repeated names `x`, `x_2`, `x_3`: MATLAB rules refer to terms by index, so a file may
-    repeat a name (MATLAB's own examples name every Sugeno output term 'out1mf'), fuzzc may not."""
-    seen: set[str] = set()
+    """Repeated names made unique: the last keeps the name, earlier ones get `_1`, `_2`, ...
+
+    MATLAB rules refer to terms by index, so a file may repeat a name (MATLAB's own examples name
+    every Sugeno output term 'out1mf'); fuzzc may not. A rule that names a repeated term means the
+    last one in fuzzylite (and in fuzzc's compiler), hence the last keeps the name.
+    """
+    taken = set(names)
+    last = {name: i for i, name in enumerate(names)}
     result = []
-    for name in names:
-        candidate, k = name, 1
-        while candidate in seen:
-            k += 1
-            candidate = f"{name}_{k}"
-        seen.add(candidate)
+    count: dict[str, int] = {}
+    for i, name in enumerate(names):
+        if last[name] == i:
+            result.append(name)
+            continue
+        candidate = name
+        while candidate in taken:
+            count[name] = count.get(name, 0) + 1
+            candidate = f"{name}_{count[name]}"
+        taken.add(candidate)
         result.append(candidate)
     return result
 

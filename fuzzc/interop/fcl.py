@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from fuzzc import ir
 from fuzzc.errors import FuzzcError, suggest
@@ -309,12 +309,13 @@ class _Parser:
             self.next()
             term = self.term()
             if term.name in entry["term_spans"]:
-                # fuzzylite writes MATLAB's repeated names as they are and its rules mean the
-                # first term of that name; a suffix keeps that meaning and makes names unique
-                renamed = unique_names([*entry["term_spans"], term.name])[-1]
-                term = ir.Term(
-                    renamed, term.kind, term.params, term.height, term.formula, span=term.span
-                )
+                # fuzzylite writes MATLAB's repeated names as they are, and its rules then mean
+                # the last term of that name: the earlier one gets a suffix, this one the name
+                terms = entry["terms"]
+                index = next(i for i, t in enumerate(terms) if t.name == term.name)
+                renamed = unique_names([*(t.name for t in terms), term.name])[index]
+                terms[index] = replace(terms[index], name=renamed)
+                entry["term_spans"][renamed] = terms[index].span
             entry["term_spans"][term.name] = term.span
             entry["terms"].append(term)
         elif self.at("RANGE"):

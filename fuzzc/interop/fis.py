@@ -882,7 +882,9 @@ class _Writer:
         if proposition.term is None:
             index = 0
         else:
-            index = 1 + [t.name for t in variable.terms].index(proposition.term)
+            # the last of repeated names, as fuzzylite and the compiler resolve it
+            names = [t.name for t in variable.terms]
+            index = len(names) - names[::-1].index(proposition.term)
         value = index + (fraction or 0.0)
         text = fmt_number(round(value, 2))
         return f"-{text}" if negated else text

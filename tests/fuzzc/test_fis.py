@@ -202,7 +202,11 @@ def test_repeated_term_names_get_suffixes() -> None:
     text = one_input("trimf", "0 1 2").replace(
         "MF1='a':'trimf',[0 1 2]", "MF1='a':'trimf',[0 1 2]\nMF2='a':'trimf',[1 2 3]"
     )
-    assert [t.name for t in fis.read(text).input("x").terms] == ["a", "a_2"]
+    system = fis.read(text)
+    # the last keeps the name: that is the term a rule naming 'a' means in fuzzylite
+    assert [t.name for t in system.input("x").terms] == ["a_1", "a"]
+    # rule codes are indices: code 1 is the first term, whatever its name
+    assert system.rule_blocks[0].rules[0].antecedent == ir.Proposition("x", "a_1")
 
 
 @pytest.mark.parametrize(

@@ -46,10 +46,18 @@ def run(
     """
     with reporting(debug):
         from agents.controller import run_rules
-        from fuzzc.api import load_system
+        from fuzzc.api import load_system, read_source
+        from fuzzc.errors import FuzzcError
 
         system = load_system(rules)
-        report = run_rules(system, env, episodes=episodes, seed=seed, shift=shift.value, mode=mode)
+        try:
+            report = run_rules(
+                system, env, episodes=episodes, seed=seed, shift=shift.value, mode=mode
+            )
+        except FuzzcError as err:  # a binding error points into the file: show the line
+            if err.source is None and err.span is not None and err.span.file == str(rules):
+                err.source = read_source(rules)
+            raise
         table = Table(
             title=f"{rules}: {report.env_id}, {episodes} episodes, shift={report.shift}, "
             f"seeds {seed}..{seed + episodes - 1}"

@@ -253,6 +253,27 @@ class RunReport:
         return result
 
 
+@dataclass
+class ShiftSplit:
+    """Reward per step before an episode's shift began and from then on."""
+
+    shifted: bool = False
+    before: list[float] = field(default_factory=lambda: [0.0, 0])
+    after: list[float] = field(default_factory=lambda: [0.0, 0])
+
+    def add(self, reward: float, info: Mapping[str, Any]) -> None:
+        self.shifted = self.shifted or info["drift_level"] > 0.0 or info["shift_event"] != ""
+        side = self.after if self.shifted else self.before
+        side[0] += reward
+        side[1] += 1
+
+    def metrics(self) -> dict[str, float]:
+        def mean(side: list[float]) -> float:
+            return side[0] / side[1] if side[1] else math.nan
+
+        return {"reward_before_shift": mean(self.before), "reward_after_shift": mean(self.after)}
+
+
 def run_rules(
     system: ir.FuzzySystem,
     env_id: str | None = None,
@@ -265,10 +286,16 @@ def run_rules(
     """Run `episodes` episodes (seeds seed, seed+1, ...) driven by the rules alone.
 
     The episodes run side by side, so the fuzzy module evaluates one batch per time step.
+    With a shift, each episode also reports its mean reward per step before the shift began
+    (the first step with a drift level above 0 or an abrupt event) and from then on.
     """
     import gymnasium as gym
 
     import agents.envs  # noqa: F401  (registers fuzzc/)
+    from agents.envs.shifts import SHIFT_KINDS
+
+    if shift not in SHIFT_KINDS:
+        raise FuzzcError(f"unknown --shift {shift!r}", hint=f"use one of {', '.join(SHIFT_KINDS)}")
 
     env_id = env_id or system.environment
     if env_id is None:
@@ -284,15 +311,19 @@ def run_rules(
     controller = RuleController.build(system, env_id, envs[0].action_space, mode=mode)
     features = [env.reset(seed=seed + i)[1]["features"] for i, env in enumerate(envs)]
     results: list[dict[str, float] | None] = [None] * episodes
+    splits = [ShiftSplit() for _ in range(episodes)]
     running = list(range(episodes))
     while running:
         actions = controller.actions([features[i] for i in running])
         still = []
         for i, action in zip(running, actions, strict=True):
-            _, _, terminated, truncated, info = envs[i].step(action)
+            _, reward, terminated, truncated, info = envs[i].step(action)
             features[i] = info["features"]
+            splits[i].add(float(reward), info)
             if terminated or truncated:
                 results[i] = {k: float(v) for k, v in info["metrics"].items()}
+                if shift != "none":
+                    results[i].update(splits[i].metrics())
             else:
                 still.append(i)
         running = still

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
 from gymnasium import spaces
 
-from agents.controller import RuleController, bind, run_rules, with_conditions
+from agents.controller import RuleController, ShiftSplit, bind, run_rules, with_conditions
 from fuzzc.api import parse_text
 from fuzzc.errors import FuzzcError
 
@@ -113,3 +115,27 @@ def test_run_is_reproducible_and_reports_every_episode() -> None:
     assert len(first.episodes) == 3
     mean, std, count = first.summary()["failure"]
     assert mean == 1.0 and std == 0.0 and count == 3  # pushing right always drops the pole
+
+
+def test_shift_split_separates_rewards_at_the_first_shifted_step() -> None:
+    split = ShiftSplit()
+    for reward, level, event in [
+        (1.0, 0.0, ""),
+        (3.0, 0.0, ""),
+        (0.0, 0.0, "push"),
+        (2.0, 0.0, ""),
+    ]:
+        split.add(reward, {"drift_level": level, "shift_event": event})
+    assert split.metrics() == {"reward_before_shift": 2.0, "reward_after_shift": 1.0}
+    unshifted = ShiftSplit()
+    unshifted.add(1.0, {"drift_level": 0.0, "shift_event": ""})
+    assert math.isnan(unshifted.metrics()["reward_after_shift"])
+
+
+def test_runs_with_a_shift_report_before_and_after() -> None:
+    system = parse_text(FORCE)
+    report = run_rules(system, episodes=1, shift="drift", env_kwargs={"max_steps": 5})
+    assert "reward_after_shift" in report.episodes[0]
+    assert "reward_after_shift" not in run_rules(system, episodes=1).episodes[0]
+    with pytest.raises(FuzzcError, match="--shift"):
+        run_rules(system, episodes=1, shift="sudden")

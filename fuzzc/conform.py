@@ -126,10 +126,49 @@ def _pyfuzzylite_error(path: Path, reference: Reference, n_inputs: int) -> float
         return None
 
 
+# Files of ../fuzzylite-cpp/ that cannot give the numbers of their .fld, and why; the reasons are
+# tested (tests/fuzzc/test_matlab.py) and tabled in docs/interchange.md.
+_ROUNDED = "MATLAB's full precision; the .fld is of fuzzylite's 3-decimal copy"
+_CHAINED = "fuzzylite's FIS export dropped antecedents on outputs"
+EXPLAINED = {
+    "mamdani/Laundry.fis": _CHAINED,
+    "mamdani/SimpleDimmerChained.fis": _CHAINED,
+    "mamdani/SimpleDimmerInverse.fis": _CHAINED,
+    "hybrid/tipper.fis": "FIS has one AggMethod; the .fll's TS output has none",
+    "takagi-sugeno/approximation.fis": "fuzzylite's FIS export dropped lock-previous",
+    "matlab/juggler.fis": "FIS indices pick each repeated 'out1mf'; fuzzylite the last",
+    "original/mamdani/octave/mamdani_tip_calculator.fis": (
+        "Octave's AggMethod 'sum' is a plain sum; fuzzylite read probor"
+    ),
+    "original/tsukamoto/tsukamoto.fis": "older 3-output version of tsukamoto.fll",
+    "original/takagi-sugeno/matlab/sltbu.fis": "no .fld (only sltbu_fl); Range is '-pi/4 pi/4'",
+}
+_ROUNDED_FILES = (
+    "fpeaks", "invkine1", "invkine2", "membrn1", "membrn2", "slbb", "slcp", "slcp1", "tanksg",
+)  # fmt: skip
+EXPLAINED.update({f"original/takagi-sugeno/matlab/{n}.fis": _ROUNDED for n in _ROUNDED_FILES})
+
+
+def _reference_key(label: str) -> str:
+    """A label as the fuzzylite/ folder names it: snake_case, no `original/`, no suffix."""
+    parts = Path(label).with_suffix("").parts
+    return "/".join(_snake(p) for p in parts if p != "original")
+
+
 def _known_baseline(label: str) -> float | None:
+    wanted = _reference_key(label)
     for key, value in KNOWN_BASELINES.items():
-        if key == label or key.endswith("/" + label) or label.endswith("/" + key):
+        key = _reference_key(key)
+        if key == wanted or key.endswith("/" + wanted) or wanted.endswith("/" + key):
             return value
+    return None
+
+
+def explanation(label: str) -> str | None:
+    """Why a reference file cannot conform, when that is known."""
+    for key, reason in EXPLAINED.items():
+        if label == key or label.endswith("/" + key):
+            return reason
     return None
 
 
@@ -190,7 +229,9 @@ def conform_file(
         with torch.no_grad():
             y = module(rows[:, inputs])
         result.max_abs, result.max_rel, mismatches = compare(y, rows[:, outputs])
-        baseline = _pyfuzzylite_error(path, Reference(reference.names, rows), len(inputs))
+        # pyfuzzylite's accuracy on the .fll of the same system (a .fis/.fcl copy of it has one)
+        fll = path if path.suffix == ".fll" else reference_path.with_suffix(".fll")
+        baseline = _pyfuzzylite_error(fll, Reference(reference.names, rows), len(inputs))
         if baseline is None and label is not None:
             baseline = _known_baseline(label)
         result.baseline_rel = baseline
@@ -232,7 +273,11 @@ def conform_dir(
             progress(label)
         reference = find_reference(path)
         if reference is None:
-            results.append(Result(label, note="no matching .fld found"))
-            continue
-        results.append(conform_file(path, reference, rtol, max_rows, label))
+            result = Result(label, note="no matching .fld found")
+        else:
+            result = conform_file(path, reference, rtol, max_rows, label)
+        reason = explanation(label)
+        if reason is not None and not result.passed:
+            result.note = f"known: {reason}"
+        results.append(result)
     return results

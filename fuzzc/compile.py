@@ -427,7 +427,9 @@ class FuzzyModule(nn.Module):
 
         def variable(v):  # type: ignore[no-untyped-def]
             terms = tuple(
-                _with_params(t, values[(v.name, i)]) if t.params else t
+                _with_params(t, values[(v.name, i)])
+                if t.params and self._positions[(v.name, i)].spec.learnable
+                else t
                 for i, t in enumerate(v.terms)
             )
             return replace(v, terms=terms)
@@ -437,9 +439,9 @@ class FuzzyModule(nn.Module):
         for block in self.system.rule_blocks:
             rules = []
             for rule in block.rules:
-                w = weights[index]
+                w, learns = weights[index], bool(self.rules.learn[index])
                 index += 1
-                rules.append(rule if w == rule.weight else replace(rule, weight=w))
+                rules.append(replace(rule, weight=w) if learns and w != rule.weight else rule)
             blocks.append(replace(block, rules=tuple(rules)))
         return replace(
             self.system,

@@ -4,6 +4,7 @@ MATLAB sampling, and hypothesis-generated random systems (the differential test)
 from __future__ import annotations
 
 import math
+import os
 import warnings
 from dataclasses import replace
 from pathlib import Path
@@ -453,7 +454,12 @@ def random_system(draw):  # type: ignore[no-untyped-def]
     return ir.FuzzySystem("random", tuple(inputs), (output,), (block,))
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# FUZZC_DIFF_EXAMPLES=2000 runs a longer hunt for disagreements.
+@settings(
+    max_examples=int(os.environ.get("FUZZC_DIFF_EXAMPLES", "120")),
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 @given(system=random_system(), seed=st.integers(0, 2**16))
 def test_random_systems_agree_with_fuzzylite(system: ir.FuzzySystem, seed: int) -> None:
     rng = np.random.default_rng(seed)

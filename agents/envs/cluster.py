@@ -12,7 +12,7 @@ that arrive beyond capacity join a fluid backlog that drains at the spare capaci
 time to work through it is added. Energy: `server_kw` per active server per hour plus
 `switch_kwh` per server switched on.
 
-Shifts: the drift raises demand by up to 40% (times `drift_scale`) over the day (a growing
+Shifts: the drift raises demand by up to 40% (times `drift_scale`) from 4 am to midnight (a growing
 customer base); an abrupt event is a spike (demand x1.8 for 30 minutes) followed by a regime
 shift (demand x1.25 for the rest of the day), both scaled by `abrupt_scale`.
 Metrics: return, sla_violation_rate (share of steps whose mean latency exceeds `sla_ms`),
@@ -33,7 +33,7 @@ from agents.envs.drawing import Canvas
 from agents.envs.shifts import ShiftClock, ShiftSchedule, ShiftSpec, resolve_schedule
 
 ENV_ID = "fuzzc/ClusterAlloc-v0"
-DEFAULT_SHIFT = ShiftSchedule(drift_start=0, drift_steps=288, abrupt_steps=(150,))
+DEFAULT_SHIFT = ShiftSchedule(drift_start=48, drift_steps=240, abrupt_steps=(150,))
 STEP_S = 300.0  # seconds per step
 MAX_LATENCY_MS = 60_000.0  # report at most a minute: beyond that the service is simply down
 

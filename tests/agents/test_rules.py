@@ -51,3 +51,11 @@ def test_highway_rules_drive_one_episode_without_crashing() -> None:
     assert report.summary()["length"][0] == 10
     assert report.summary()["crash"][0] == 0.0
     assert report.summary()["mean_speed"][0] > 15.0
+
+
+@pytest.mark.parametrize("path", sorted(RULES.glob("*.fz")), ids=lambda p: p.name)
+def test_rule_files_pass_the_checker_without_warnings(path: Path) -> None:
+    check = pytest.importorskip("fuzzc.check")
+    system = load(path.name)
+    assert system.environment is not None
+    assert [d.render() for d in check.check(system)] == []

@@ -38,3 +38,14 @@ def test_highway_reset_with_seed_is_reproducible() -> None:
     np.testing.assert_array_equal(first, second)
     np.testing.assert_array_equal(step_a, step_b)
     env.close()
+
+
+def test_highway_passes_check_env_and_renders() -> None:
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("fuzzc/Highway-v0", render_mode="rgb_array")
+    check_env(env.unwrapped)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    env.close()

@@ -28,6 +28,7 @@ from fuzzc.errors import FuzzcError
 SYSTEM_SUFFIXES = (".fll", ".fis", ".fcl")
 ROUNDING = 1e-9  # the .fld files hold 9 decimals
 DEFAULT_RTOL = 1e-6
+MAX_EXCUSED = 1e-3  # the largest pyfuzzylite self-error that still counts as "as accurate"
 
 # pyfuzzylite 8.0.6's own max relative error on its reference files, where above 1e-6 (measured:
 # FllImporter + Engine.process on all rows of each .fld, as `fuzzc conform` does).
@@ -130,13 +131,15 @@ def _pyfuzzylite_error(path: Path, reference: Reference, n_inputs: int) -> float
 # tested (tests/fuzzc/test_matlab.py) and tabled in docs/interchange.md.
 _ROUNDED = "MATLAB's full precision; the .fld is of fuzzylite's 3-decimal copy"
 _CHAINED = "fuzzylite's FIS export dropped antecedents on outputs"
+_REPEATED = "FIS indices pick each repeated 'out1mf'; fuzzylite the last"
 EXPLAINED = {
     "mamdani/Laundry.fis": _CHAINED,
     "mamdani/SimpleDimmerChained.fis": _CHAINED,
     "mamdani/SimpleDimmerInverse.fis": _CHAINED,
     "hybrid/tipper.fis": "FIS has one AggMethod; the .fll's TS output has none",
     "takagi-sugeno/approximation.fis": "fuzzylite's FIS export dropped lock-previous",
-    "matlab/juggler.fis": "FIS indices pick each repeated 'out1mf'; fuzzylite the last",
+    "takagi-sugeno/matlab/juggler.fis": _REPEATED,
+    "original/takagi-sugeno/matlab/juggler.fis": _REPEATED,
     "original/mamdani/octave/mamdani_tip_calculator.fis": (
         "Octave's AggMethod 'sum' is a plain sum; fuzzylite read probor"
     ),
@@ -165,9 +168,15 @@ def _known_baseline(label: str) -> float | None:
 
 
 def explanation(label: str) -> str | None:
-    """Why a reference file cannot conform, when that is known."""
+    """Why a reference file cannot conform, when that is known.
+
+    `label` is the path below the folder given to `conform_dir` (fuzzylite-cpp or a parent of
+    it); a MATLAB original under `original/` never takes the reason of fuzzylite's copy.
+    """
+    original = label.startswith("original/") or "/original/" in label
     for key, reason in EXPLAINED.items():
-        if label == key or label.endswith("/" + key):
+        same_tree = key.startswith("original/") == original
+        if same_tree and (label == key or label.endswith("/" + key)):
             return reason
     return None
 
@@ -235,12 +244,17 @@ def conform_file(
         if baseline is None and label is not None:
             baseline = _known_baseline(label)
         result.baseline_rel = baseline
-        limit = max(rtol, baseline * (1 + 1e-6)) if baseline is not None else rtol
+        # pyfuzzylite's own error excuses ours only while it is small: a file pyfuzzylite cannot
+        # reproduce either is a wrong reference, not a licence to differ.
+        excused = baseline is not None and baseline <= MAX_EXCUSED
+        limit = max(rtol, baseline * (1 + 1e-6)) if excused else rtol  # type: ignore[operator]
         result.passed = mismatches == 0 and result.max_rel <= limit
         if mismatches:
             result.note = f"{mismatches} nan/inf mismatches"
         elif result.passed and result.max_rel > rtol:
             result.note = "as accurate as pyfuzzylite 8.0.6 itself"
+        elif not result.passed and baseline is not None and not excused:
+            result.note = "the reference disagrees with pyfuzzylite 8.0.6 too"
         elif not result.passed:
             result.note = f"relative error above {limit:.1e}"
     except FuzzcError as err:

@@ -1,9 +1,82 @@
-"""CLI commands: interop (filled in by its issue)."""
+"""CLI commands: `import` (FLL/FIS/FCL to .fz) and `export` (.fz or any format to FLL/FIS/FCL)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
+
+from fuzzc.commands.common import err_console, reporting, stdout_write, write_atomic
+
+Debug = Annotated[bool, typer.Option("--debug", help="Show the traceback of an error.")]
+
+
+def import_command(
+    file: Annotated[Path, typer.Argument(help="A .fll, .fis or .fcl file.")],
+    output: Annotated[
+        Path | None, typer.Option("-o", "--output", help="Write the .fz here (else stdout).")
+    ] = None,
+    source: Annotated[
+        str | None,
+        typer.Option("--from", help="fll, fis or fcl, when the extension does not say."),
+    ] = None,
+    samples: Annotated[
+        int | None,
+        typer.Option(
+            "--samples",
+            help="Integral defuzzifiers sample N points including both ends (MATLAB evalfis "
+            "uses 101) instead of fuzzylite's 1000 midpoints.",
+        ),
+    ] = None,
+    debug: Debug = False,
+) -> None:
+    """Read another tool's fuzzy system and print it as .fz.
+
+    Example: fuzzc import tipper.fis --samples 101 -o tipper.fz
+    """
+    from fuzzc.interop.convert import import_system
+
+    with reporting(debug):
+        imported = import_system(file, source, samples)
+        for diagnostic in imported.diagnostics:
+            style = "red" if diagnostic.severity == "error" else "yellow"
+            err_console.print(f"{file}: {diagnostic.severity}: {diagnostic.message}",
+                              style=style, markup=False)  # fmt: skip
+        if output is not None:
+            write_atomic(output, imported.text)
+        else:
+            stdout_write(imported.text)
+
+
+def export_command(
+    file: Annotated[Path, typer.Argument(help="A .fz file, or .fll / .fis / .fcl.")],
+    to: Annotated[str, typer.Option("--to", help="fll, fis or fcl.")],
+    output: Annotated[
+        Path | None, typer.Option("-o", "--output", help="Write the file here (else stdout).")
+    ] = None,
+    debug: Debug = False,
+) -> None:
+    """Write a system as FuzzyLite FLL, MATLAB FIS or IEC 61131-7 FCL.
+
+    What the target cannot express is refused with its location in the source file.
+
+    Example: fuzzc export rules/tipper.fz --to fis -o tipper.fis
+    """
+    from fuzzc.interop.convert import export_system
+
+    with reporting(debug):
+        exported = export_system(file, to)
+        for what in exported.dropped:
+            err_console.print(f"note: {to.upper()} has no place for {what}; left out",
+                              style="yellow", markup=False)  # fmt: skip
+        if output is not None:
+            write_atomic(output, exported.text)
+        else:
+            stdout_write(exported.text)
 
 
 def register(app: typer.Typer) -> None:
     """Add this group's commands to the app."""
+    app.command("import")(import_command)
+    app.command("export")(export_command)

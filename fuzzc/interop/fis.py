@@ -565,6 +565,8 @@ def _numbered(sections: list[_Section], kind: str) -> list[_Section]:
 
 def read(text: str, file: str = "<string>", samples: int | None = None) -> ir.FuzzySystem:
     """A .fis file as IR. `samples` gives integral defuzzifiers MATLAB's linspace sampling."""
+    if samples is not None and samples < 2:
+        raise FuzzcError(f"samples: need at least 2 points, got {samples}")
     return _Reader(text, file, samples).read()
 
 

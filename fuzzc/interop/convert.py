@@ -1,0 +1,67 @@
+"""`fuzzc import` and `fuzzc export` as functions: any supported file to .fz text, and back.
+
+The CLI (fuzzc/commands/interop.py) only parses flags and prints what these return.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from fuzzc import ir
+from fuzzc.errors import Diagnostic, FuzzcError
+from fuzzc.interop import FORMATS, format_of, load, write_text
+from fuzzc.interop.common import dropped_metadata
+
+
+@dataclass(frozen=True)
+class Imported:
+    system: ir.FuzzySystem
+    text: str  # canonical .fz
+    diagnostics: tuple[Diagnostic, ...]  # what `fuzzc check` will say about it
+
+
+@dataclass(frozen=True)
+class Exported:
+    text: str
+    dropped: tuple[str, ...]  # fuzzc-only metadata the target format has no place for
+
+
+def with_samples(system: ir.FuzzySystem, samples: int) -> ir.FuzzySystem:
+    """Every integral defuzzifier sampling `samples` points, both ends included (MATLAB's
+    evalfis, 101 by default there) instead of fuzzylite's midpoints."""
+    if samples < 2:
+        raise FuzzcError(f"--samples: need at least 2 points, got {samples}")
+    outputs = []
+    for output in system.outputs:
+        d = output.defuzzifier
+        if d is not None and d.kind in ir.INTEGRAL_DEFUZZIFIERS:
+            output = replace(
+                output, defuzzifier=replace(d, resolution=samples, sampling="linspace")
+            )
+        outputs.append(output)
+    return replace(system, outputs=tuple(outputs))
+
+
+def import_system(path: str | Path, fmt: str | None = None, samples: int | None = None) -> Imported:
+    """Read an FLL, FIS or FCL file and print it as .fz."""
+    from fuzzc.check import check
+    from fuzzc.printer import to_text
+
+    fmt = format_of(path, fmt)
+    if fmt not in FORMATS:
+        raise FuzzcError(f"{path}: import reads .fll, .fis or .fcl files, not .{fmt}")
+    system = load(path, fmt)
+    if samples is not None:
+        system = with_samples(system, samples)
+    return Imported(system, to_text(system), tuple(check(system)))
+
+
+def export_system(path: str | Path, to: str, fmt: str | None = None) -> Exported:
+    """Read a .fz (checked) or interchange file and write it in the format `to`."""
+    to = to.lower()
+    if to not in FORMATS:
+        raise FuzzcError(f"unknown target format {to!r}", hint="use --to fll, fis or fcl")
+    system = load(path, fmt)
+    dropped = tuple(dropped_metadata(system)) if to in ("fis", "fcl") else ()
+    return Exported(write_text(system, to), dropped)

@@ -32,8 +32,10 @@ FEATURES: dict[str, tuple[str, ...]] = {
     # radians (0 upright), rad/s, metres from the centre, m/s.
     "fuzzc/DriftCartPole-v0": _CARTPOLE_FEATURES,
     "fuzzc/DriftCartPoleContinuous-v0": _CARTPOLE_FEATURES,
-    # radians in [-pi, pi] (0 upright), rad/s.
-    "fuzzc/DriftPendulum-v0": ("angle", "angular_velocity"),
+    # radians in [-pi, pi] (0 upright), rad/s, mechanical energy over the energy of resting
+    # upright (1 upright at rest, -1 hanging at rest), from the nominal mass and length: what a
+    # swing-up controller pumps towards, as a sensor that does not know the drift would see it.
+    "fuzzc/DriftPendulum-v0": ("angle", "angular_velocity", "energy"),
     # metres from the lane centre (left positive), radians relative to the lane, m/s, rad/s,
     # road curvature in 1/m (left positive).
     "fuzzc/LaneKeep-v0": (

@@ -141,9 +141,21 @@ class DriftPendulumEnv(gym.Env):
             [math.cos(self.theta), math.sin(self.theta), self.theta_dot], dtype=np.float32
         )
 
+    def energy(self) -> float:
+        """(kinetic + potential) / potential at the top, with the nominal mass and length.
+
+        E = m l^2 w^2 / 6 + m g l cos(theta) / 2 for a rod about its end; over m g l / 2.
+        """
+        length = self.nominal["length"]
+        return length * self.theta_dot**2 / (3.0 * self.gravity) + math.cos(self.theta)
+
     def _info(self, event: str) -> dict[str, Any]:
         return {
-            "features": {"angle": wrap_angle(self.theta), "angular_velocity": self.theta_dot},
+            "features": {
+                "angle": wrap_angle(self.theta),
+                "angular_velocity": self.theta_dot,
+                "energy": self.energy(),
+            },
             "drift_level": self.clock.drift_level(),
             "shift_event": event,
             "mass": self.mass,

@@ -42,3 +42,14 @@ def test_metrics_of_a_hanging_pendulum() -> None:
         _, _, _, truncated, info = env.step(np.zeros(1, dtype=np.float32))
     assert truncated
     assert info["metrics"]["failure"] == 1.0 and info["metrics"]["upright_fraction"] == 0.0
+
+
+def test_energy_feature_is_one_upright_at_rest_and_minus_one_hanging() -> None:
+    env = DriftPendulumEnv()
+    env.reset(seed=0)
+    env.theta, env.theta_dot = 0.0, 0.0
+    assert env.energy() == pytest.approx(1.0)
+    env.theta = np.pi
+    assert env.energy() == pytest.approx(-1.0)
+    env.theta_dot = np.sqrt(60.0)  # the speed at the bottom that just reaches the top
+    assert env.energy() == pytest.approx(1.0)

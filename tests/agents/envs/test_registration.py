@@ -35,7 +35,7 @@ def test_catalog_imports_neither_gymnasium_nor_numpy() -> None:
         "spec = importlib.util.spec_from_file_location('catalog', 'agents/envs/catalog.py'); "
         "module = importlib.util.module_from_spec(spec); spec.loader.exec_module(module); "
         "assert 'gymnasium' not in sys.modules and 'numpy' not in sys.modules; "
-        "assert module.FEATURES['fuzzc/DriftPendulum-v0'] == ('angle', 'angular_velocity')"
+        "assert module.FEATURES['fuzzc/DriftPendulum-v0'][:2] == ('angle', 'angular_velocity')"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
 

@@ -45,7 +45,14 @@ class HighwayEnv(gym.Env):
         self.render_mode = render_mode
         settings = {"action": {"type": "ContinuousAction"}, **(config or {})}
         self._env = gym.make("highway-fast-v0", config=settings, render_mode=render_mode)
-        self.observation_space = self._env.observation_space
+        inner = self._env.observation_space
+        observation = self.sim.config["observation"]
+        clipped = observation.get("normalize", True) and observation.get("clip", True)
+        if observation.get("type") == "Kinematics" and clipped:
+            # Kinematics clips its normalised features to [-1, 1] but declares an unbounded Box.
+            self.observation_space = spaces.Box(-1.0, 1.0, shape=inner.shape, dtype=np.float32)
+        else:
+            self.observation_space = inner
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self._nominal_speeds: dict[int, float] = {}
 

@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -36,6 +36,16 @@ from fuzzc import ir
 from fuzzc.errors import FuzzcError, suggest
 
 SAFETY_THRESHOLD = 0.5
+
+
+class Limit(NamedTuple):
+    """One safety constraint as a clip of output `column` into [lo, hi]; `condition` is the
+    index of its condition's degree column (see `with_conditions`), None when unconditional."""
+
+    column: int
+    lo: float
+    hi: float
+    condition: int | None
 
 
 @dataclass(frozen=True)
@@ -142,7 +152,7 @@ class RuleController:
     binding: Binding
     module: torch.nn.Module  # the system with its safety conditions (see `with_conditions`)
     action_space: Any
-    limits: list[tuple[int, float, float, int | None]] = field(default_factory=list)
+    limits: list[Limit] = field(default_factory=list)
 
     @classmethod
     def build(
@@ -164,7 +174,7 @@ class RuleController:
             action_space = env.action_space
             env.close()
         outputs = [v.name for v in system.outputs]
-        limits: list[tuple[int, float, float, int | None]] = []
+        limits: list[Limit] = []
         conditional = 0
         for constraint in system.safety:
             if constraint.output not in outputs:
@@ -181,7 +191,7 @@ class RuleController:
             condition = None
             if constraint.condition is not None:
                 condition, conditional = conditional, conditional + 1
-            limits.append((outputs.index(constraint.output), lo, hi, condition))
+            limits.append(Limit(outputs.index(constraint.output), lo, hi, condition))
         module = compile_system(with_conditions(system), mode=mode)
         return cls(system, env_id, binding, module, action_space, limits)
 

@@ -94,21 +94,27 @@ def test_no_shift_means_no_events_and_no_drift() -> None:
                 break
 
 
-@pytest.mark.parametrize("mode", ["sync", "async"])
-def test_vector_envs_step_every_environment(mode: str) -> None:
-    for env_id in ("fuzzc/DynamicNav-v0", "fuzzc/ClusterAlloc-v0", "fuzzc/DriftCartPole-v0"):
-        envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode)
-        try:
-            obs, info = envs.reset(seed=[1, 2])
-            assert obs.shape == (2, *envs.single_observation_space.shape)
-            for _ in range(5):
-                obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
-            assert reward.shape == (2,)
-            name = FEATURES[env_id][0]
-            assert info["features"][name].shape == (2,)
-            assert not np.array_equal(obs[0], obs[1])
-        finally:
-            envs.close()
+# Async workers are whole processes: three environments there, every one in sync mode.
+VECTOR_CASES = [("sync", env_id) for env_id in FAST_ENVS] + [
+    ("async", env_id)
+    for env_id in ("fuzzc/DynamicNav-v0", "fuzzc/ClusterAlloc-v0", "fuzzc/DriftCartPole-v0")
+]
+
+
+@pytest.mark.parametrize(("mode", "env_id"), VECTOR_CASES)
+def test_vector_envs_step_every_environment(mode: str, env_id: str) -> None:
+    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode)
+    try:
+        obs, info = envs.reset(seed=[1, 2])
+        assert obs.shape == (2, *envs.single_observation_space.shape)
+        for _ in range(5):
+            obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
+        assert reward.shape == (2,)
+        name = FEATURES[env_id][0]
+        assert info["features"][name].shape == (2,)
+        assert not np.array_equal(obs[0], obs[1])
+    finally:
+        envs.close()
 
 
 @pytest.mark.parametrize("env_id", FAST_ENVS)

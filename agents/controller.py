@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from agents.envs.catalog import ACTIONS, FEATURES
+from agents.envs.features import feature_matrix
 from fuzzc import ir
 from fuzzc.errors import FuzzcError, suggest
 
@@ -221,6 +222,12 @@ class RuleController:
 
     def act(self, features: Mapping[str, float]) -> Any:
         return self.actions([features])[0]
+
+    def act_vector(self, features: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Actions for every sub-environment of a vector env, from its `info["features"]`."""
+        x = torch.from_numpy(feature_matrix(features, self.binding.features))
+        y = self.outputs(x).numpy().astype(np.float64)
+        return np.stack([np.asarray(self._to_action(row)) for row in y])
 
     def _to_action(self, row: np.ndarray) -> Any:
         space = self.action_space

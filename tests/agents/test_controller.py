@@ -139,3 +139,18 @@ def test_runs_with_a_shift_report_before_and_after() -> None:
     assert "reward_after_shift" not in run_rules(system, episodes=1).episodes[0]
     with pytest.raises(FuzzcError, match="--shift"):
         run_rules(system, episodes=1, shift="sudden")
+
+
+def test_act_vector_drives_a_vector_env() -> None:
+    import gymnasium as gym
+
+    system = parse_text(FORCE)
+    envs = gym.make_vec("fuzzc/DriftCartPoleContinuous-v0", num_envs=3)
+    controller = RuleController.build(
+        system, "fuzzc/DriftCartPoleContinuous-v0", envs.single_action_space
+    )
+    _, info = envs.reset(seed=0)
+    actions = controller.act_vector(info["features"])
+    assert actions.shape == (3, 1) and envs.action_space.contains(actions.astype(np.float32))
+    envs.step(actions.astype(np.float32))
+    envs.close()

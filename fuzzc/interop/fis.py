@@ -592,6 +592,9 @@ class _Writer:
         fis_type = self.system_type()
         block = self.operators()
         agg, defuzz = self.output_methods(fis_type)
+        implication = self.norm(block, "implication", TNORM_TO_FIS)
+        if fis_type not in ("mamdani", "hybrid") and not implication:
+            implication = "prod"  # MATLAB's Sugeno default; no reader uses it (nothing is implied)
         lines = [
             "[System]",
             f"Name='{s.name}'",
@@ -600,9 +603,9 @@ class _Writer:
             f"NumInputs={len(s.inputs)}",
             f"NumOutputs={len(s.outputs)}",
             f"NumRules={sum(len(b.rules) for b in s.rule_blocks)}",
-            f"AndMethod='{self.norm(block, 'conjunction', TNORM_TO_FIS, fis_type)}'",
-            f"OrMethod='{self.norm(block, 'disjunction', SNORM_TO_FIS, fis_type)}'",
-            f"ImpMethod='{self.norm(block, 'implication', TNORM_TO_FIS, fis_type)}'",
+            f"AndMethod='{self.norm(block, 'conjunction', TNORM_TO_FIS)}'",
+            f"OrMethod='{self.norm(block, 'disjunction', SNORM_TO_FIS)}'",
+            f"ImpMethod='{implication}'",
             f"AggMethod='{agg}'",
             f"DefuzzMethod='{defuzz}'",
             "",
@@ -680,9 +683,8 @@ class _Writer:
                 )
         return blocks[0] if blocks else None
 
-    def norm(
-        self, block: ir.RuleBlock | None, attribute: str, names: dict[str, str], fis_type: str
-    ) -> str:
+    def norm(self, block: ir.RuleBlock | None, attribute: str, names: dict[str, str]) -> str:
+        """The FIS name of the system's one operator `attribute` ('' when no block sets it)."""
         value = None
         for b in self.system.rule_blocks:
             value = value or getattr(b, attribute)

@@ -78,6 +78,12 @@ _SLACK = 0.01  # how far the universe is widened when it bounds the learning of 
 _EDGE = 1e-3  # how far inside its bounds a sigmoid-mapped value starts, as a fraction
 
 
+def _inside(p: float) -> float:
+    """A fraction of the bounds for the sigmoid: kept exactly when strictly inside (so learned
+    values survive export and recompiling), moved _EDGE inside when on or beyond a bound."""
+    return p if 0.0 < p < 1.0 else min(max(p, _EDGE), 1 - _EDGE)
+
+
 def _softplus_inverse(y: float) -> float:
     return y + math.log(-math.expm1(-y))
 
@@ -188,14 +194,16 @@ def _unconstrained(spec: TermSpec, values: Sequence[float]) -> list[float]:
             gaps = [knots[0] - spec.lower]
             gaps += [b - a for a, b in zip(knots, knots[1:], strict=False)]
             gaps.append(spec.upper - knots[-1])
-            gaps = [max(g, _GAP * span) for g in gaps]
+            # Only gaps that are not there (equal knots) open up: any positive gap is kept
+            # exactly, so compiling a learned, exported file reproduces its values.
+            gaps = [g if g > 0 else _GAP * span for g in gaps]
             for i, g in zip(spec.chain, gaps, strict=False):
                 raw[i] = math.log(g) - math.log(gaps[-1])
         else:
             scale = max(knots[-1] - knots[0], 1.0)
             raw[spec.chain[0]] = knots[0]
             for i, a, b in zip(spec.chain[1:], knots, knots[1:], strict=False):
-                raw[i] = _softplus_inverse(max(b - a, _GAP * scale))
+                raw[i] = _softplus_inverse(b - a if b > a else _GAP * scale)
     for i, (v, role) in enumerate(zip(values, spec.roles, strict=True)):
         if i in spec.chain:
             continue
@@ -203,9 +211,9 @@ def _unconstrained(spec: TermSpec, values: Sequence[float]) -> list[float]:
             raw[i] = _softplus_inverse(v)
         elif role == LOCATION and _bounded(spec):
             p = (v - spec.lower) / span
-            raw[i] = _logit(min(max(p, _EDGE), 1 - _EDGE))
+            raw[i] = _logit(_inside(p))
         elif role == UNIT:
-            raw[i] = _logit(min(max(v, _EDGE), 1 - _EDGE))
+            raw[i] = _logit(_inside(v))
     return raw
 
 
@@ -229,7 +237,9 @@ class TermParameters(nn.Module):
 
     def parameters_in_order(self) -> list[Tensor]:
         """The stored tensors (parameters and buffers) in kind order."""
-        return [getattr(self, k) for k in self.keys_]
+        # Straight from the module's dicts: nn.Module.__getattr__ is slow for hundreds of terms.
+        params, buffers = self._parameters, self._buffers
+        return [params[k] if k in params else buffers[k] for k in self.keys_]  # type: ignore[misc]
 
     def raw(self) -> Tensor:
         if not self.keys_:
@@ -298,7 +308,7 @@ class RuleWeights(nn.Module):
                 cell = _Namespace()
                 if setting.enabled and hi > lo:
                     p = (rule.weight - lo) / (hi - lo)
-                    value = _logit(min(max(p, _EDGE), 1 - _EDGE))
+                    value = _logit(_inside(p))
                     cell.register_parameter(
                         "weight", nn.Parameter(torch.tensor(value, dtype=dtype))
                     )
@@ -310,15 +320,44 @@ class RuleWeights(nn.Module):
                 lower.append(lo)
                 upper.append(hi)
         self.register_buffer("learn", torch.tensor(learn, dtype=torch.bool), persistent=False)
+        self.any_learn = any(learn)
+        self._cache: tuple[Any, Tensor] | None = None
         self.register_buffer("lower", torch.tensor(lower, dtype=dtype), persistent=False)
         self.register_buffer("upper", torch.tensor(upper, dtype=dtype), persistent=False)
+
+    def _stored(self) -> list[Tensor]:
+        # The modules' own dicts, not attribute access: this runs on every forward pass.
+        cells = [self._modules[b]._modules[r] for b, r in self.paths]  # type: ignore[union-attr]
+        return [
+            c._parameters["weight"] if "weight" in c._parameters else c._buffers["weight"]  # type: ignore[union-attr,misc]
+            for c in cells
+        ]
 
     def forward(self) -> Tensor:
         if not self.paths:
             return self.lower
-        raw = torch.stack([self._modules[b]._modules[r].weight for b, r in self.paths])
+        raw = torch.stack(self._stored())
+        if not self.any_learn:
+            return raw
         mapped = self.lower + (self.upper - self.lower) * torch.sigmoid(raw)
         return torch.where(self.learn, mapped, raw)
+
+    def log_weights(self) -> Tensor:
+        """log of the weights (smooth mode adds them to log firing strengths).
+
+        When no weight learns the result is cached until a weight changes in place (e.g. by
+        load_state_dict), which tensor version counters tell.
+        """
+        if self.any_learn or not self.paths:
+            weights = self()
+            return torch.where(weights > 0, torch.log(weights.clamp_min(1e-300)), -1e30)
+        stored = self._stored()
+        key = (tuple(w._version for w in stored), stored[0].device, stored[0].dtype)
+        if self._cache is None or self._cache[0] != key:
+            weights = torch.stack(stored)
+            logs = torch.where(weights > 0, torch.log(weights.clamp_min(1e-300)), -1e30)
+            self._cache = (key, logs)
+        return self._cache[1]
 
 
 # -------------------------------------------------------------------------------- the module

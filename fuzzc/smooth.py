@@ -27,7 +27,6 @@ takes the output's default, as in exact mode.
 
 from __future__ import annotations
 
-import math
 import warnings
 from dataclasses import dataclass
 
@@ -102,6 +101,7 @@ class SmoothInference(nn.Module):
         input_index = {v.name: i for i, v in enumerate(system.inputs)}
         outputs = {o.name for o in system.outputs}
         self._build_inputs(system)
+        self._stacks: dict[tuple, _Stack] = {}  # type: ignore[type-arg]
         self.register_buffer(
             "lower", torch.tensor([v.minimum for v in system.inputs]), persistent=False
         )
@@ -136,11 +136,34 @@ class SmoothInference(nn.Module):
                     self.consequents.append((index, c))
         self.literals = list(literals)
         self.n_rules = index + 1
-        incidence = torch.zeros(len(self.literals), len(self.fast))
+        # Plain literals read their base column directly; hedged ones (and `any`) get extra
+        # columns after the base ones, so the literal matrix is usually the base matrix itself.
+        self.extras = [lit for lit in self.literals if lit.hedges or lit.term < 0]
+        column_of = {
+            lit: self.base_columns[(lit.input, lit.term)]
+            for lit in self.literals
+            if not (lit.hedges or lit.term < 0)
+        }
+        column_of.update({lit: self.n_base + k for k, lit in enumerate(self.extras)})
+        incidence = torch.zeros(self.n_base + len(self.extras), len(self.fast))
         for j, (_, counts) in enumerate(self.fast):
             for literal, count in counts.items():
-                incidence[literal, j] = float(count)
+                incidence[column_of[self.literals[literal]], j] += float(count)
         self.register_buffer("incidence", incidence, persistent=False)
+        fast_order = [r for r, _ in self.fast]
+        self.fast_is_all = not self.slow and fast_order == list(range(self.n_rules))
+        self.outputs_rules: list[list[tuple[int, ir.Proposition]]] = []
+        self.term_lists: list[list[ir.Term]] = []
+        self.identity_rules: list[bool] = []
+        for j, out in enumerate(system.outputs):
+            rules = [(r, p) for r, p in self.consequents if p.variable == out.name]
+            self.outputs_rules.append(rules)
+            self.term_lists.append([term_of(out, p.term or "") for _, p in rules])
+            self.identity_rules.append(
+                len(rules) == self.n_rules and all(r == k for k, (r, _) in enumerate(rules))
+            )
+            picks = torch.tensor([r for r, _ in rules], dtype=torch.long)
+            self.register_buffer(f"output_rules_{j}", picks, persistent=False)
         self.formulas = {
             (v.name, t.name): expression.parse_formula(t.formula or "", t.span)
             for v in (*system.inputs, *system.outputs)
@@ -180,6 +203,7 @@ class SmoothInference(nn.Module):
         inverse = torch.empty(len(order), dtype=torch.long)
         inverse[torch.tensor(order, dtype=torch.long)] = torch.arange(len(order))
         self.register_buffer("base_order", inverse, persistent=False)
+        self.base_in_order = order == list(range(len(order)))
         for g, group in enumerate(self.groups):
             self.register_buffer(
                 f"group_inputs_{g}", torch.tensor(group.inputs, dtype=torch.long), persistent=False
@@ -212,6 +236,12 @@ class SmoothInference(nn.Module):
             return left
         return None
 
+    def _stack(self, key: tuple, modules: list) -> _Stack:  # type: ignore[type-arg]
+        stack = self._stacks.get(key)
+        if stack is None or any(a is not b for a, b in zip(stack.modules, modules, strict=True)):
+            stack = self._stacks[key] = _Stack(modules)
+        return stack
+
     # -- evaluation ----------------------------------------------------------------------------
     def forward(
         self, x: Tensor, module: nn.Module, trace: bool = False
@@ -222,7 +252,7 @@ class SmoothInference(nn.Module):
             x = torch.maximum(torch.minimum(x, self.upper.to(x.dtype)), self.lower.to(x.dtype))
         base = self._base_log_memberships(x, terms)
         literals = self._literal_matrix(base)
-        log_weights = _safe_log(module.rules())  # type: ignore[attr-defined]
+        log_weights = module.rules.log_weights()  # type: ignore[attr-defined]
         log_firing = self._log_firing(x, literals, base, terms, log_weights)
         context = Context(x, {v.name: x[:, i] for i, v in enumerate(system.inputs)})
         ys, fell_back = [], []
@@ -250,9 +280,9 @@ class SmoothInference(nn.Module):
     def _base_log_memberships(self, x: Tensor, terms) -> Tensor:  # type: ignore[no-untyped-def]
         pieces = []
         for g, group in enumerate(self.groups):
-            modules = [terms[k] for k in group.keys]
-            values = _stack_constrained(modules)
-            heights = torch.stack([m.height for m in modules])
+            stack = self._stack(("in", g), [terms[k] for k in group.keys])
+            values = stack()
+            heights = _heights(stack.modules)
             columns = x.index_select(1, getattr(self, f"group_inputs_{g}"))
             params = list(values.unbind(dim=1))
             if group.kind == "discrete":
@@ -274,11 +304,14 @@ class SmoothInference(nn.Module):
                 pieces.append(_log_membership(group.kind, columns, params, heights))
         if not pieces:
             return x.new_zeros(x.shape[0], 0)
-        return torch.cat(pieces, dim=1).index_select(1, self.base_order)
+        base = torch.cat(pieces, dim=1) if len(pieces) > 1 else pieces[0]
+        return base if self.base_in_order else base.index_select(1, self.base_order)
 
     def _literal_matrix(self, base: Tensor) -> Tensor:
+        if not self.extras:
+            return base
         columns = []
-        for literal in self.literals:
+        for literal in self.extras:
             if literal.term < 0:
                 value = base.new_zeros(base.shape[0])
                 if literal.hedges[:-1]:
@@ -287,12 +320,12 @@ class SmoothInference(nn.Module):
                 continue
             value = base[:, self.base_columns[(literal.input, literal.term)]]
             columns.append(_log_hedges(literal.hedges, value))
-        if not columns:
-            return base.new_zeros(base.shape[0], 0)
-        return torch.stack(columns, dim=1)
+        return torch.cat([base, torch.stack(columns, dim=1)], dim=1)
 
     def _log_firing(self, x, literals, base, terms, log_weights) -> Tensor:  # type: ignore[no-untyped-def]
         n = x.shape[0]
+        if self.fast_is_all:  # every rule a conjunction, in order: one matrix product
+            return literals @ self.incidence.to(literals.dtype) + log_weights
         pieces, order = [], []
         if self.fast:
             pieces.append(literals @ self.incidence.to(literals.dtype))
@@ -322,30 +355,37 @@ class SmoothInference(nn.Module):
         return _log1m(_log1m(left) + _log1m(right))
 
     def _output(self, j, out, x, log_firing, terms, context):  # type: ignore[no-untyped-def]
-        rules = [(r, p) for r, p in self.consequents if p.variable == out.name]
-        nan = torch.full((x.shape[0],), math.nan, dtype=x.dtype, device=x.device)
+        rules = self.outputs_rules[j]
         if not rules or not out.enabled:
-            fallback = torch.full_like(nan, out.default)
-            return fallback, torch.ones_like(nan, dtype=torch.bool)
-        index = torch.tensor([r for r, _ in rules], dtype=torch.long, device=x.device)
-        logits = log_firing.index_select(1, index)
+            fallback = torch.full((x.shape[0],), out.default, dtype=x.dtype, device=x.device)
+            return fallback, torch.ones_like(fallback, dtype=torch.bool)
+        if self.identity_rules[j]:
+            logits = log_firing
+        else:
+            logits = log_firing.index_select(1, getattr(self, f"output_rules_{j}"))
         for k, (_, p) in enumerate(rules):
             if p.hedges:  # hedges on a conclusion act on its firing strength
                 logits = logits.clone()
                 logits[:, k] = _log_hedges(p.hedges, logits[:, k])
-        term_list = [term_of(out, p.term or "") for _, p in rules]
+        term_list = self.term_lists[j]
         d = out.defuzzifier
-        none_fired = logits.amax(dim=1) <= _FIRED
-        if d is None or d.kind in ir.INTEGRAL_DEFUZZIFIERS:
+        integral = d is None or d.kind in ir.INTEGRAL_DEFUZZIFIERS
+        if integral:
             centroids, log_areas = self._centroids(out, term_list, terms, x)
-            weights = torch.softmax(logits + log_areas, dim=1)
-            y = weights @ centroids
+            logits = logits + log_areas
+        # Normalise in log space: shift by the row maximum (a constant for the gradient, so it is
+        # detached), exponentiate, and divide the weighted sums by the sum of weights at the end.
+        top = logits.amax(dim=1, keepdim=True)
+        none_fired = top[:, 0] <= _FIRED
+        weights = torch.exp(logits - top.detach())
+        if integral:
+            y = (weights @ centroids) / weights.sum(dim=1)
         else:
-            z = self._consequent_values(out, term_list, terms, context, logits)
+            y = self._weighted(out, term_list, terms, context, logits, weights)
             if d.kind == "weighted_sum":
-                y = (torch.exp(logits) * z).sum(dim=1)
+                y = y * torch.exp(top.detach()[:, 0])
             else:
-                y = (torch.softmax(logits, dim=1) * z).sum(dim=1)
+                y = y / weights.sum(dim=1)
         y = torch.where(none_fired | torch.isnan(y), out.default, y)
         if out.lock_range:
             y = torch.clamp(y, out.minimum, out.maximum)
@@ -378,19 +418,19 @@ class SmoothInference(nn.Module):
         pick = torch.tensor([unique[t.name] for t in term_list], dtype=torch.long, device=x.device)
         return centroid.index_select(0, pick), _safe_log(area).index_select(0, pick)
 
-    def _consequent_values(self, out, term_list, terms, context, logits):  # type: ignore[no-untyped-def]
+    def _weighted(self, out, term_list, terms, context, logits, weights):  # type: ignore[no-untyped-def]
+        """Sum over rules of weight times consequent value (weights not yet normalised)."""
         d = out.defuzzifier
         ts_type = d.ts_type if d is not None else None
         kinds = {t.kind for t in term_list}
         if ts_type is None or ts_type == "automatic":
             ts_type = "tsukamoto" if kinds <= MONOTONIC else "takagi_sugeno"
-        if kinds == {"linear"} and ts_type == "takagi_sugeno":
-            # All rules' linear consequents at once: (N, inputs) @ (inputs, rules) + constants.
-            coefficients = _stack_constrained([terms[(out.name, t.name)] for t in term_list])
-            return context.inputs @ coefficients[:, :-1].T + coefficients[:, -1]
-        if kinds == {"constant"} and ts_type == "takagi_sugeno":
-            values = _stack_constrained([terms[(out.name, t.name)] for t in term_list])[:, 0]
-            return values.expand(logits.shape[0], -1)
+        if kinds <= {"linear", "constant"} and ts_type == "takagi_sugeno":
+            # sum_r w_r (c_r . x + d_r) = ((w @ C) * x).sum(1) + w @ d: no (N, rules) matrix of
+            # consequent values is ever built.
+            coefficients = self._consequent_matrix(out, term_list, terms, context.inputs)
+            augmented = torch.cat([context.inputs, context.inputs.new_ones(len(weights), 1)], 1)
+            return ((weights @ coefficients) * augmented).sum(dim=1)
         columns = []
         for k, term in enumerate(term_list):
             module = terms[(out.name, term.name)]
@@ -401,7 +441,22 @@ class SmoothInference(nn.Module):
             else:
                 formula = self.formulas.get((out.name, term.name))
                 columns.append(membership(term.kind, w, params, module.height, formula, context))
-        return torch.stack(columns, dim=1)
+        return (weights * torch.stack(columns, dim=1)).sum(dim=1)
+
+    def _consequent_matrix(self, out, term_list, terms, inputs) -> Tensor:  # type: ignore[no-untyped-def]
+        """(rules, inputs + 1): linear coefficients per rule; a constant is slopes 0."""
+        names = [t.name for t in term_list]
+        unique = list(dict.fromkeys(names))
+        if len(unique) == len(names) and all(t.kind == "linear" for t in term_list):
+            # one linear term per rule, in rule order: the stacked coefficients are the matrix
+            return self._stack(("out", out.name), [terms[(out.name, n)] for n in names])()
+        rows = {}
+        for name in unique:
+            row = terms[(out.name, name)].constrained()
+            if term_of(out, name).kind == "constant":
+                row = torch.cat([row.new_zeros(inputs.shape[1]), row])
+            rows[name] = row
+        return torch.stack([rows[n] for n in names])
 
     def _nan_inputs(self, x: Tensor, y: Tensor, fell: Tensor) -> tuple[Tensor, Tensor]:
         rows = torch.isnan(x).any(dim=1)
@@ -418,25 +473,71 @@ class SmoothInference(nn.Module):
         return torch.where(rows[:, None], defaults, y), fell | rows[:, None]
 
 
-def _stack_constrained(modules: list) -> Tensor:  # type: ignore[type-arg]
-    """Constrained (n, k) values of n terms, mapped in one go when they share a mapping."""
-    from fuzzc.compile import _bounded, map_parameters
+class _Stack:
+    """Constrained (n, k) values of n terms, mapped in one go when they share a mapping.
 
-    if len(modules) == 1:
-        return modules[0].constrained()[None]
-    specs = {
-        (m.spec.kind, m.spec.roles, m.spec.chain, m.spec.learnable, _bounded(m.spec))
-        for m in modules
-    }
-    if len(specs) == 1:
+    Built once per group of terms; what can be decided from the specs is decided here, so a
+    forward pass does one stack of the stored values and one vectorised mapping.
+    """
+
+    def __init__(self, modules: list) -> None:  # type: ignore[type-arg]
+        from fuzzc.compile import FREE, _bounded
+
+        self.modules = modules
+        specs = {
+            (m.spec.kind, m.spec.roles, m.spec.chain, m.spec.learnable, _bounded(m.spec))
+            for m in modules
+        }
+        self.shared = len(specs) == 1 and len(modules) > 1
+        spec = modules[0].spec
+        self.identity = not spec.learnable or (
+            not spec.chain and all(r == FREE for r in spec.roles)
+        )
+
+    def __call__(self) -> Tensor:
+        from fuzzc.compile import map_parameters
+
+        modules = self.modules
+        if len(modules) == 1:
+            return modules[0].constrained()[None]
+        if not self.shared:
+            return torch.stack([m.constrained() for m in modules])
         raw = torch.stack([p for m in modules for p in m.parameters_in_order()])
         raw = raw.view(len(modules), -1)
-        if not modules[0].spec.learnable:
+        if self.identity:
             return raw
-        lower = torch.stack([m.lower for m in modules])
-        upper = torch.stack([m.upper for m in modules])
+        lower, upper = _bounds(modules)
         return map_parameters(modules[0].spec, raw, lower, upper)
-    return torch.stack([m.constrained() for m in modules])
+
+
+def _stack_constrained(modules: list) -> Tensor:  # type: ignore[type-arg]
+    return _Stack(modules)()
+
+
+# Stacked bounds of a group of terms: constant buffers, stacked once per device and dtype.
+_BOUNDS: dict[tuple[int, ...], tuple[Tensor, Tensor]] = {}
+
+
+def _heights(modules: list) -> Tensor:  # type: ignore[type-arg]
+    key = ("h", *(id(m.height) for m in modules))
+    cached = _BOUNDS.get(key)  # type: ignore[arg-type]
+    first = modules[0].height
+    if cached is None or cached[0].device != first.device or cached[0].dtype != first.dtype:
+        cached = (torch.stack([m.height for m in modules]), first)
+        _BOUNDS[key] = cached  # type: ignore[index]
+    return cached[0]
+
+
+def _bounds(modules: list) -> tuple[Tensor, Tensor]:  # type: ignore[type-arg]
+    key = tuple(id(m.lower) for m in modules)
+    cached = _BOUNDS.get(key)
+    first = modules[0].lower
+    if cached is None or cached[0].device != first.device or cached[0].dtype != first.dtype:
+        cached = (torch.stack([m.lower for m in modules]), torch.stack([m.upper for m in modules]))
+        if len(_BOUNDS) > 4096:  # many compiled modules over a long session: start afresh
+            _BOUNDS.clear()
+        _BOUNDS[key] = cached
+    return cached
 
 
 def _apply(hedges: tuple[str, ...], mu: Tensor) -> Tensor:

@@ -389,7 +389,10 @@ class _Parser:
                 continue
             params.append(self.number())
         word = kind_token.text
-        if word in JFUZZYLOGIC_TERMS:
+        if word.lower() in JFUZZYLOGIC_TERMS and word not in FLL_NAMES:
+            # jFuzzyLogic's names in any case; `Cosine` (capitalised) is fuzzylite's, whose
+            # parameters come in the other order
+            word = word.lower()
             kind, order = JFUZZYLOGIC_TERMS[word]
             if len(params) != len(order):
                 raise self.error(

@@ -281,6 +281,12 @@ class _Reader:
                 "expected mamdani or sugeno",
             )
         defaults = SUGENO_DEFAULTS if fis_type == "sugeno" else MAMDANI_DEFAULTS
+        if "TypeReductionMethod" in keys:
+            raise self.error(
+                "type-2 fuzzy systems are not supported",
+                keys["TypeReductionMethod"].span,
+                "fuzzc reads type-1 FIS files (MATLAB's mamfis and sugfis)",
+            )
 
         def method(key: str, names: dict[str, str], what: str) -> str | None:
             value = keys.get(key)

@@ -153,6 +153,7 @@ def test_reads_the_fuzzylite_dialect() -> None:
         ("gauss2 1 0.5 2 0.25", "gaussian_product", (1, 0.5, 2, 0.25)),
         ("cosine 4 5", "cosine", (5, 4)),  # net_max (width), offset (centre)
         ("Cosine 5 4", "cosine", (5, 4)),  # fuzzylite: centre, width
+        ("TRIAN 1 4 6", "triangle", (1, 4, 6)),  # keywords and jFuzzyLogic names in any case
         ("(1, 0) (2, 1) (3, 1) (4, 0)", "trapezoid", (1, 2, 3, 4)),
         ("(1, 0) (2, 1) (2, 1) (4, 0)", "discrete", (1, 0, 2, 1, 2, 1, 4, 0)),
         ("-inf", "constant", (-math.inf,)),

@@ -220,6 +220,12 @@ def test_repeated_term_names_get_suffixes() -> None:
         (one_input("trimf", "0 1 2", rules="1 1, 1 (1) : 1"), "2 input codes for 1", 16, 1),
         (one_input("trimf", "0 1 2", rules="0, 1 (1) : 1"), "no antecedent", 16, 1),
         (one_input("trimf", "0 1 2", extra_system="DefuzzMethod='mine'"), "DefuzzMethod", 4, 14),
+        (
+            one_input("trimf", "0 1 2", extra_system="TypeReductionMethod='karnikmendel'"),
+            "type-2",
+            4,
+            21,
+        ),
     ],
 )
 def test_errors_are_located(text: str, message: str, line: int, column: int) -> None:

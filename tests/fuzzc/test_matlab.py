@@ -10,7 +10,7 @@ import torch
 
 from fuzzc import ir
 from fuzzc.compile import compile_system
-from fuzzc.conform import EXPLAINED, conform_file, explanation, find_reference
+from fuzzc.conform import EXPLAINED, conform_dir, conform_file, explanation, find_reference
 from fuzzc.interop import fis, load
 from tests.fuzzc.test_fis import TIPPER
 
@@ -43,18 +43,19 @@ def cpp(reference_dir: Path) -> Path:
     return reference_dir / "fuzzylite-cpp"
 
 
-def test_every_known_difference_is_a_real_failing_file(reference_dir: Path) -> None:
-    """The explanations name files that exist and do differ (none is stale)."""
-    root = cpp(reference_dir)
-    labels = [p.relative_to(root).as_posix() for p in sorted(root.rglob("*.fis"))]
-    explained = [label for label in labels if explanation(label) is not None]
-    assert len(explained) == 19
+def test_fuzzylite_cpp_folder_conforms_or_says_why(reference_dir: Path) -> None:
+    """Every .fis/.fcl gives the .fld's numbers, except the files whose reason is known; those
+    do differ (no reason is stale) and the table shows the reason."""
+    results = conform_dir(cpp(reference_dir), max_rows=16)
+    assert len(results) == 111
+    known = {r.system: r for r in results if explanation(r.system) is not None}
+    assert len(known) == 19
+    assert all(not r.passed and r.note.startswith("known: ") for r in known.values())
     for key in EXPLAINED:
-        assert any(label == key or label.endswith("/" + key) for label in explained), key
-    for label in explained:
-        reference = find_reference(root / label)
-        if reference is not None:
-            assert not conform_file(root / label, reference, max_rows=32, label=label).passed
+        assert any(label == key or label.endswith("/" + key) for label in known), key
+    failed = [(r.system, r.note) for r in results if not r.passed and r.system not in known]
+    assert failed == []
+    assert all(r.passed for r in results if r.system.endswith(".fcl"))
 
 
 def rounded(path: Path) -> ir.FuzzySystem:

@@ -106,6 +106,11 @@ class ClusterAllocEnv(gym.Env):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         self.clock.reset()
+        # The whole episode's demand noise in one draw: same stream, far fewer generator calls.
+        self._noise = (
+            1.0 + self.noise * self.np_random.standard_normal(self.max_steps + 1)
+        ).tolist()
+        self._drift_level = 0.0
         self._spike_left = 0
         self._regime = 1.0
         self._steps = 0
@@ -118,6 +123,7 @@ class ClusterAllocEnv(gym.Env):
         self.backlog = 0.0
         self.arrival_rate = self._demand(0)
         self._history = [self.arrival_rate] * 4
+        self._trend = 0.0
         # Start with enough servers for 70% utilisation, as a sensible operator would.
         needed = math.ceil(self.arrival_rate / (self.service_rate * 0.7))
         self.servers = min(max(needed, self.min_servers), self.max_servers)
@@ -129,9 +135,9 @@ class ClusterAllocEnv(gym.Env):
         """Arrival rate (requests/s) at `step`: daily cycle x drift x regime x spike x noise."""
         phase = 2.0 * math.pi * (step % self.steps_per_day) / self.steps_per_day
         cycle = 1.0 - self.daily_amplitude * math.cos(phase)  # lowest at midnight
-        drift = 1.0 + 0.4 * self.schedule.drift_scale * self.clock.drift_level()
+        drift = 1.0 + 0.4 * self.schedule.drift_scale * self._drift_level
         spike = 1.0 + 0.8 * self.schedule.abrupt_scale if self._spike_left > 0 else 1.0
-        noise = 1.0 + self.noise * float(self.np_random.standard_normal())
+        noise = self._noise[min(step, self.max_steps)]
         return max(self.base_rate * cycle * drift * self._regime * spike * noise, 0.0)
 
     # ---------------------------------------------------------------------------------- step
@@ -146,6 +152,7 @@ class ClusterAllocEnv(gym.Env):
 
         self.clock.tick()
         self._steps += 1
+        self._drift_level = self.clock.drift_level()
         event = ""
         if self.clock.abrupt_now():
             event = "demand_spike"
@@ -155,6 +162,7 @@ class ClusterAllocEnv(gym.Env):
         if self._spike_left > 0:
             self._spike_left -= 1
         self._history = [*self._history[1:], self.arrival_rate]
+        self._trend = self._demand_trend()
 
         served = self.arrival_rate * (1.0 - self.shed_share)
         self._update_queue(served)
@@ -205,7 +213,7 @@ class ClusterAllocEnv(gym.Env):
         self.latency_ms = min(latency_s * 1000.0, MAX_LATENCY_MS)
 
     # ----------------------------------------------------------------------------- features
-    def _trend(self) -> float:
+    def _demand_trend(self) -> float:
         """Relative change of the arrival rate over the last 15 minutes, clipped to [-1, 1]."""
         before = self._history[0]
         change = (self._history[-1] - before) / before if before > 0 else 0.0
@@ -213,30 +221,31 @@ class ClusterAllocEnv(gym.Env):
 
     def _observation(self) -> np.ndarray:
         phase = 2.0 * math.pi * (self._steps % self.steps_per_day) / self.steps_per_day
-        obs = np.array(
+        # Only these three can leave the observation bounds (the others are bounded by design);
+        # clipping them here is several times cheaper than np.clip on the array.
+        return np.array(
             [
-                self.utilisation,
-                self.queue_length / self.servers,
-                self._trend(),
-                self.latency_ms / self.sla_ms,
+                min(self.utilisation, 10.0),
+                min(self.queue_length / self.servers, 1e6),
+                self._trend,
+                min(self.latency_ms / self.sla_ms, 1e3),
                 self.servers / self.max_servers,
                 math.cos(phase),
                 math.sin(phase),
             ],
             dtype=np.float32,
         )
-        return np.clip(obs, self.observation_space.low, self.observation_space.high)
 
     def _info(self, event: str) -> dict[str, Any]:
         return {
             "features": {
                 "utilisation": self.utilisation,
                 "queue_length": self.queue_length,
-                "demand_trend": self._trend(),
+                "demand_trend": self._trend,
                 "latency": self.latency_ms,
                 "active_servers": float(self.servers),
             },
-            "drift_level": self.clock.drift_level(),
+            "drift_level": self._drift_level,
             "shift_event": event,
             "arrival_rate": self.arrival_rate,
         }

@@ -118,6 +118,7 @@ class DynamicNavEnv(gym.Env):
         self._steps = 0
         self._return = 0.0
         self._distance = self._goal_distance()
+        self._drift_level = self.clock.drift_level()
         self._sense()
         return self._observation(), self._info("")
 
@@ -160,7 +161,7 @@ class DynamicNavEnv(gym.Env):
         self.clock.tick()
         self._steps += 1
         event = ""
-        level = self.clock.drift_level()
+        level = self._drift_level = self.clock.drift_level()
         if level > 0.0:
             self._move_goal(level * self.schedule.drift_scale * self.goal_max_speed)
         if self.clock.abrupt_now():
@@ -292,13 +293,13 @@ class DynamicNavEnv(gym.Env):
         dx, dy = self.goal[0] - self.position[0], self.goal[1] - self.position[1]
         return {
             "features": {
-                "goal_distance": self._goal_distance(),
+                "goal_distance": self._distance,
                 "heading_error": wrap_angle(math.atan2(dy, dx) - self.heading),
                 "obstacle_distance": min(max(self._nearest_gap, 0.0), self.sensor_range),
                 "obstacle_bearing": self._nearest_bearing,
                 "speed": self.speed,
             },
-            "drift_level": self.clock.drift_level(),
+            "drift_level": self._drift_level,
             "shift_event": event,
         }
 

@@ -72,3 +72,34 @@ def test_drifting_goal_moves_and_jump_relocates_it() -> None:
         _, _, _, _, info = env.step(np.zeros(2))
     assert info["shift_event"] == "goal_jump"
     assert math.dist(before, env.goal) > 0.1
+
+
+def brute_force_ranges(env: DynamicNavEnv) -> np.ndarray:
+    """Every ray against every active obstacle and the walls, with numpy."""
+    angles = env.heading + np.linspace(-np.pi, np.pi, len(env._ranges), endpoint=False)
+    dirs = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    pos = np.array(env.position)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        walls = np.where(dirs > 0, (env.arena - pos) / dirs, -pos / dirs)
+    ranges = np.minimum(np.nanmin(np.where(np.abs(dirs) > 1e-12, walls, np.inf), 1), 5.0)
+    for (x, y), r, on in zip(env.obstacles, env.radii, env.active, strict=True):
+        if not on:
+            continue
+        rel = np.array([x, y]) - pos
+        along = dirs @ rel
+        half_chord2 = r * r - (rel @ rel - along**2)
+        hit = (along > 0) & (half_chord2 >= 0)
+        t = np.where(hit, np.maximum(along - np.sqrt(np.abs(half_chord2)), 0), np.inf)
+        ranges = np.minimum(ranges, t)
+    return ranges
+
+
+def test_ray_casting_agrees_with_brute_force_on_random_scenes() -> None:
+    env = DynamicNavEnv(n_rays=16, n_obstacles=6)
+    rng = np.random.default_rng(0)
+    for seed in range(200):
+        env.reset(seed=seed)
+        env.position = tuple(rng.uniform(0.3, 9.7, size=2))
+        env.heading = float(rng.uniform(-np.pi, np.pi))
+        env._sense()
+        np.testing.assert_allclose(env._ranges, brute_force_ranges(env), atol=1e-9)

@@ -323,13 +323,29 @@ def run_rules(
     if episodes < 1:
         raise FuzzcError("--episodes must be at least 1")
     bind(system, env_id)  # fail on bindings before making any environment
-    torch.set_num_threads(1)
     envs = [gym.make(env_id, shift=shift, **dict(env_kwargs or {})) for _ in range(episodes)]
     controller = RuleController.build(system, env_id, envs[0].action_space, mode=mode)
+    # One batch of a few rows per step: threads only add overhead. Restored afterwards so a
+    # caller's own torch work keeps its setting.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        results = _run_side_by_side(controller, envs, seed, track_shift=shift != "none")
+    finally:
+        torch.set_num_threads(threads)
+        for env in envs:
+            env.close()
+    return RunReport(env_id, shift, seed, results)
+
+
+def _run_side_by_side(
+    controller: RuleController, envs: list[Any], seed: int, track_shift: bool
+) -> list[dict[str, float]]:
+    """Every env from reset (seed + i) to the end of its episode; their final metrics."""
     features = [env.reset(seed=seed + i)[1]["features"] for i, env in enumerate(envs)]
-    results: list[dict[str, float] | None] = [None] * episodes
-    splits = [ShiftSplit() for _ in range(episodes)]
-    running = list(range(episodes))
+    results: list[dict[str, float]] = [{} for _ in envs]
+    splits = [ShiftSplit() for _ in envs]
+    running = list(range(len(envs)))
     while running:
         actions = controller.actions([features[i] for i in running])
         still = []
@@ -339,11 +355,9 @@ def run_rules(
             splits[i].add(float(reward), info)
             if terminated or truncated:
                 results[i] = {k: float(v) for k, v in info["metrics"].items()}
-                if shift != "none":
+                if track_shift:
                     results[i].update(splits[i].metrics())
             else:
                 still.append(i)
         running = still
-    for env in envs:
-        env.close()
-    return RunReport(env_id, shift, seed, [r for r in results if r is not None])
+    return results

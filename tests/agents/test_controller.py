@@ -154,3 +154,13 @@ def test_act_vector_drives_a_vector_env() -> None:
     assert actions.shape == (3, 1) and envs.action_space.contains(actions.astype(np.float32))
     envs.step(actions.astype(np.float32))
     envs.close()
+
+
+def test_run_leaves_the_torch_thread_count_as_it_was() -> None:
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        run_rules(parse_text(FORCE), episodes=1, env_kwargs={"max_steps": 3})
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)

@@ -103,9 +103,11 @@ def shaped_terms(draw: st.DrawFn, name: str, lo: float, hi: float) -> ir.Term:
     kind = draw(st.sampled_from(_SHAPED_KINDS))
     width = hi - lo
     points = sorted(draw(st.lists(_inside(lo, hi), min_size=4, max_size=4)))
+    if not points[0] < points[3]:  # all four coincide: spread them over the universe
+        points = [lo, lo + width / 3, lo + 2 * width / 3, hi]
     params: tuple[float, ...]
     if kind == "triangle":
-        params = tuple(points[:3])
+        params = (points[0], points[1], points[3])
     elif kind in ("trapezoid", "pi_shape"):
         params = tuple(points)
     elif kind in ("rectangle", "s_shape", "z_shape", "ramp", "concave", "arc", "semi_ellipse"):
@@ -135,7 +137,7 @@ def shaped_terms(draw: st.DrawFn, name: str, lo: float, hi: float) -> ir.Term:
     elif kind in ("cosine", "spike"):
         params = (points[1], draw(_positive(width)))
     elif kind == "binary":
-        params = (points[1], draw(st.sampled_from([1.0, -1.0, float("inf"), float("-inf")])))
+        params = (points[1], draw(st.sampled_from([float("inf"), float("-inf")])))
     elif kind == "discrete":
         xs = sorted(set(draw(st.lists(_inside(lo, hi), min_size=2, max_size=5))))
         if len(xs) < 2:
@@ -159,7 +161,7 @@ def _takagi_sugeno_term(
     if kind == "linear":
         coefficients = draw(st.lists(_FINITE, min_size=len(inputs) + 1, max_size=len(inputs) + 1))
         return ir.Term(name, kind, tuple(coefficients), learn=draw(learns(lo, hi)))
-    plain = [i for i in inputs if i.isidentifier() and i not in _LANGUAGE_WORDS]
+    plain = [i for i in inputs if i.isascii() and i.isidentifier() and i not in _LANGUAGE_WORDS]
     formula = f"0.5 * {plain[0]} + 1" if plain else "1 + 2 * 0.25"
     return ir.Term(name, kind, (), formula=formula)
 
@@ -232,6 +234,14 @@ def _rule(
         enabled=draw(st.booleans()),
         learn_weight=draw(learns()),
     )
+
+
+def _nodes(expression: ir.Expression) -> list[ir.Expression]:
+    if isinstance(expression, ir.Proposition):
+        return [expression]
+    if isinstance(expression, ir.Not):
+        return [expression, *_nodes(expression.operand)]
+    return [expression, *_nodes(expression.left), *_nodes(expression.right)]
 
 
 @st.composite
@@ -324,15 +334,22 @@ def systems(
             rule_name = next(rule_names) if draw(st.booleans()) else None
             rules.append(draw(_rule(inputs_t, outputs_t, rule_name)))
         role = draw(st.one_of(st.none(), st.sampled_from(ir.ROLES)))
+        nodes = [n for r in rules for n in _nodes(r.antecedent)]
+        uses_and = any(isinstance(n, ir.And) for n in nodes)
+        uses_or = any(isinstance(n, ir.Or) for n in nodes)
+        # Outputs defuzzified by integration need an implication operator.
+        needs_implication = any(
+            o.defuzzifier.kind in ir.INTEGRAL_DEFUZZIFIERS for o in outputs_t if o.defuzzifier
+        )
         blocks.append(
             ir.RuleBlock(
                 name=block_name,
                 rules=tuple(rules),
                 description=draw(_TEXT),
                 enabled=draw(st.booleans()),
-                conjunction=draw(st.one_of(st.none(), _TNORM)),
-                disjunction=draw(st.one_of(st.none(), _SNORM)),
-                implication=draw(st.one_of(st.none(), _TNORM)),
+                conjunction=draw(_TNORM if uses_and else st.one_of(st.none(), _TNORM)),
+                disjunction=draw(_SNORM if uses_or else st.one_of(st.none(), _SNORM)),
+                implication=draw(_TNORM if needs_implication else st.one_of(st.none(), _TNORM)),
                 activation=draw(activations()),
                 role=role,
                 fusion=draw(st.sampled_from(ir.FUSIONS)) if role == "advisory" else None,

@@ -13,6 +13,11 @@ from rich.table import Table
 from fuzzc.commands.common import console, reporting
 
 
+class Mode(str, Enum):
+    exact = "exact"
+    smooth = "smooth"
+
+
 class Shift(str, Enum):
     none = "none"
     drift = "drift"
@@ -37,7 +42,7 @@ def run(
     shift: Annotated[
         Shift, typer.Option("--shift", help="The environment's shift schedule.")
     ] = Shift.none,
-    mode: Annotated[str, typer.Option("--mode", help="Compile mode: exact or smooth.")] = "exact",
+    mode: Annotated[Mode, typer.Option("--mode", help="How the rules are compiled.")] = Mode.exact,
     debug: Annotated[bool, typer.Option("--debug", help="Show the traceback of an error.")] = False,
 ) -> None:
     """Drive an environment with the rules alone and print its episode metrics.
@@ -52,7 +57,7 @@ def run(
         system = load_system(rules)
         try:
             report = run_rules(
-                system, env, episodes=episodes, seed=seed, shift=shift.value, mode=mode
+                system, env, episodes=episodes, seed=seed, shift=shift.value, mode=mode.value
             )
         except FuzzcError as err:  # a binding error points into the file: show the line
             if err.source is None and err.span is not None and err.span.file == str(rules):

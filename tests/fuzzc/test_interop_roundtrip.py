@@ -203,8 +203,19 @@ def test_generated_systems_round_trip(system: ir.FuzzySystem, fmt: str) -> None:
     assert module.read(module.write(again), "again." + fmt) == again
 
 
+@settings(max_examples=25)
+@given(systems(max_inputs=2, max_outputs=2, max_rules=3, exotic_names=True))
+def test_fis_keeps_any_name(system: ir.FuzzySystem) -> None:
+    """FIS quotes its names: keywords, spaces and other scripts survive (FCL refuses them)."""
+    system = expressible(system, "fis")
+    assert canonical(fis.read(fis.write(system)), "fis") == canonical(system, "fis")
+
+
 @settings(max_examples=40)
-@given(systems(max_inputs=3, max_outputs=2, max_rules=4), st.sampled_from(["fis", "fcl"]))
+@given(
+    systems(max_inputs=3, max_outputs=2, max_rules=4, exotic_names=True),
+    st.sampled_from(["fis", "fcl"]),
+)
 def test_writers_refuse_or_round_trip_anything(system: ir.FuzzySystem, fmt: str) -> None:
     """Unfiltered systems: a writer either refuses with a FuzzcError or the trip is faithful."""
     module = MODULES[fmt]

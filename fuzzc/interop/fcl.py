@@ -137,6 +137,10 @@ class _Parser:
         self.file = file
         self.tokens = self.tokenize()
         self.i = 0
+        # What FUZZIFY/DEFUZZIFY blocks said about each declared variable, by name, in
+        # declaration order: span, terms, term_spans, and range/method/accu/... when given.
+        self.inputs: dict[str, dict] = {}
+        self.outputs: dict[str, dict] = {}
 
     # -- tokens -------------------------------------------------------------------------------
     def tokenize(self) -> list[_Token]:
@@ -222,8 +226,6 @@ class _Parser:
         name = ""
         if self.token.kind == "word" and self.token.upper not in BLOCK_KEYWORDS:
             name = self.next().text
-        self.inputs: dict[str, dict] = {}
-        self.outputs: dict[str, dict] = {}
         blocks: list[ir.RuleBlock] = []
         while not self.at("END_FUNCTION_BLOCK"):
             if self.at("VAR_INPUT", "VAR_OUTPUT"):

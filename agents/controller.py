@@ -256,6 +256,23 @@ class RunReport:
     seed: int
     episodes: list[dict[str, float]]
 
+    def to_data(self) -> dict[str, Any]:
+        """Plain data for JSON: NaN (a metric an episode does not have) becomes None."""
+
+        def plain(value: float) -> float | None:
+            return None if math.isnan(value) else value
+
+        return {
+            "env_id": self.env_id,
+            "shift": self.shift,
+            "seed": self.seed,
+            "episodes": [{k: plain(v) for k, v in e.items()} for e in self.episodes],
+            "summary": {
+                name: {"mean": plain(mean), "std": plain(std), "episodes": count}
+                for name, (mean, std, count) in self.summary().items()
+            },
+        }
+
     def summary(self) -> dict[str, tuple[float, float, int]]:
         """metric -> (mean, standard deviation, episodes with a value); NaNs are left out."""
         result = {}

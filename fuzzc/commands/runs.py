@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from enum import Enum
 from pathlib import Path
@@ -10,7 +11,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from fuzzc.commands.common import console, reporting
+from fuzzc.commands.common import console, reporting, write_atomic
 
 
 class Mode(str, Enum):
@@ -43,6 +44,10 @@ def run(
         Shift, typer.Option("--shift", help="The environment's shift schedule.")
     ] = Shift.none,
     mode: Annotated[Mode, typer.Option("--mode", help="How the rules are compiled.")] = Mode.exact,
+    output: Annotated[
+        Path | None,
+        typer.Option("--output", "-o", help="Also write every episode's metrics as JSON here."),
+    ] = None,
     debug: Annotated[bool, typer.Option("--debug", help="Show the traceback of an error.")] = False,
 ) -> None:
     """Drive an environment with the rules alone and print its episode metrics.
@@ -74,6 +79,9 @@ def run(
         for name, (mean, std, count) in report.summary().items():
             table.add_row(name, _format(mean), _format(std), str(count))
         console.print(table)
+        if output is not None:
+            data = {"rules": str(rules), "mode": mode.value, **report.to_data()}
+            write_atomic(output, json.dumps(data, indent=2) + "\n")
 
 
 def register(app: typer.Typer) -> None:

@@ -62,3 +62,15 @@ def test_user_errors_are_one_message_and_exit_1(args: list[str], message: str) -
 def test_missing_file_is_reported(tmp_path: Path) -> None:
     result = runner.invoke(app, ["run", str(tmp_path / "absent.fz")])
     assert result.exit_code == 1 and "cannot read" in result.output
+
+
+def test_output_writes_every_episode_as_json(tmp_path: Path) -> None:
+    import json
+
+    out = tmp_path / "runs" / "cartpole.json"
+    result = runner.invoke(app, ["run", str(RULES / "control.fz"), "-n", "2", "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    data = json.loads(out.read_text())
+    assert data["env_id"] == "fuzzc/DriftCartPole-v0" and len(data["episodes"]) == 2
+    assert data["episodes"][0]["recovery_steps"] is None  # NaN (no shift) is written as null
+    assert data["summary"]["length"] == {"mean": 500.0, "std": 0.0, "episodes": 2}

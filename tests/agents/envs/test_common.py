@@ -124,3 +124,14 @@ def test_rgb_array_draws_a_frame(env_id: str) -> None:
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) >= 3  # something was drawn
+
+
+def test_global_clock_carries_the_drift_across_episodes() -> None:
+    shift = {"kind": "drift", "drift_start": 0, "drift_steps": 20, "clock": "global"}
+    env = gym.make("fuzzc/DriftCartPoleContinuous-v0", shift=shift, max_steps=10)
+    env.reset(seed=0)
+    for _ in range(10):
+        env.step(np.zeros(1, dtype=np.float32))
+    _, info = env.reset(seed=0)
+    assert info["drift_level"] == 0.5  # 10 of 20 steps, although the episode is new
+    assert env.unwrapped.masspole == pytest.approx(0.15)

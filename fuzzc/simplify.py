@@ -4,9 +4,9 @@ Four passes, each reported in words:
 1. merge sets of a variable whose Jaccard similarity exceeds a threshold (default 0.8): the pair
    becomes one set with the mean parameters, named after the first-declared of the two, and
    every rule that used either now uses it;
-2. drop input sets that are nearly the whole universe (Jaccard with the universe above the same
-   threshold): "x is everything" says nothing, so the proposition goes (in an AND) or becomes
-   `x is any`;
+2. drop input sets that are nearly the whole universe (Jaccard with the universe above a
+   threshold, default 0.8 too): "x is everything" says nothing, so the proposition goes (in an
+   AND) or becomes `x is any`;
 3. merge rules that became identical (same antecedent and consequents): one rule, the larger
    weight;
 4. prune rules whose weight, or whose average firing strength on the training inputs, is below a
@@ -38,9 +38,10 @@ from fuzzc.similarity import jaccard, universe_similarity
 
 @dataclass(frozen=True)
 class SimplifyConfig:
-    similarity: float = 0.8  # merge sets (and drop near-universe sets) more alike than this
+    similarity: float = 0.8  # merge sets more alike than this (Jaccard)
     min_weight: float = 0.05  # prune rules weighing less than this
     min_firing: float = 0.01  # prune rules firing less than this on average over the sample
+    universe: float = 0.8  # drop input sets more alike than this to the whole universe
 
 
 @dataclass
@@ -61,7 +62,7 @@ def simplify(
     """Apply the four passes in order; `firing` (from the training data) enables pruning by use."""
     result = Simplified(system)
     _merge_similar_sets(result, config.similarity)
-    _drop_universal_sets(result, config.similarity)
+    _drop_universal_sets(result, config.universe)
     _merge_identical_rules(result)
     _prune_rules(result, config, firing)
     return result

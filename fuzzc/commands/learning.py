@@ -111,6 +111,7 @@ def export_learned_command(
     similarity: Annotated[float, typer.Option(help="Merge sets with Jaccard above this.")] = 0.8,
     min_weight: Annotated[float, typer.Option(help="Prune rules weighing less.")] = 0.05,
     min_firing: Annotated[float, typer.Option(help="Prune rules firing less on average.")] = 0.01,
+    universe: Annotated[float, typer.Option(help="Drop sets this alike to the universe.")] = 0.8,
     debug: Debug = False,
 ) -> None:
     """Write the rules a fit learned, with the original structure and names and new numbers.
@@ -124,7 +125,7 @@ def export_learned_command(
         exported = export_checkpoint(
             checkpoint,
             digits=digits,
-            simplify_config=SimplifyConfig(similarity, min_weight, min_firing)
+            simplify_config=SimplifyConfig(similarity, min_weight, min_firing, universe)
             if simplify
             else None,
         )

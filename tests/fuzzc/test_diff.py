@@ -90,7 +90,6 @@ def test_swapped_sets_are_reported() -> None:
 
 
 def test_diff_command_prints_tables(tmp_path: Path) -> None:
-    pytest.importorskip("fuzzc.check")  # the command checks both files
     before, after = tmp_path / "before.fz", tmp_path / "after.fz"
     before.write_text(BEFORE)
     after.write_text(
@@ -103,7 +102,6 @@ def test_diff_command_prints_tables(tmp_path: Path) -> None:
 
 
 def test_diff_command_reports_a_bad_file_without_traceback(tmp_path: Path) -> None:
-    pytest.importorskip("fuzzc.check")
     good, bad = tmp_path / "good.fz", tmp_path / "bad.fz"
     good.write_text(BEFORE)
     bad.write_text("system broken\ninput x [0, 1\n")

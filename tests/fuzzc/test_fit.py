@@ -11,13 +11,13 @@ from pathlib import Path
 
 import pytest
 import torch
+from typer.testing import CliRunner
 
 from fuzzc.checkpoint import load_checkpoint
+from fuzzc.cli import app
 from fuzzc.errors import FuzzcError
 from fuzzc.fit import FitConfig, FitInterrupted, fit, make_dataset, read_table, split
 from fuzzc.parser import parse
-
-pytest.importorskip("fuzzc.smooth", reason="fit trains in smooth mode")
 
 RULES = """
 system ramp "y = x^2 from three sets"
@@ -170,28 +170,43 @@ def _cli(*args: str) -> list[str]:
 
 
 def test_killed_fit_resumes_to_the_unbroken_result(tmp_path: Path) -> None:
-    pytest.importorskip("fuzzc.check")
+    """SIGKILL a `fuzzc fit` process mid-run; `--resume` must end where an unbroken run ends."""
     rules, data = tmp_path / "ramp.fz", tmp_path / "ramp.csv"
     rules.write_text(RULES)
     header, rows = _data()
     data.write_text("\n".join([",".join(header), *(",".join(map(repr, r)) for r in rows)]) + "\n")
-    common = ["--target", "y", "--epochs", "150", "--lr", "0.05", "--checkpoint-every", "5", "-q"]
+    common = [str(rules), str(data), "--target", "y", "--epochs", "80", "--lr", "0.05"]
+    common += ["--checkpoint-every", "3", "-q"]
 
-    unbroken = tmp_path / "unbroken.fz"
-    subprocess.run(_cli("fit", str(rules), str(data), *common, "-o", str(unbroken)), check=True)
-
-    learned = tmp_path / "learned.fz"
-    run = tmp_path / "learned.run"
-    process = subprocess.Popen(_cli("fit", str(rules), str(data), *common, "-o", str(learned)))
+    # The killed run is a real process (SIGKILL leaves no chance to clean up); the unbroken and
+    # resumed runs can stay in this process, which keeps the test fast.
+    learned, run = tmp_path / "learned.fz", tmp_path / "learned.run"
+    process = subprocess.Popen(_cli("fit", *common, "-o", str(learned)))
     deadline = time.monotonic() + 60
     while not (run / "last.pt").exists() and time.monotonic() < deadline:
-        time.sleep(0.02)
+        time.sleep(0.01)
     process.send_signal(signal.SIGKILL)
     process.wait()
     assert not learned.exists(), "the run finished before it could be killed"
-    assert 0 < load_checkpoint(run).epoch < 150
+    killed_at = load_checkpoint(run).epoch
+    assert 0 < killed_at < 80
 
-    subprocess.run(
-        _cli("fit", str(rules), str(data), *common, "-o", str(learned), "--resume"), check=True
-    )
+    runner = CliRunner()
+    resumed = runner.invoke(app, ["fit", *common, "-o", str(learned), "--resume"])
+    assert resumed.exit_code == 0, resumed.output
+    unbroken = tmp_path / "unbroken.fz"
+    result = runner.invoke(app, ["fit", *common, "-o", str(unbroken)])
+    assert result.exit_code == 0, result.output
     assert learned.read_text() == unbroken.read_text()
+    assert load_checkpoint(run).history == load_checkpoint(tmp_path / "unbroken.run").history
+
+
+def test_fit_command_reports_bad_input_without_traceback(tmp_path: Path) -> None:
+    rules, data = tmp_path / "ramp.fz", tmp_path / "ramp.csv"
+    rules.write_text(RULES)
+    data.write_text("x,y\n0.1,0.2\n")
+    result = CliRunner().invoke(
+        app, ["fit", str(rules), str(data), "--target", "speed", "-o", str(tmp_path / "o.fz")]
+    )
+    assert result.exit_code == 1
+    assert "no column 'speed'" in result.output and "Traceback" not in result.output

@@ -74,7 +74,7 @@ def test_rarely_firing_rules_are_pruned_with_data() -> None:
 
 def test_nothing_to_simplify_changes_nothing() -> None:
     system = parse(SYSTEM)
-    result = simplify(system, SimplifyConfig(similarity=1.0, min_weight=0.0))
+    result = simplify(system, SimplifyConfig(similarity=1.0, min_weight=0.0, universe=1.0))
     assert result.system == system and result.changes == []
 
 

@@ -24,6 +24,8 @@ largest difference from pyfuzzylite on the points both evaluated; `ratio` is fuz
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import math
 import time
 import warnings
@@ -231,6 +233,7 @@ def simpful_evaluator(system: ir.FuzzySystem) -> Callable:
     import simpful as sf
 
     fs = sf.FuzzySystem(show_banner=False, verbose=False)
+    quiet = contextlib.redirect_stdout(io.StringIO())  # simpful prints what it detects
     sugeno = all(o.defuzzifier.kind == "weighted_average" for o in system.outputs)
     variables = system.inputs if sugeno else (*system.inputs, *system.outputs)
     for v in variables:
@@ -284,10 +287,11 @@ def simpful_evaluator(system: ir.FuzzySystem) -> Callable:
         for row in x:
             for name, value in zip(inputs, row, strict=True):
                 fs.set_variable(name, float(value))
-            if sugeno:
-                result = fs.Sugeno_inference(outputs)
-            else:
-                result = fs.Mamdani_inference(outputs, subdivisions=1000)
+            with quiet:
+                if sugeno:
+                    result = fs.Sugeno_inference(outputs)
+                else:
+                    result = fs.Mamdani_inference(outputs, subdivisions=1000)
             rows.append([result[o] for o in outputs])
         return np.asarray(rows, dtype=float)
 
@@ -341,7 +345,9 @@ def main() -> None:
                 ("simpful (per point)", simpful_evaluator),
             ):
                 try:
-                    rows.append((label, timed(make(system), subset, len(subset), args.budget)))
+                    with contextlib.redirect_stdout(io.StringIO()):  # simpful's notices
+                        evaluate = make(system)
+                    rows.append((label, timed(evaluate, subset, len(subset), args.budget)))
                 except Unsupported as why:
                     rows.append((label, f"n/a ({why})"))
             base = rows[0][1]

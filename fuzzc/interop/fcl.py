@@ -297,6 +297,11 @@ class _Parser:
                 entry["accu"] = self.method(SNORMS, "accumulation method")
             else:
                 self.expect_symbol(":=")
+                if self.at("NC"):  # the standard's "no change": keep the previous value
+                    self.next()
+                    entry["lock_previous"] = True
+                    self.optional_semicolon()
+                    continue
                 entry["default"] = self.number()
                 if self.at_symbol("|"):
                     self.next()

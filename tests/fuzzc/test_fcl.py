@@ -165,6 +165,11 @@ def test_jfuzzylogic_terms(term: str, kind: str, params: tuple[float, ...]) -> N
     assert (read.kind, read.params) == (kind, tuple(float(p) for p in params))
 
 
+def test_default_no_change() -> None:
+    tip = fcl.read(STANDARD.replace("DEFAULT := 0;", "DEFAULT := NC;")).output("tip")
+    assert tip.lock_previous and math.isnan(tip.default)
+
+
 def test_round_trips_keep_terms_and_rule_shapes() -> None:
     for text in (STANDARD, FUZZYLITE):
         system = fcl.read(text)

@@ -590,10 +590,11 @@ def _integral(d: ir.Defuzzifier, out: ir.OutputVariable, fuzzy: _Fuzzy, ev: _Eva
     nan = ev.nan
     x = sample_points(d, out.minimum, out.maximum, nan.dtype, nan.device)[None, :]
     y = torch.zeros((nan.shape[0], x.shape[1]), dtype=nan.dtype, device=nan.device)
-    if fuzzy.terms:
+    activated_terms = _merge_by_term(out, fuzzy.terms)
+    if activated_terms:
         snorm = SNORMS[out.aggregation or ""]
         cache: dict[str, Tensor] = {}
-        for activated in fuzzy.terms:
+        for activated in activated_terms:
             name = activated.term.name
             if name not in cache:
                 cache[name] = ev.term_membership(out.name, activated.term, x)
@@ -605,6 +606,39 @@ def _integral(d: ir.Defuzzifier, out: ir.OutputVariable, fuzzy: _Fuzzy, ev: _Eva
                 else torch.where(activated.mask[:, None], aggregated, y)
             )
     return _INTEGRALS[d.kind](x, y)
+
+
+# Memberships that are never negative (nor NaN on a grid): the merge below is exact for them.
+_NON_NEGATIVE = frozenset(
+    {"triangle", "trapezoid", "rectangle", "gaussian", "gaussian_product", "bell", "sigmoid",
+     "sigmoid_difference", "sigmoid_product", "s_shape", "z_shape", "pi_shape", "cosine", "spike",
+     "binary", "semi_ellipse"}
+)  # fmt: skip
+
+
+def _merge_by_term(out: ir.OutputVariable, terms: list[_Activated]) -> list[_Activated]:
+    """Fewer passes over the (N, resolution) grid: one per term instead of one per rule.
+
+    With the maximum as aggregation and the minimum or product as implication,
+    max_r T(d_r, mu(x)) == T(max_r d_r, mu(x)) exactly (both are monotonic in d, and rounding is
+    monotonic too), and a rule that did not trigger in a row counts as degree 0 there, which
+    changes nothing while memberships are never negative and the aggregation starts from 0.
+    """
+    if out.aggregation != "maximum" or len(terms) < 2:
+        return terms
+    for a in terms:
+        if a.implication not in ("minimum", "algebraic_product"):
+            return terms
+        if a.term.kind not in _NON_NEGATIVE or not a.term.height >= 0:
+            return terms
+    merged: dict[tuple[str, str | None], _Activated] = {}
+    for a in terms:
+        degree = a.degree if a.mask is None else torch.where(a.mask, a.degree, 0.0)
+        key = (a.term.name, a.implication)
+        if key in merged:
+            degree = torch.maximum(merged[key].degree, degree)
+        merged[key] = _Activated(a.term, degree, a.implication, None)
+    return list(merged.values())
 
 
 def _centroid(x: Tensor, y: Tensor) -> Tensor:

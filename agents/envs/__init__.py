@@ -11,6 +11,7 @@ from __future__ import annotations
 from gymnasium.envs.registration import register, registry
 
 from agents.envs.catalog import ACTIONS, ENV_IDS, FEATURES, METRICS
+from agents.envs.shifts import SHIFT_KINDS, ShiftSchedule
 
 _ENTRY_POINTS: dict[str, tuple[str, dict[str, object]]] = {
     "fuzzc/DynamicNav-v0": ("agents.envs.navigation:DynamicNavEnv", {}),
@@ -29,4 +30,4 @@ for _env_id, (_entry_point, _kwargs) in _ENTRY_POINTS.items():
     if _env_id not in registry:
         register(id=_env_id, entry_point=_entry_point, kwargs=_kwargs)
 
-__all__ = ["ACTIONS", "ENV_IDS", "FEATURES", "METRICS"]
+__all__ = ["ACTIONS", "ENV_IDS", "FEATURES", "METRICS", "SHIFT_KINDS", "ShiftSchedule"]

@@ -24,7 +24,7 @@ def test_importing_the_package_imports_no_environment() -> None:
     code = (
         "import sys, agents.envs; "
         "loaded = [m for m in sys.modules if m.startswith('agents.envs.') or m == 'highway_env']; "
-        "assert loaded == ['agents.envs.catalog'], loaded"
+        "assert sorted(loaded) == ['agents.envs.catalog', 'agents.envs.shifts'], loaded"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
 

@@ -49,3 +49,15 @@ def test_highway_passes_check_env_and_renders() -> None:
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
     env.close()
+
+
+def test_highway_drift_slows_the_other_vehicles() -> None:
+    env = gym.make("fuzzc/Highway-v0", shift={"kind": "drift", "drift_start": 0, "drift_steps": 1})
+    env.reset(seed=1)
+    wrapper = env.unwrapped
+    nominal = dict(wrapper._nominal_speeds)
+    _, _, _, _, info = env.step(np.array([0.0, 0.0], np.float32))
+    assert info["drift_level"] == 1.0
+    slowed = [v.target_speed / nominal[id(v)] for v in wrapper._others() if id(v) in nominal]
+    assert slowed and all(abs(ratio - 0.7) < 1e-9 for ratio in slowed)
+    env.close()

@@ -22,8 +22,8 @@ def _drawable(term: Term) -> bool:
     return term.kind not in PLACELESS and term.kind != "constant"  # consequents, not shapes
 
 
-def comparison_png(before: FuzzySystem, after: FuzzySystem) -> bytes:
-    """The figure as PNG bytes (write it with `write_atomic`)."""
+def comparison_figure(before: FuzzySystem, after: FuzzySystem):  # type: ignore[no-untyped-def]
+    """A matplotlib figure (Agg backend): one panel per variable with shaped terms."""
     import matplotlib
 
     matplotlib.use("Agg")  # files only: never open a window
@@ -41,7 +41,7 @@ def comparison_png(before: FuzzySystem, after: FuzzySystem) -> bytes:
 
         raise FuzzcError(f"{before.name}: no variable has membership functions to draw")
 
-    figure, axes = plt.subplots(len(panels), 1, figsize=(8, 2.6 * len(panels)), squeeze=False)
+    figure, axes = plt.subplots(len(panels), 1, figsize=(9.5, 2.6 * len(panels)), squeeze=False)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for axis, (old, new) in zip(axes[:, 0], panels, strict=True):
         lo = min(old.minimum, new.minimum if new else old.minimum)
@@ -64,8 +64,16 @@ def comparison_png(before: FuzzySystem, after: FuzzySystem) -> bytes:
         axis.set_xlim(lo, hi)
         axis.set_ylim(-0.02, 1.05)
         axis.set_ylabel("membership")
-        axis.legend(loc="upper right", fontsize=8, ncol=min(len(names), 4))
+        axis.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     figure.tight_layout()
+    return figure
+
+
+def comparison_png(before: FuzzySystem, after: FuzzySystem) -> bytes:
+    """The figure as PNG bytes (write it with `write_atomic`)."""
+    import matplotlib.pyplot as plt
+
+    figure = comparison_figure(before, after)
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=100)
     plt.close(figure)

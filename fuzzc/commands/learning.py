@@ -202,7 +202,7 @@ def _number(value: float | None) -> str:
 
 def _sets_table(changes, before: Path, after: Path) -> Table:  # type: ignore[no-untyped-def]
     table = Table(title=f"sets: {before} -> {after}")
-    for column in ("variable", "term", "change", "centre", "width", "jaccard"):
+    for column in ("variable", "term", "change", "centre (or parameters)", "width", "jaccard"):
         table.add_column(column, justify="right" if column in ("jaccard",) else "left")
     styles = {"added": "green", "removed": "red", "moved": "yellow", "reshaped": "magenta"}
     for change in changes.sets:

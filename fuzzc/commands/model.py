@@ -204,15 +204,25 @@ def plot_command(
     output: Annotated[
         Path, typer.Option("-o", "--output", help="The image to write (.png, .svg).")
     ],
+    compare: Annotated[
+        Path | None,
+        typer.Option(help="A second file (e.g. learned): FILE dashed, this one solid."),
+    ] = None,
     debug: Debug = False,
 ) -> None:
     """Plot the membership functions of every variable, one panel per variable.
 
     Example: fuzzc plot rules/tipper.fz -o tipper.png
+    Before/after learning: fuzzc plot sinc.fz --compare sinc.learned.fz -o mf.png
     """
     with reporting(debug):
         system = load_any(file)
-        figure = plot_system(system)
+        if compare is not None:
+            from fuzzc.plot_compare import comparison_figure
+
+            figure = comparison_figure(system, load_any(compare))
+        else:
+            figure = plot_system(system)
         buffer = io.BytesIO()
         figure.savefig(buffer, format=output.suffix.lstrip(".") or "png", dpi=120)
         write_atomic(output, buffer.getvalue())

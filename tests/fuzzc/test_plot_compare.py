@@ -53,3 +53,22 @@ def test_nothing_to_draw_is_an_error() -> None:
     )
     with pytest.raises(FuzzcError, match="no variable has membership functions"):
         comparison_png(only_constants, only_constants)
+
+
+def test_plot_command_with_compare(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from fuzzc.cli import app
+
+    before, after, image = tmp_path / "before.fz", tmp_path / "after.fz", tmp_path / "mf.png"
+    before.write_text(BEFORE)
+    after.write_text(BEFORE.replace("triangle(0, 0, 4)", "triangle(0, 1, 5)"))
+    result = CliRunner().invoke(
+        app, ["plot", str(before), "--compare", str(after), "-o", str(image)]
+    )
+    assert result.exit_code == 0, result.output
+    assert image.read_bytes().startswith(b"\x89PNG")
+    missing = CliRunner().invoke(
+        app, ["plot", str(before), "--compare", str(tmp_path / "nope.fz"), "-o", str(image)]
+    )
+    assert missing.exit_code == 1 and "Traceback" not in missing.output

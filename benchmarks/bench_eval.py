@@ -136,10 +136,18 @@ def alternate(
     return wall_a, wall_b, cpu_a, cpu_b
 
 
-def training_step_ratio(threads: int, repeats: int, batch: int = 4096) -> dict[str, float]:
+def training_step_ratio(
+    threads: int, repeats: int, batch: int = 4096, learnable: bool = True
+) -> dict[str, float]:
+    """One training step of each model. With `learnable=False` the fuzzy system's parameters are
+    fixed and the gradient flows to the inputs instead: the same computation minus the
+    bookkeeping of one autograd leaf per term parameter."""
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    fuzzy = compile_system(grid_tsk(), "smooth", torch.float32)
+    system = grid_tsk()
+    if not learnable:
+        system = replace(system, learn=None)
+    fuzzy = compile_system(system, "smooth", torch.float32)
     mlp = torch.nn.Sequential(
         torch.nn.Linear(4, 64),
         torch.nn.ReLU(),
@@ -147,12 +155,13 @@ def training_step_ratio(threads: int, repeats: int, batch: int = 4096) -> dict[s
         torch.nn.ReLU(),
         torch.nn.Linear(64, 1),
     )
-    x = torch.rand(batch, 4)
+    x = torch.rand(batch, 4, requires_grad=not learnable)
     target = torch.rand(batch, 1)
 
     def step(model: torch.nn.Module) -> Callable[[], None]:
         def run() -> None:
             model.zero_grad(set_to_none=True)
+            x.grad = None
             torch.nn.functional.mse_loss(model(x), target).backward()
 
         return run
@@ -190,6 +199,7 @@ def main() -> None:
     table = Table(
         title="forward + backward, batch 4096: TSK 4 inputs x 3 terms, 81 rules vs MLP 4-64-64-1"
     )
+    table.add_column("fuzzy parameters")
     for column in (
         "threads",
         "fuzzy ms",
@@ -200,9 +210,12 @@ def main() -> None:
         "CPU ratio",
     ):
         table.add_column(column, justify="right")
-    for threads in (1, 2):
-        r = training_step_ratio(threads, args.repeats)
+    learned: dict[str, float] = {}
+    for learnable, threads in ((True, 1), (True, 2), (False, 1)):
+        r = training_step_ratio(threads, args.repeats, learnable=learnable)
+        learned = learned or r
         table.add_row(
+            "learnable" if learnable else "fixed (grad to x)",
             str(threads),
             f"{r['fuzzy_ms']:.2f}",
             f"{r['mlp_ms']:.2f}",
@@ -213,8 +226,9 @@ def main() -> None:
         )
     console.print(table)
     console.print(
-        f"fuzzy: {r['fuzzy_parameters']} learnable parameters in {r['fuzzy_tensors']} tensors "
-        f"(one per term parameter); MLP: {r['mlp_parameters']} in 6 tensors. Target: ratio <= 1.2x."
+        f"fuzzy: {learned['fuzzy_parameters']:.0f} learnable parameters in "
+        f"{learned['fuzzy_tensors']:.0f} tensors (one per term parameter, so each is named); "
+        f"MLP: {learned['mlp_parameters']:.0f} in 6 tensors. Target: ratio <= 1.2x."
     )
 
 

@@ -26,7 +26,7 @@ from agents.envs.drawing import Canvas
 from agents.envs.shifts import ShiftClock, ShiftSchedule, ShiftSpec, resolve_schedule
 
 ENV_ID = "fuzzc/DynamicNav-v0"
-DEFAULT_SHIFT = ShiftSchedule(drift_start=20, drift_steps=100, abrupt_steps=(100,))
+DEFAULT_SHIFT = ShiftSchedule(drift_start=10, drift_steps=50, abrupt_steps=(40,))
 
 
 def wrap_angle(angle: float) -> float:

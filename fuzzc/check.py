@@ -751,19 +751,40 @@ def _check_coverage(system: ir.FuzzySystem, report: _Report) -> None:
     for v in system.inputs:
         if not _valid_universe(v) or not v.terms:
             continue
+        rules = [r for _, r in system.rules()]
+        if rules and not any(_needs(r.antecedent, v.name) for r in rules):
+            # Every rule that reads this input offers another way to fire (`or`), so values
+            # no term covers only mean "this input does not matter there" (the tipper's food).
+            continue
         x = _samples(v)
         combined = np.zeros_like(x)
         for term in v.terms:
             degree = _degree(v, term)
             if degree is None:  # invalid or consequent-only terms were reported already
-                return
+                break
             np.maximum(combined, degree, out=combined)
-        for lo, hi in support.uncovered(x, combined):
-            report.warning(
-                f"[{_short(lo)}, {_short(hi)}] of {v.name!r} is covered by no term",
-                v.span,
-                hint="no rule can respond to values there; widen a term or add one",
-            )
+        else:
+            for lo, hi in support.uncovered(x, combined):
+                report.warning(
+                    f"[{_short(lo)}, {_short(hi)}] of {v.name!r} is covered by no term",
+                    v.span,
+                    hint="rules that need this input cannot fire there; widen a term or add one",
+                )
+
+
+def _needs(expression: ir.Expression, variable: str) -> bool:
+    """True when the expression is zero whenever every proposition on `variable` is zero."""
+
+    def can_fire(node: ir.Expression) -> bool:
+        if isinstance(node, ir.Proposition):
+            return node.variable != variable or bool(_NOT_FIRING_HEDGES & set(node.hedges))
+        if isinstance(node, ir.Not):
+            return True  # 1 - 0 is 1, and 1 - (anything else) may be non-zero too
+        if isinstance(node, ir.And):
+            return can_fire(node.left) and can_fire(node.right)
+        return can_fire(node.left) or can_fire(node.right)
+
+    return not can_fire(expression)
 
 
 def _short(value: float) -> str:

@@ -842,9 +842,27 @@ def parse_with_comments(text: str, file: str = "<string>") -> tuple[ir.FuzzySyst
     comments = []
     for token in tokens:
         line_start = text.rfind("\n", 0, token.start_pos) + 1
-        trailing = bool(text[line_start : token.start_pos].strip())
-        comments.append(Comment(token.line, str(token).rstrip(), trailing))
+        before = text[line_start : token.start_pos]
+        if before.strip():
+            next_line, next_word = token.line, before.split()[0]
+        else:
+            next_line, next_word = _next_code_line(text, token.end_pos)
+        comment = Comment(
+            token.line, str(token).rstrip(), bool(before.strip()), next_line, next_word
+        )
+        comments.append(comment)
     return system, comments
+
+
+def _next_code_line(text: str, position: int) -> tuple[int | None, str | None]:
+    """(line number, first word) of the first line after `position` with code on it."""
+    line = text.count("\n", 0, position) + 1
+    for raw in text[position:].split("\n")[1:]:
+        line += 1
+        code = raw.split("#", 1)[0].strip()
+        if code:
+            return line, code.split()[0]
+    return None, None
 
 
 def parse(text: str, file: str = "<string>") -> ir.FuzzySystem:

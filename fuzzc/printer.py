@@ -41,6 +41,10 @@ class Comment:
     line: int
     text: str
     trailing: bool = False
+    # The code the comment belongs to: the next code line (its own line when trailing) and
+    # that line's first word, so comments on settings (`default 0  # ...`) find their line.
+    next_line: int | None = None
+    next_word: str | None = None
 
 
 # ------------------------------------------------------------------------------ atoms
@@ -314,36 +318,67 @@ def _lines(system: ir.FuzzySystem) -> list[_Line]:
     return lines
 
 
+def _owners(system: ir.FuzzySystem, lines: list[_Line]) -> list[ir.Span | None]:
+    """For each printed line, the span of the block it belongs to (None at the top level)."""
+    owners: list[ir.Span | None] = []
+    owner: ir.Span | None = None
+    for text, span in lines:
+        if not text.startswith(INDENT) and text not in ("", "end"):
+            owner = span if text.split(" ", 1)[0] in ("input", "output", "rules") else None
+        owners.append(owner)
+        if text == "end":
+            owner = None
+    return owners
+
+
 def to_text(system: ir.FuzzySystem, comments: Iterable[Comment] = ()) -> str:
     """Canonical .fz source for `system`, with `comments` (from `parse_with_comments`) kept."""
     lines = _lines(system)
-    pending = sorted(comments, key=lambda c: c.line)
-    if not pending:
+    comments = list(comments)
+    if not comments:
         return "\n".join(text for text, _ in lines) + "\n"
-    return _with_comments(lines, pending)
+    return _with_comments(lines, _owners(system, lines), comments)
 
 
-def _with_comments(lines: list[_Line], comments: list[Comment]) -> str:
+def _place(comment: Comment, lines: list[_Line], owners: list[ir.Span | None]) -> tuple[int, bool]:
+    """(index of the printed line a comment goes with, whether that is its own code line).
+
+    Index len(lines) is the end of the file. A comment whose code is not printed (a setting at
+    its default value) goes above the next construct instead.
+    """
+    target = comment.next_line
+    if target is None:
+        return len(lines), False
+    for index, (_, span) in enumerate(lines):
+        if span is not None and span.line == target:
+            return index, True
+    word = (comment.next_word or "").lower()
+    for index, (text, span) in enumerate(lines):
+        owner = owners[index]
+        inside = owner is None or (owner.line <= target <= (owner.end_line or owner.line))
+        if span is None and inside and text.strip().split(" ", 1)[0].lower() == word:
+            return index, True
+    for index, (_, span) in enumerate(lines):
+        if span is not None and span.line > target:
+            return index, False
+    return len(lines), False
+
+
+def _with_comments(
+    lines: list[_Line], owners: list[ir.Span | None], comments: list[Comment]
+) -> str:
+    leading: dict[int, list[str]] = {}
+    trailing: dict[int, list[str]] = {}
+    for comment in sorted(comments, key=lambda c: c.line):
+        index, exact = _place(comment, lines, owners)
+        on_line = comment.trailing and exact
+        (trailing if on_line else leading).setdefault(index, []).append(comment.text)
     out: list[str] = []
-    index = 0
-    for text, span in lines:
-        if span is not None:
-            indent = text[: len(text) - len(text.lstrip())]
-            # Comments above this construct in the source (and any left over from unspanned
-            # lines before it) go right above it.
-            while index < len(comments) and (
-                comments[index].line < span.line
-                or (comments[index].line == span.line and not comments[index].trailing)
-            ):
-                out.append(indent + comments[index].text)
-                index += 1
-            if (
-                index < len(comments)
-                and comments[index].trailing
-                and comments[index].line == span.line
-            ):
-                text += "  " + comments[index].text
-                index += 1
+    for index, (text, _) in enumerate(lines):
+        indent = text[: len(text) - len(text.lstrip())]
+        out.extend(indent + c for c in leading.get(index, ()))
+        if index in trailing:
+            text += "  " + " ".join(trailing[index])
         out.append(text)
-    out.extend(c.text for c in comments[index:])
+    out.extend(leading.get(len(lines), ()))
     return "\n".join(out) + "\n"

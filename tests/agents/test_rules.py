@@ -53,9 +53,20 @@ def test_highway_rules_drive_one_episode_without_crashing() -> None:
     assert report.summary()["mean_speed"][0] > 15.0
 
 
-@pytest.mark.parametrize("path", sorted(RULES.glob("*.fz")), ids=lambda p: p.name)
-def test_rule_files_pass_the_checker_without_warnings(path: Path) -> None:
+CONTROLLERS = (
+    "control.fz",
+    "control_force.fz",
+    "nav.fz",
+    "cluster.fz",
+    "pendulum.fz",
+    "steer.fz",
+    "highway.fz",
+)
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_rule_files_pass_the_checker_without_warnings(name: str) -> None:
     check = pytest.importorskip("fuzzc.check")
-    system = load(path.name)
+    system = load(name)
     assert system.environment is not None
     assert [d.render() for d in check.check(system)] == []

@@ -225,17 +225,18 @@ class DynamicNavEnv(gym.Env):
         Plain Python floats: with 8 rays and a handful of obstacles this is several times faster
         than numpy, whose per-call overhead dominates arrays this small.
         """
+        sqrt = math.sqrt
         px, py = self.position
         heading, vehicle_radius = self.heading, self.vehicle_radius
         cos_h, sin_h = math.cos(heading), math.sin(heading)
         size, reach = self.arena, self.sensor_range
         gap, bearing = reach, 0.0
-        visible = []  # (dx, dy, squared distance, squared radius) of obstacles within reach
+        visible = []  # (dx, dy, squared distance - squared radius) of obstacles within reach
         for x, y, r in self._active_obstacles:
             rx, ry = x - px, y - py
             centre = math.hypot(rx, ry)
             if centre - r < reach:
-                visible.append((rx, ry, centre * centre, r * r))
+                visible.append((rx, ry, centre * centre - r * r))
             g = centre - r - vehicle_radius
             if g < gap:
                 gap, bearing = g, wrap_angle(math.atan2(ry, rx) - heading)
@@ -261,12 +262,12 @@ class DynamicNavEnv(gym.Env):
                 w = reach
             if w < t:
                 t = w
-            for rx, ry, d2, r2 in visible:
+            for rx, ry, power in visible:  # power: squared tangent length from the vehicle
                 along = dx * rx + dy * ry
                 if along > 0.0:
-                    half_chord2 = r2 - d2 + along * along
+                    half_chord2 = along * along - power
                     if half_chord2 >= 0.0:
-                        w = along - math.sqrt(half_chord2)
+                        w = along - sqrt(half_chord2)
                         if w < t:
                             t = w if w > 0.0 else 0.0
             ranges[i] = t

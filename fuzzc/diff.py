@@ -18,6 +18,9 @@ from fuzzc.similarity import jaccard
 
 # Relative changes below this are rounding noise, not learning.
 TOLERANCE = 1e-9
+# A set that starts on the edge of its universe may end a hair beyond it (the compiler leaves a
+# little slack there); only a centre more than this fraction of the universe outside is reported.
+EDGE_SLACK = 0.01
 
 
 @dataclass(frozen=True)
@@ -191,7 +194,8 @@ def order_warnings(before: FuzzySystem, after: FuzzySystem) -> list[str]:
             c = new_centres.get(term.name)
             if w is not None and w <= 0:
                 warnings.append(f"{old_var.name}: set {term.name!r} collapsed (width {w:.6g})")
-            if c is not None and not old_var.minimum <= c <= old_var.maximum:
+            slack = EDGE_SLACK * (old_var.maximum - old_var.minimum)
+            if c is not None and not old_var.minimum - slack <= c <= old_var.maximum + slack:
                 warnings.append(
                     f"{old_var.name}: set {term.name!r} left its universe "
                     f"[{old_var.minimum:g}, {old_var.maximum:g}] (centre {c:.6g})"

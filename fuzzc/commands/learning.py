@@ -62,7 +62,7 @@ def fit_command(
 
     Example: fuzzc fit examples/sinc/sinc.fz train.csv --target z -o sinc.learned.fz
     """
-    from fuzzc.api import load_system
+    from fuzzc.api import load_system, read_source
     from fuzzc.export import export_text
     from fuzzc.fit import FitConfig, fit, make_dataset, read_table
 
@@ -83,10 +83,19 @@ def fit_command(
             checkpoint_every=checkpoint_every,
         )
         run = run_dir if run_dir is not None else output.with_suffix(".run")
+        source = read_source(rules)  # its comments go back into the learned file
         with _progress(quiet) as on_epoch:
-            result = fit(system, dataset, config, run_dir=run, resume=resume, on_epoch=on_epoch)
+            result = fit(
+                system,
+                dataset,
+                config,
+                run_dir=run,
+                resume=resume,
+                on_epoch=on_epoch,
+                source=source,
+            )
         exported = export_text(
-            system, result.learned, sample=dataset.inputs, simplify_rules=simplify
+            system, result.learned, sample=dataset.inputs, simplify_rules=simplify, source=source
         )
         write_atomic(output, exported.text)
         _print_export_notes(exported)

@@ -108,3 +108,11 @@ def test_diff_command_reports_a_bad_file_without_traceback(tmp_path: Path) -> No
     result = CliRunner().invoke(app, ["diff", str(good), str(bad)])
     assert result.exit_code == 1
     assert "bad.fz:" in result.output and "Traceback" not in result.output
+
+
+def test_sets_leaving_their_universe_are_reported_beyond_a_hair() -> None:
+    hair = BEFORE.replace("triangle(6, 10, 10)", "triangle(6.05, 10.05, 10.05)")
+    assert order_warnings(parse(BEFORE), parse(hair)) == []
+    gone = BEFORE.replace("triangle(6, 10, 10)", "triangle(6.5, 10.5, 10.5)")
+    (warning,) = order_warnings(parse(BEFORE), parse(gone))
+    assert "'far' left its universe [0, 10] (centre 10.5)" in warning

@@ -110,7 +110,7 @@ class ClusterAllocEnv(gym.Env):
         self._noise = (
             1.0 + self.noise * self.np_random.standard_normal(self.max_steps + 1)
         ).tolist()
-        self._drift_level = 0.0
+        self._drift_level = self.clock.drift_level()
         self._spike_left = 0
         self._regime = 1.0
         self._steps = 0

@@ -367,7 +367,9 @@ class ExactInference:
             memberships,
             torch.stack(firing, dim=1) if firing else inputs[:, :0],
             self.rules,
-            torch.stack(fell_back, dim=1) if fell_back else torch.zeros((n, 0), dtype=torch.bool),
+            torch.stack(fell_back, dim=1)
+            if fell_back
+            else torch.zeros((n, 0), dtype=torch.bool, device=x.device),
             tuple(o.name for o in system.outputs),
         )
         y = torch.stack(results, dim=1) if results else x[:, :0]

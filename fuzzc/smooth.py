@@ -412,7 +412,8 @@ class SmoothInference(nn.Module):
                     Context(x, {}),
                 )
             )
-        mu = torch.stack(rows)  # (terms, points)
+        # Negative memberships (formulas can give them) count as 0, as aggregation from 0 does.
+        mu = torch.stack(rows).clamp_min(0.0)  # (terms, points)
         area = mu.sum(dim=1)
         centroid = (mu * grid).sum(dim=1) / area
         pick = torch.tensor([unique[t.name] for t in term_list], dtype=torch.long, device=x.device)

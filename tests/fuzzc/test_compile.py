@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import pickle
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -344,3 +345,34 @@ def test_nan_in_smooth_mode_gives_default_and_warns(nav: ir.FuzzySystem) -> None
     with pytest.warns(RuntimeWarning):
         y = module(torch.tensor([[math.nan, 0.0]]))
     assert y[0].tolist() == pytest.approx([0.2, 0.0])
+
+
+REFERENCE = Path(__file__).resolve().parents[2].parent / "shared" / "reference" / "fuzzylite"
+
+
+@pytest.mark.skipif(not REFERENCE.is_dir(), reason=f"reference data not found at {REFERENCE}")
+def test_smooth_stays_close_to_exact_on_the_reference_set() -> None:
+    # Measured on all rows (docs/compiler.md): mean |smooth - exact| / output span is at most
+    # 0.05 per system, median 0.0024; chained systems are refused.
+    import numpy as np
+
+    compared = refused = 0
+    for path in sorted(REFERENCE.rglob("*.fll")):
+        system = fll.read(path.read_text(), str(path))
+        try:
+            smooth = compile_system(system, "smooth", torch.float64)
+        except FuzzcError:
+            refused += 1
+            continue
+        exact = compile_system(system, "exact", torch.float64, nan_policy="propagate")
+        data = np.atleast_2d(np.genfromtxt(path.with_suffix(".fld"), skip_header=1))[::32]
+        x = torch.tensor(data[:, : len(system.inputs)])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ys, ye = smooth(x), exact(x)
+        span = torch.tensor([max(o.maximum - o.minimum, 1e-9) for o in system.outputs])
+        finite = torch.isfinite(ys) & torch.isfinite(ye)
+        gap = ((ys - ye).abs() / span)[finite]
+        assert gap.numel() == 0 or gap.mean() < 0.06, path.name
+        compared += 1
+    assert compared == 57 and refused == 4

@@ -31,9 +31,12 @@ __all__ = [
     "activations",
 ]
 
-_PLAIN_NAME = st.from_regex(r"[a-z][a-z0-9_]{0,7}", fullmatch=True).filter(
-    lambda n: n not in _LANGUAGE_WORDS and not keyword.iskeyword(n)
-)
+# Built from characters rather than st.from_regex: several times faster to generate.
+_PLAIN_NAME = st.builds(
+    str.__add__,
+    st.sampled_from("abcdefghijklmnopqrstuvwxyz"),
+    st.text(alphabet="abcdefghijklmnopqrstuvwxyz0123456789_", max_size=7),
+).filter(lambda n: n not in _LANGUAGE_WORDS and not keyword.iskeyword(n))
 # Words of the .fz language: valid identifiers that only print correctly when backquoted.
 _LANGUAGE_WORDS = {
     "if", "then", "and", "or", "with", "is", "end", "not", "any", "very", "somewhat",
@@ -198,16 +201,21 @@ def _proposition(draw: st.DrawFn, variables: tuple[ir.InputVariable | ir.OutputV
     return ir.Proposition(variable.name, term.name, tuple(draw(_HEDGES)))
 
 
-def _expressions(inputs: tuple[ir.InputVariable, ...]) -> st.SearchStrategy[ir.Expression]:
-    return st.recursive(
-        _proposition(inputs),
-        lambda inner: st.one_of(
-            st.builds(ir.And, inner, inner),
-            st.builds(ir.Or, inner, inner),
-            st.builds(ir.Not, inner),
-        ),
-        max_leaves=6,
-    )
+@st.composite
+def _expressions(
+    draw: st.DrawFn, inputs: tuple[ir.InputVariable, ...], leaves: int = 6
+) -> ir.Expression:
+    # Hand-rolled rather than st.recursive: a fresh st.recursive per rule costs more to set up
+    # than everything else a system draws.
+    choice = draw(st.integers(0, 3)) if leaves > 1 else 0
+    if choice == 0:
+        return draw(_proposition(inputs))
+    if choice == 3:
+        return ir.Not(draw(_expressions(inputs, leaves - 1)))
+    left_leaves = draw(st.integers(1, leaves - 1))
+    left = draw(_expressions(inputs, left_leaves))
+    right = draw(_expressions(inputs, leaves - left_leaves))
+    return ir.And(left, right) if choice == 1 else ir.Or(left, right)
 
 
 @st.composite

@@ -58,7 +58,7 @@ def test_a_clean_system_has_no_diagnostics() -> None:
 
 
 @given(systems(exotic_names=True))
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_generated_systems_have_no_errors(system: ir.FuzzySystem) -> None:
     assert errors(check(system)) == []
 

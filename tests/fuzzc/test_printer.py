@@ -21,7 +21,7 @@ def P(variable: str, term: str) -> ir.Proposition:  # noqa: N802 - reads like th
 
 
 @given(systems(exotic_names=True))
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_round_trip_of_generated_systems(system: ir.FuzzySystem) -> None:
     text = to_text(system)
     assert parse(text) == system

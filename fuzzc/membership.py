@@ -3,8 +3,9 @@
 Every function takes `x` and its parameters as tensors that broadcast together: 0-d parameters
 for one term (exact mode), or vectors of parameters to evaluate many terms of one kind at once
 (smooth mode). Formulas, branch order, edge cases (x on a knot, infinite knots, NaN inputs) and
-the height factor follow fuzzylite's `term.py` line by line, so results agree to the last bit in
-float64. `tsukamoto` holds the inverses fuzzylite uses for monotonic consequents.
+the height factor follow fuzzylite's `term.py` line by line, so results agree with fuzzylite's in
+float64 up to the last bit of torch's exp/log/sqrt, which may differ from numpy's by one ulp.
+`tsukamoto` holds the inverses fuzzylite uses for monotonic consequents.
 """
 
 from __future__ import annotations

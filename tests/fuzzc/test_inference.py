@@ -355,22 +355,21 @@ def shaped_term(draw, name: str, kinds=tuple(SHAPED)):  # type: ignore[no-untype
     return ir.Term(name, kind, params, height=height)
 
 
+HEDGES = ("not", "very", "somewhat", "extremely", "seldom")
+
+
 @st.composite
-def antecedent(draw, inputs, depth: int = 0):  # type: ignore[no-untyped-def]
+def antecedent(draw, inputs, depth: int = 0, hedges=HEDGES):  # type: ignore[no-untyped-def]
     if depth >= 2 or draw(st.booleans()):
         variable = draw(st.sampled_from(inputs))
-        hedges = tuple(
-            draw(
-                st.lists(
-                    st.sampled_from(["not", "very", "somewhat", "extremely", "seldom"]), max_size=2
-                )
-            )
-        )
+        hedges = tuple(draw(st.lists(st.sampled_from(hedges), max_size=2)))
         if draw(st.integers(0, 9)) == 0:
             return ir.Proposition(variable.name, None, (*hedges, "any"))
         return ir.Proposition(variable.name, draw(st.sampled_from(variable.terms)).name, hedges)
     cls = draw(st.sampled_from([ir.And, ir.Or]))
-    return cls(draw(antecedent(inputs, depth + 1)), draw(antecedent(inputs, depth + 1)))
+    return cls(
+        draw(antecedent(inputs, depth + 1, hedges)), draw(antecedent(inputs, depth + 1, hedges))
+    )
 
 
 @st.composite
@@ -415,8 +414,12 @@ def random_system(draw):  # type: ignore[no-untyped-def]
     )
     # Highest/lowest trigger rules in degree order in fuzzylite; only an order-free aggregation
     # gives bit-identical sets, so pair them with the maximum.
+    # They also rank degrees: torch's sqrt may differ from numpy's by an ulp, which can reorder
+    # degrees that tie mathematically (`very somewhat x` against `x`), so no sqrt-based hedges.
+    hedges = HEDGES
     if activation.kind in ("highest", "lowest"):
         aggregation = "maximum"
+        hedges = ("not", "very", "extremely")
     elif style == "mamdani":
         aggregation = draw(
             st.sampled_from(
@@ -438,7 +441,7 @@ def random_system(draw):  # type: ignore[no-untyped-def]
     for _ in range(draw(st.integers(1, 5))):
         consequent = ir.Proposition("out", draw(st.sampled_from(terms)).name)
         weight = draw(st.sampled_from([1.0, 1.0, 0.5, 0.75]))
-        rules.append(ir.Rule(draw(antecedent(inputs)), (consequent,), weight))
+        rules.append(ir.Rule(draw(antecedent(inputs, hedges=hedges)), (consequent,), weight))
     block = ir.RuleBlock(
         "rules",
         tuple(rules),

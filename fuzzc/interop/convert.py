@@ -5,6 +5,7 @@ The CLI (fuzzc/commands/interop.py) only parses flags and prints what these retu
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -64,4 +65,12 @@ def export_system(path: str | Path, to: str, fmt: str | None = None) -> Exported
         raise FuzzcError(f"unknown target format {to!r}", hint="use --to fll, fis or fcl")
     system = load(path, fmt)
     dropped = tuple(dropped_metadata(system)) if to in ("fis", "fcl") else ()
-    return Exported(write_text(system, to), dropped)
+    try:
+        text = write_text(system, to)
+    except FuzzcError as refusal:
+        if refusal.source is None and refusal.span is not None:
+            # the writer saw only the IR: attach the source so the message shows the line
+            with contextlib.suppress(OSError, UnicodeDecodeError):
+                refusal.source = Path(refusal.span.file).read_text(encoding="utf-8")
+        raise
+    return Exported(text, dropped)

@@ -718,7 +718,9 @@ class _Writer:
             if len(aggregations) > 1:
                 raise refuse(
                     FIS,
-                    "outputs with different aggregations",
+                    "outputs with different aggregations ("
+                    + ", ".join(f"{o.name}: {o.aggregation or 'none'}" for o in outputs)
+                    + ")",
                     outputs[-1].span,
                     "FIS has one AggMethod for the whole system",
                 )

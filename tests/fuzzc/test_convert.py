@@ -97,6 +97,7 @@ end
     assert result.exit_code == 1
     assert "mixed.fz:14:" in result.output
     assert "FIS cannot express a rule that mixes" in result.output
+    assert "    if (a is lo and b is lo) or a is lo then y is lo" in result.output  # the excerpt
     # FCL can: parentheses and precedence survive
     result = runner.invoke(app, ["export", str(fz), "--to", "fcl"])
     assert result.exit_code == 0, result.output

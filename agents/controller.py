@@ -18,7 +18,8 @@ block's operators and a weighted-sum output whose value is exactly the rule's fi
 hedges and norms mean in conditions what they mean in rules.
 
 Actions: Box dimensions are clipped into the action space (dimensions no output drives get 0,
-clipped into bounds); a Discrete action is the driving output rounded to the nearest index.
+clipped into bounds); a Discrete action is the driving output rounded to the nearest index
+(Python's `round`: a tie goes to the even index), clipped into the space.
 """
 
 from __future__ import annotations

@@ -126,7 +126,8 @@ class HighwayEnv(gym.Env):
         if front is None:
             gap, relative = MAX_GAP, 0.0
         else:
-            gap = min(ego.lane_distance_to(front) - (ego.LENGTH + front.LENGTH) / 2, MAX_GAP)
+            bumpers = ego.lane_distance_to(front) - (ego.LENGTH + front.LENGTH) / 2
+            gap = min(max(bumpers, 0.0), MAX_GAP)  # bumper to bumper; 0 when they touch
             relative = float(front.speed - ego.speed)
         return {
             "features": {

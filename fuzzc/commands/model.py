@@ -248,21 +248,25 @@ def plot_system(system):  # type: ignore[no-untyped-def]
     for axis, variable in zip(axes[:, 0], variables, strict=False):
         lo, hi = _plot_range(variable)
         x = torch.linspace(lo, hi, 501, dtype=torch.float64)
-        for term in variable.terms:
+        for k, term in enumerate(variable.terms):
             params, height = values[(variable.name, term.name)]
-            if term.kind == "constant":
-                axis.axvline(float(params[0]), linestyle="--", label=f"{term.name} (constant)")
+            color = f"C{k % 10}"
+            if term.kind == "constant":  # a singleton: a spike at its value
+                axis.axvline(
+                    float(params[0]), color=color, linestyle="--", label=f"{term.name} (constant)"
+                )
                 continue
-            if term.kind in ("linear", "function"):
-                axis.plot([], [], label=f"{term.name} ({term.kind})")
+            if term.kind in ("linear", "function"):  # depends on the inputs: nothing to draw
+                axis.plot([], [], color=color, label=f"{term.name} ({term.kind})")
                 continue
             from fuzzc.membership import membership
 
             y = membership(term.kind, x, params, height)
-            axis.plot(x.numpy(), y.detach().numpy(), label=term.name)
+            axis.plot(x.numpy(), y.detach().numpy(), color=color, label=term.name)
         kind = "input" if variable in system.inputs else "output"
         axis.set_title(f"{kind} {variable.name}", fontsize=10)
-        axis.set_xlim(lo, hi)
+        margin = 0.02 * (hi - lo)  # so sets and singletons on the edges stay visible
+        axis.set_xlim(lo - margin, hi + margin)
         axis.set_ylim(-0.05, 1.05)
         if variable.terms:
             axis.legend(fontsize=7, loc="upper right")

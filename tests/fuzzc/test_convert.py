@@ -134,3 +134,19 @@ def test_unknown_target_format(tipper_fis: Path) -> None:
         export_system(tipper_fis, "xml")
     with pytest.raises(FuzzcError, match="at least 2 points"):
         import_system(tipper_fis, samples=1)
+
+
+def test_every_reference_file_imports_to_fz_that_parses_back(reference_dir: Path) -> None:
+    files = sorted(
+        p for p in reference_dir.rglob("*") if p.suffix in (".fll", ".fis", ".fcl") and p.is_file()
+    )
+    imported = 0
+    for path in files:
+        try:
+            result = import_system(path)
+        except FuzzcError as error:  # the 4 unreadable .fis files (docs/interchange.md)
+            assert path.suffix == ".fis", (path, error)
+            continue
+        assert parse(result.text, str(path)) == result.system, path
+        imported += 1
+    assert imported >= len(files) - 4

@@ -70,3 +70,23 @@ def test_rule_files_pass_the_checker_without_warnings(name: str) -> None:
     system = load(name)
     assert system.environment is not None
     assert [d.render() for d in check.check(system)] == []
+
+
+def test_highway_rules_bring_a_turned_car_back_to_its_lane() -> None:
+    pytest.importorskip("highway_env")
+    import gymnasium as gym
+
+    from agents.controller import RuleController
+
+    env = gym.make("fuzzc/Highway-v0")
+    controller = RuleController.build(load("highway.fz"), "fuzzc/Highway-v0", env.action_space)
+    env.reset(seed=0)
+    env.unwrapped.sim.vehicle.heading = 0.04  # about 2 degrees off the lane
+    info = env.unwrapped._info("")
+    offsets = []
+    for _ in range(8):
+        _, _, terminated, _, info = env.step(controller.act(info["features"]))
+        assert not terminated
+        offsets.append(abs(info["features"]["lane_offset"]))
+    env.close()
+    assert max(offsets) < 1.0 and offsets[-1] < 0.3

@@ -103,6 +103,38 @@ def test_fll_reference_systems_round_trip(reference_dir: Path, fmt: str) -> None
     assert written >= 40
 
 
+@pytest.mark.skipif(
+    importlib.util.find_spec("fuzzc.interop.fll") is None,
+    reason="fuzzc.interop.fll not written yet",
+)
+@pytest.mark.parametrize("fmt", ["fis", "fcl"])
+def test_exported_reference_systems_give_the_reference_numbers(
+    reference_dir: Path, fmt: str
+) -> None:
+    """What the canonical form changes changes no output: exported files still conform."""
+    from fuzzc.conform import conform_file
+    from fuzzc.interop import load
+
+    module = MODULES[fmt]
+    root = reference_dir / "fuzzylite"
+    checked = 0
+    for path in sorted(root.rglob("*.fll")):
+        try:
+            text = module.write(load(path))
+        except FuzzcError:
+            continue  # refused: tested above
+        result = conform_file(
+            path,
+            path.with_suffix(".fld"),
+            max_rows=16,
+            label=path.relative_to(root).as_posix(),
+            load=lambda _, text=text: module.read(text, "exported." + fmt),
+        )
+        assert result.passed, (path, result.note)
+        checked += 1
+    assert checked >= 54
+
+
 # ------------------------------------------------------------------------- generated systems
 
 

@@ -145,6 +145,23 @@ def with_conditions(system: ir.FuzzySystem) -> ir.FuzzySystem:
     )
 
 
+def apply_safety(y: torch.Tensor, degrees: torch.Tensor, limits: Sequence[Limit]) -> torch.Tensor:
+    """`y` (N, n_outputs) clipped by each limit in order; a conditional limit only on the rows
+    where its condition's degree (a column of `degrees`) is >= SAFETY_THRESHOLD.
+
+    Differentiable where nothing is clipped, so it can also guard an agent's fused action.
+    """
+    columns = list(y.unbind(dim=1))
+    for column, lo, hi, condition in limits:
+        clipped = columns[column].clamp(lo, hi)
+        if condition is not None:
+            clipped = torch.where(
+                degrees[:, condition] >= SAFETY_THRESHOLD, clipped, columns[column]
+            )
+        columns[column] = clipped
+    return torch.stack(columns, dim=1)
+
+
 @dataclass
 class RuleController:
     """A compiled fuzzy system bound to one environment's features and actions."""
@@ -207,14 +224,7 @@ class RuleController:
         """The outputs (N, n_outputs) after the safety section."""
         full = self.module(x)
         count = len(self.system.outputs)
-        y, degrees = full[:, :count].clone(), full[:, count:]
-        for column, lo, hi, condition in self.limits:
-            clipped = y[:, column].clamp(lo, hi)
-            if condition is not None:
-                applies = degrees[:, condition] >= SAFETY_THRESHOLD
-                clipped = torch.where(applies, clipped, y[:, column])
-            y[:, column] = clipped
-        return y
+        return apply_safety(full[:, :count], full[:, count:], self.limits)
 
     def actions(self, features: Sequence[Mapping[str, float]]) -> list[Any]:
         """One action per feature dict, in the action space's own type."""

@@ -164,3 +164,15 @@ def test_run_leaves_the_torch_thread_count_as_it_was() -> None:
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
+
+
+def test_apply_safety_clips_in_order_and_passes_gradients_where_unclipped() -> None:
+    from agents.controller import Limit, apply_safety
+
+    y = torch.tensor([[0.9, -2.0], [0.1, 0.5]], requires_grad=True)
+    degrees = torch.tensor([[0.7], [0.2]])
+    limits = [Limit(0, -1.0, 0.5, 0), Limit(1, -1.0, 1.0, None), Limit(1, -0.5, 1.0, None)]
+    out = apply_safety(y, degrees, limits)
+    assert out.tolist() == [[0.5, -0.5], [pytest.approx(0.1), 0.5]]
+    out.sum().backward()
+    assert y.grad.tolist() == [[0.0, 0.0], [1.0, 1.0]]

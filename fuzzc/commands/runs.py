@@ -84,6 +84,27 @@ def run(
             write_atomic(output, json.dumps(data, indent=2) + "\n")
 
 
+def envs() -> None:
+    """List the environments rules can run on: their features, actions and episode metrics.
+
+    Example: fuzzc envs
+    """
+    from agents.envs.catalog import ACTIONS, FEATURES, METRICS
+
+    table = Table(
+        title="fuzzc environments (bind inputs with `from FEATURE`, outputs with `to action N`)"
+    )
+    table.add_column("environment")
+    table.add_column("features")
+    table.add_column("actions")
+    table.add_column("metrics")
+    for env_id, features in FEATURES.items():
+        actions = ", ".join(f"{i}: {name}" for i, name in enumerate(ACTIONS[env_id]))
+        table.add_row(env_id, ", ".join(features), actions, ", ".join(METRICS[env_id]))
+    console.print(table)
+
+
 def register(app: typer.Typer) -> None:
     """Add this group's commands to the app."""
     app.command("run")(run)
+    app.command("envs")(envs)

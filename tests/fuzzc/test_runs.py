@@ -74,3 +74,13 @@ def test_output_writes_every_episode_as_json(tmp_path: Path) -> None:
     assert data["env_id"] == "fuzzc/DriftCartPole-v0" and len(data["episodes"]) == 2
     assert data["episodes"][0]["recovery_steps"] is None  # NaN (no shift) is written as null
     assert data["summary"]["length"] == {"mean": 500.0, "std": 0.0, "episodes": 2}
+
+
+def test_envs_lists_every_environment_with_its_features() -> None:
+    from agents.envs.catalog import FEATURES
+
+    result = runner.invoke(app, ["envs"], env={"COLUMNS": "250"})
+    assert result.exit_code == 0, result.output
+    for env_id, features in FEATURES.items():
+        assert env_id in result.output and features[0] in result.output
+    assert "0: acceleration" in result.output

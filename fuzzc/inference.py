@@ -592,7 +592,7 @@ def _integral(d: ir.Defuzzifier, out: ir.OutputVariable, fuzzy: _Fuzzy, ev: _Eva
     nan = ev.nan
     x = sample_points(d, out.minimum, out.maximum, nan.dtype, nan.device)[None, :]
     y = torch.zeros((nan.shape[0], x.shape[1]), dtype=nan.dtype, device=nan.device)
-    activated_terms = _merge_by_term(out, fuzzy.terms)
+    activated_terms, merged = _merge_by_term(out, fuzzy.terms)
     if activated_terms:
         snorm = SNORMS[out.aggregation or ""]
         cache: dict[str, Tensor] = {}
@@ -600,7 +600,12 @@ def _integral(d: ir.Defuzzifier, out: ir.OutputVariable, fuzzy: _Fuzzy, ev: _Eva
             name = activated.term.name
             if name not in cache:
                 cache[name] = ev.term_membership(out.name, activated.term, x)
-            implied = TNORMS[activated.implication or ""](activated.degree[:, None], cache[name])
+        if merged and not _needs_grad(activated_terms, cache):
+            return _INTEGRALS[d.kind](x, _aggregate_on_supports(y, activated_terms, cache))
+        for activated in activated_terms:
+            implied = TNORMS[activated.implication or ""](
+                activated.degree[:, None], cache[activated.term.name]
+            )
             aggregated = snorm(y, implied)
             y = (
                 aggregated
@@ -608,6 +613,32 @@ def _integral(d: ir.Defuzzifier, out: ir.OutputVariable, fuzzy: _Fuzzy, ev: _Eva
                 else torch.where(activated.mask[:, None], aggregated, y)
             )
     return _INTEGRALS[d.kind](x, y)
+
+
+def _needs_grad(terms: list[_Activated], cache: dict[str, Tensor]) -> bool:
+    if not torch.is_grad_enabled():
+        return False
+    return any(a.degree.requires_grad for a in terms) or any(
+        m.requires_grad for m in cache.values()
+    )
+
+
+def _aggregate_on_supports(y: Tensor, terms: list[_Activated], cache: dict[str, Tensor]) -> Tensor:
+    """max-aggregation of merged terms, touching only the grid columns where a term is nonzero.
+
+    Exact: outside a term's support T(d, 0) <= 0 <= y, so the maximum leaves y as it is there.
+    In place, so only without gradients.
+    """
+    for activated in terms:
+        mu = cache[activated.term.name]
+        nonzero = torch.nonzero(mu.reshape(-1) != 0)
+        if nonzero.numel() == 0:
+            continue
+        lo, hi = int(nonzero[0]), int(nonzero[-1]) + 1
+        implied = TNORMS[activated.implication or ""](activated.degree[:, None], mu[:, lo:hi])
+        window = y[:, lo:hi]
+        window.copy_(torch.maximum(window, implied))
+    return y
 
 
 # Memberships that are never negative (nor NaN on a grid): the merge below is exact for them.
@@ -618,7 +649,9 @@ _NON_NEGATIVE = frozenset(
 )  # fmt: skip
 
 
-def _merge_by_term(out: ir.OutputVariable, terms: list[_Activated]) -> list[_Activated]:
+def _merge_by_term(
+    out: ir.OutputVariable, terms: list[_Activated]
+) -> tuple[list[_Activated], bool]:
     """Fewer passes over the (N, resolution) grid: one per term instead of one per rule.
 
     With the maximum as aggregation and the minimum or product as implication,
@@ -626,13 +659,13 @@ def _merge_by_term(out: ir.OutputVariable, terms: list[_Activated]) -> list[_Act
     monotonic too), and a rule that did not trigger in a row counts as degree 0 there, which
     changes nothing while memberships are never negative and the aggregation starts from 0.
     """
-    if out.aggregation != "maximum" or len(terms) < 2:
-        return terms
+    if out.aggregation != "maximum":
+        return terms, False
     for a in terms:
         if a.implication not in ("minimum", "algebraic_product"):
-            return terms
+            return terms, False
         if a.term.kind not in _NON_NEGATIVE or not a.term.height >= 0:
-            return terms
+            return terms, False
     merged: dict[tuple[str, str | None], _Activated] = {}
     for a in terms:
         degree = a.degree if a.mask is None else torch.where(a.mask, a.degree, 0.0)
@@ -640,11 +673,11 @@ def _merge_by_term(out: ir.OutputVariable, terms: list[_Activated]) -> list[_Act
         if key in merged:
             degree = torch.maximum(merged[key].degree, degree)
         merged[key] = _Activated(a.term, degree, a.implication, None)
-    return list(merged.values())
+    return list(merged.values()), True
 
 
 def _centroid(x: Tensor, y: Tensor) -> Tensor:
-    return (x * y).sum(dim=1) / y.sum(dim=1)
+    return (y @ x[0]) / y.sum(dim=1)  # a matrix-vector product: one pass over the grid
 
 
 def _bisector(x: Tensor, y: Tensor) -> Tensor:

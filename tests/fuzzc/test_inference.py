@@ -481,3 +481,24 @@ def test_random_systems_agree_with_fuzzylite(system: ir.FuzzySystem, seed: int) 
     slack = 2 * cell if d.kind not in ("centroid", "weighted_average", "weighted_sum") else 0.0
     close = np.isclose(got, expected, rtol=1e-9, atol=1e-9 + slack, equal_nan=True)
     assert close.all(), (fll.write(system), x[~close.all(axis=1)], got, expected)
+
+
+def test_fast_aggregation_path_equals_the_differentiable_one() -> None:
+    # Under no_grad, max aggregation is computed per term on its support only; with gradients
+    # the plain rule-by-rule path runs. Both must give the same numbers.
+    text = BASE.format(
+        aggregation="Maximum",
+        defuzzifier="Centroid 500",
+        conjunction="Minimum",
+        disjunction="Maximum",
+        implication="AlgebraicProduct",
+        activation="General",
+    )
+    system = replace(fll.read(text), learn=ir.Learn())
+    module = compile_system(system, "exact", torch.float64)
+    x = torch.tensor(GRID, dtype=torch.float64)
+    with torch.no_grad():
+        fast = module(x)
+    dense = module(x)
+    assert dense.requires_grad
+    assert torch.allclose(fast, dense.detach(), rtol=1e-13, atol=1e-13)

@@ -29,7 +29,9 @@ from torch import Tensor
 
 from fuzzc import shapes
 from fuzzc.checkpoint import LAST, SAMPLE_ROWS, Checkpoint, load_checkpoint, save_checkpoint
+from fuzzc.compile import compile_system
 from fuzzc.errors import FuzzcError
+from fuzzc.export import learned_system
 from fuzzc.ir import FuzzySystem
 from fuzzc.losses import MAX_WIDTH, MIN_WIDTH, SetPlace, membership_complexity, rule_sparsity
 
@@ -266,9 +268,6 @@ def fit(
     With `run_dir`, checkpoints go to `run_dir/last.pt` (with `source`, the .fz text, so that
     `fuzzc export-learned` can keep its comments); `resume` continues from there.
     """
-    from fuzzc.compile import compile_system
-    from fuzzc.export import learned_system
-
     torch.set_num_threads(config.threads)
     dtype = getattr(torch, config.dtype)
     checkpoint_path = Path(run_dir) / LAST if run_dir is not None else None

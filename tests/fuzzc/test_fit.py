@@ -210,3 +210,18 @@ def test_fit_command_reports_bad_input_without_traceback(tmp_path: Path) -> None
     )
     assert result.exit_code == 1
     assert "no column 'speed'" in result.output and "Traceback" not in result.output
+
+
+def test_fit_command_writes_a_file_that_checks_and_simplifies(tmp_path: Path) -> None:
+    from fuzzc.api import load_system
+
+    rules, data, out = tmp_path / "ramp.fz", tmp_path / "ramp.csv", tmp_path / "out.fz"
+    rules.write_text(RULES)
+    header, rows = _data()
+    data.write_text("\n".join([",".join(header), *(",".join(map(repr, r)) for r in rows)]) + "\n")
+    args = ["fit", str(rules), str(data), "-t", "y", "-o", str(out), "--epochs", "5", "-q"]
+    result = CliRunner().invoke(app, [*args, "--simplify"])
+    assert result.exit_code == 0, result.output
+    assert "simplify:" in result.output and "RMSE train" in result.output
+    assert load_system(out).name == "ramp"
+    assert (tmp_path / "out.run" / "last.pt").is_file()

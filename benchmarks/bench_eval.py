@@ -4,13 +4,15 @@
 
 1. `smooth` forward (no gradient) on 1,000,000 points of `rules/nav.fz`, evaluations per second
    with torch.set_num_threads(1) and (2). If the file is missing or does not load, a generated
-   nav-like system (5 inputs, 3 terms each, 2 outputs) stands in, and the table says so.
+   nav-like system (5 inputs, 3 terms each, 243 rules, constant consequents) stands in, and the
+   table says so.
 2. forward + backward at batch 4096 of a first-order Takagi-Sugeno system with 4 inputs, 3
    gaussian terms each and all 81 rules (membership and consequent parameters learnable, rule
-   weights fixed, as in ANFIS) against an MLP 4-64-64-1 (ReLU), in the same run: the two are
-   timed alternately, `repeats` times each, and the table shows the medians (time.perf_counter)
-   and their ratio. The CPU time of the timing thread (time.thread_time) is shown too: on a
-   machine shared with other work it is the steadier of the two.
+   weights fixed, as in ANFIS; also zeroth order, constant consequents) against an MLP
+   4-64-64-1 (ReLU), in the same run: the two are timed alternately, `repeats` times each, and
+   the table shows the medians (time.perf_counter) and their ratio. The CPU time of the timing
+   thread (time.thread_time) is shown too: on a machine shared with other work it is the
+   steadier of the two.
 """
 
 from __future__ import annotations
@@ -33,7 +35,9 @@ from fuzzc.compile import compile_system
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def grid_tsk(n_inputs: int = 4, n_terms: int = 3, learn_weights: bool = False) -> ir.FuzzySystem:
+def grid_tsk(
+    n_inputs: int = 4, n_terms: int = 3, learn_weights: bool = False, order: int = 1
+) -> ir.FuzzySystem:
     """All n_terms ** n_inputs rules of a first-order TSK system on [0, 1]^n_inputs."""
     inputs = tuple(
         ir.InputVariable(
@@ -54,7 +58,10 @@ def grid_tsk(n_inputs: int = 4, n_terms: int = 3, learn_weights: bool = False) -
             p = ir.Proposition(f"x{i}", f"t{j}")
             antecedent = p if antecedent is None else ir.And(antecedent, p)
         assert antecedent is not None
-        consequents.append(ir.Term(f"r{k}", "linear", (0.1,) * n_inputs + (0.0,)))
+        if order == 1:
+            consequents.append(ir.Term(f"r{k}", "linear", (0.1,) * n_inputs + (0.0,)))
+        else:
+            consequents.append(ir.Term(f"r{k}", "constant", ((k % 7) / 3 - 1,)))
         rules.append(
             ir.Rule(
                 antecedent,
@@ -137,14 +144,14 @@ def alternate(
 
 
 def training_step_ratio(
-    threads: int, repeats: int, batch: int = 4096, learnable: bool = True
+    threads: int, repeats: int, batch: int = 4096, learnable: bool = True, order: int = 1
 ) -> dict[str, float]:
     """One training step of each model. With `learnable=False` the fuzzy system's parameters are
     fixed and the gradient flows to the inputs instead: the same computation minus the
     bookkeeping of one autograd leaf per term parameter."""
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    system = grid_tsk()
+    system = grid_tsk(order=order)
     if not learnable:
         system = replace(system, learn=None)
     fuzzy = compile_system(system, "smooth", torch.float32)
@@ -186,7 +193,7 @@ def main() -> None:
     parser.add_argument("--points", type=int, default=1_000_000)
     parser.add_argument("--repeats", type=int, default=50)
     args = parser.parse_args()
-    console = Console()
+    console = Console(width=140)  # the full table even when piped
 
     system, source = load_nav()
     table = Table(title=f"smooth forward, {args.points:,} points of {source}")
@@ -199,7 +206,7 @@ def main() -> None:
     table = Table(
         title="forward + backward, batch 4096: TSK 4 inputs x 3 terms, 81 rules vs MLP 4-64-64-1"
     )
-    table.add_column("fuzzy parameters")
+    table.add_column("fuzzy system", no_wrap=True)
     for column in (
         "threads",
         "fuzzy ms",
@@ -211,11 +218,17 @@ def main() -> None:
     ):
         table.add_column(column, justify="right")
     learned: dict[str, float] = {}
-    for learnable, threads in ((True, 1), (True, 2), (False, 1)):
-        r = training_step_ratio(threads, args.repeats, learnable=learnable)
+    cases = (
+        ("1st order, learnable", True, 1, 1),
+        ("1st order, learnable", True, 2, 1),
+        ("0th order, learnable", True, 1, 0),
+        ("1st order, fixed (grad to x)", False, 1, 1),
+    )
+    for label, learnable, threads, order in cases:
+        r = training_step_ratio(threads, args.repeats, learnable=learnable, order=order)
         learned = learned or r
         table.add_row(
-            "learnable" if learnable else "fixed (grad to x)",
+            label,
             str(threads),
             f"{r['fuzzy_ms']:.2f}",
             f"{r['mlp_ms']:.2f}",

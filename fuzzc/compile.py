@@ -321,7 +321,7 @@ class RuleWeights(nn.Module):
                 upper.append(hi)
         self.register_buffer("learn", torch.tensor(learn, dtype=torch.bool), persistent=False)
         self.any_learn = any(learn)
-        self._cache: tuple[Any, Tensor] | None = None
+        self._cache: tuple[Any, Tensor | None] | None = None
         self.register_buffer("lower", torch.tensor(lower, dtype=dtype), persistent=False)
         self.register_buffer("upper", torch.tensor(upper, dtype=dtype), persistent=False)
 
@@ -342,8 +342,9 @@ class RuleWeights(nn.Module):
         mapped = self.lower + (self.upper - self.lower) * torch.sigmoid(raw)
         return torch.where(self.learn, mapped, raw)
 
-    def log_weights(self) -> Tensor:
-        """log of the weights (smooth mode adds them to log firing strengths).
+    def log_weights(self) -> Tensor | None:
+        """log of the weights (smooth mode adds them to log firing strengths); None when every
+        weight is fixed at 1, so that nothing needs adding.
 
         When no weight learns the result is cached until a weight changes in place (e.g. by
         load_state_dict), which tensor version counters tell.
@@ -356,7 +357,7 @@ class RuleWeights(nn.Module):
         if self._cache is None or self._cache[0] != key:
             weights = torch.stack(stored)
             logs = torch.where(weights > 0, torch.log(weights.clamp_min(1e-300)), -1e30)
-            self._cache = (key, logs)
+            self._cache = (key, None if bool((weights == 1).all()) else logs)
         return self._cache[1]
 
 

@@ -102,6 +102,7 @@ class SmoothInference(nn.Module):
         outputs = {o.name for o in system.outputs}
         self._build_inputs(system)
         self._stacks: dict[tuple, _Stack] = {}  # type: ignore[type-arg]
+        self._picks: dict[str, Tensor] = {}
         self.register_buffer(
             "lower", torch.tensor([v.minimum for v in system.inputs]), persistent=False
         )
@@ -325,7 +326,8 @@ class SmoothInference(nn.Module):
     def _log_firing(self, x, literals, base, terms, log_weights) -> Tensor:  # type: ignore[no-untyped-def]
         n = x.shape[0]
         if self.fast_is_all:  # every rule a conjunction, in order: one matrix product
-            return literals @ self.incidence.to(literals.dtype) + log_weights
+            firing = literals @ self.incidence.to(literals.dtype)
+            return firing if log_weights is None else firing + log_weights
         pieces, order = [], []
         if self.fast:
             pieces.append(literals @ self.incidence.to(literals.dtype))
@@ -337,7 +339,7 @@ class SmoothInference(nn.Module):
         if pieces:
             index = torch.tensor(order, dtype=torch.long, device=x.device)
             full = full.index_copy(1, index, torch.cat(pieces, dim=1))
-        return full + log_weights
+        return full if log_weights is None else full + log_weights
 
     def _slow(self, node: ir.Expression, base: Tensor) -> Tensor:
         if isinstance(node, ir.Proposition):
@@ -429,6 +431,8 @@ class SmoothInference(nn.Module):
         if kinds <= {"linear", "constant"} and ts_type == "takagi_sugeno":
             # sum_r w_r (c_r . x + d_r) = ((w @ C) * x).sum(1) + w @ d: no (N, rules) matrix of
             # consequent values is ever built.
+            if kinds == {"constant"}:  # zeroth order: the weighted constants
+                return weights @ self._constant_vector(out, term_list, terms)
             coefficients = self._consequent_matrix(out, term_list, terms, context.inputs)
             augmented = torch.cat([context.inputs, context.inputs.new_ones(len(weights), 1)], 1)
             return ((weights @ coefficients) * augmented).sum(dim=1)
@@ -443,6 +447,19 @@ class SmoothInference(nn.Module):
                 formula = self.formulas.get((out.name, term.name))
                 columns.append(membership(term.kind, w, params, module.height, formula, context))
         return (weights * torch.stack(columns, dim=1)).sum(dim=1)
+
+    def _constant_vector(self, out, term_list, terms) -> Tensor:  # type: ignore[no-untyped-def]
+        """(rules,): the constant of each rule's consequent."""
+        names = [t.name for t in term_list]
+        unique = list(dict.fromkeys(names))
+        values = self._stack(("const", out.name), [terms[(out.name, n)] for n in unique])()[:, 0]
+        if len(unique) == len(names):
+            return values
+        pick = self._picks.get(out.name)
+        if pick is None or pick.device != values.device:
+            index = [unique.index(n) for n in names]
+            pick = self._picks[out.name] = torch.tensor(index, device=values.device)
+        return values.index_select(0, pick)
 
     def _consequent_matrix(self, out, term_list, terms, inputs) -> Tensor:  # type: ignore[no-untyped-def]
         """(rules, inputs + 1): linear coefficients per rule; a constant is slopes 0."""

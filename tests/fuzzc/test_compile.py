@@ -376,3 +376,13 @@ def test_smooth_stays_close_to_exact_on_the_reference_set() -> None:
         assert gap.numel() == 0 or gap.mean() < 0.06, path.name
         compared += 1
     assert compared == 57 and refused == 4
+
+
+def test_smooth_with_unit_weights_equals_exact() -> None:
+    system = fll.read(
+        PRODUCT_TSK.format(sigma=0.2).replace(" with 0.7", "").replace(" with 0.4", "")
+    )
+    assert all(rule.weight == 1.0 for _, rule in system.rules())
+    x = torch.rand(50, 2, dtype=torch.float64)
+    exact = compile_system(system, "exact", torch.float64)(x)
+    assert torch.allclose(compile_system(system, "smooth", torch.float64)(x), exact, atol=1e-12)

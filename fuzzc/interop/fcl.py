@@ -795,10 +795,12 @@ class _Writer:
         if not rule.enabled:
             raise refuse(FCL, "a disabled rule", rule.span)
         label = self.identifier(rule.name, "rule", rule.span) if rule.name else str(index)
-        then = " AND ".join(self.proposition(c) for c in rule.consequents)
-        text = f"RULE {label} : IF {self.expression(rule.antecedent, 0)} THEN {then}"
+        # Rule text in lower case, as fuzzylite writes it: its FclImporter hands the text to its
+        # case-sensitive rule parser (and drops rules it cannot parse); other readers take any case.
+        then = " and ".join(self.proposition(c) for c in rule.consequents)
+        text = f"RULE {label} : if {self.expression(rule.antecedent, 0)} then {then}"
         if rule.weight != 1.0:
-            text += f" WITH {fmt_number(rule.weight)}"
+            text += f" with {fmt_number(rule.weight)}"
         return text + ";"
 
     def expression(self, node: ir.Expression, context: int) -> str:
@@ -806,9 +808,9 @@ class _Writer:
         if isinstance(node, ir.Proposition):
             return self.proposition(node)
         if isinstance(node, ir.Not):
-            return f"NOT ({self.expression(node.operand, 0)})"
+            return f"not ({self.expression(node.operand, 0)})"
         level = 2 if isinstance(node, ir.And) else 1
-        word = "AND" if level == 2 else "OR"
+        word = "and" if level == 2 else "or"
         # the right operand of a left-associative chain needs parentheses at the same level
         text = (
             f"{self.expression(node.left, level)} {word} {self.expression(node.right, level + 1)}"
@@ -816,7 +818,7 @@ class _Writer:
         return f"({text})" if context > level else text
 
     def proposition(self, p: ir.Proposition) -> str:
-        words = [h if h != "not" else "NOT" for h in p.hedges]
+        words = list(p.hedges)
         if p.term is not None:
             words.append(p.term)
-        return f"{p.variable} IS {' '.join(words)}"
+        return f"{p.variable} is {' '.join(words)}"

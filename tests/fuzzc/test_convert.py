@@ -101,7 +101,7 @@ end
     # FCL can: parentheses and precedence survive
     result = runner.invoke(app, ["export", str(fz), "--to", "fcl"])
     assert result.exit_code == 0, result.output
-    assert "IF a IS lo AND b IS lo OR a IS lo THEN y IS lo;" in result.stdout
+    assert "if a is lo and b is lo or a is lo then y is lo;" in result.stdout
 
 
 def test_export_notes_the_metadata_it_leaves_out(tmp_path: Path) -> None:

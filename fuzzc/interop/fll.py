@@ -17,10 +17,11 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass, field
+from collections.abc import Iterable
+from dataclasses import dataclass, field, replace
 
 from fuzzc import ir
-from fuzzc.errors import FuzzcError
+from fuzzc.errors import FuzzcError, suggest
 from fuzzc.terms import FLL_NAMES, TERM_KINDS
 
 # --------------------------------------------------------------------------------- names
@@ -105,8 +106,13 @@ class _Reader:
         self._term_lines: dict[str, list[_Line]] = {}
 
     def error(
-        self, message: str, line: _Line, column: int | None = None, width: int = 1, hint=None
-    ):  # type: ignore[no-untyped-def]
+        self,
+        message: str,
+        line: _Line,
+        column: int | None = None,
+        width: int = 1,
+        hint: str | None = None,
+    ) -> FuzzcError:
         col = column if column is not None else line.column
         span = ir.Span(self.file, line.number, col, line.number, col + max(width, 1))
         return FuzzcError(message, span, hint=hint, source=self.text)
@@ -194,7 +200,7 @@ class _Reader:
     def _unknown_key(self, line: _Line, section: str) -> FuzzcError:
         return self.error(f"{line.key!r} is not a property of {section}", line, width=len(line.key))
 
-    def _complete_linear(self, variable, n_inputs: int):  # type: ignore[no-untyped-def]
+    def _complete_linear(self, variable: ir.Variable, n_inputs: int) -> ir.Variable:
         terms = []
         for term, line in zip(variable.terms, self._term_lines[variable.name], strict=True):
             if term.kind == "linear":
@@ -209,12 +215,10 @@ class _Reader:
                         len(line.value),
                     )
             terms.append(term)
-        from dataclasses import replace
-
         return replace(variable, terms=tuple(terms))
 
     # variables --------------------------------------------------------------------------------
-    def variable(self, section: _Section, output: bool):  # type: ignore[no-untyped-def]
+    def variable(self, section: _Section, output: bool) -> ir.Variable:
         kind = "OutputVariable" if output else "InputVariable"
         head = section.lines[0]
         props: dict = {
@@ -273,8 +277,6 @@ class _Reader:
         kind_column = line.value_column + line.value.index(fll_kind, len(name))
         kind = FLL_NAMES.get(fll_kind)
         if kind is None:
-            from fuzzc.errors import suggest
-
             raise self.error(
                 f"unknown term type {fll_kind!r}",
                 line,
@@ -363,8 +365,6 @@ class _Reader:
             return None
         name = _NORM_NAMES.get(value)
         if name is None or name not in allowed:
-            from fuzzc.errors import suggest
-
             choices = [_NORM_FLL[n] for n in allowed]
             raise self.error(
                 f"unknown {'s-norm' if allowed is ir.SNORMS else 't-norm'} {value!r}",
@@ -382,8 +382,6 @@ class _Reader:
         parts = value.split(maxsplit=1)
         kind = _DEFUZZIFIERS.get(parts[0])
         if kind is None:
-            from fuzzc.errors import suggest
-
             raise self.error(
                 f"unknown defuzzifier {parts[0]!r}",
                 line,
@@ -425,8 +423,6 @@ class _Reader:
         parts = value.split()
         kind = _ACTIVATIONS.get(parts[0])
         if kind is None:
-            from fuzzc.errors import suggest
-
             raise self.error(
                 f"unknown activation {parts[0]!r}",
                 line,
@@ -743,9 +739,7 @@ class _RuleParser:
         return result
 
 
-def _suggest(name: str, candidates) -> str | None:  # type: ignore[no-untyped-def]
-    from fuzzc.errors import suggest
-
+def _suggest(name: str, candidates: Iterable[str]) -> str | None:
     return suggest(name, list(candidates))
 
 

@@ -9,8 +9,9 @@ FuzzcError at the file, line and column of the offending text.
 
 The writer emits one FLL file that fuzzylite reads back into the same system, numbers in full
 precision (`repr`), so `read(write(s)) == s` for every system FLL can express. What FLL cannot
-express (NOT around a parenthesised antecedent, named or disabled rules, linspace sampling, ...)
-is refused with a FuzzcError naming the construct and its line.
+express (NOT around a parenthesised antecedent, disabled rules, linspace sampling, ...)
+is refused with a FuzzcError naming the construct and its line. Rule names, which fuzzylite does
+not have, travel as a trailing `# name: NAME` comment that fuzzylite ignores and `read` restores.
 """
 
 from __future__ import annotations
@@ -70,6 +71,8 @@ _ACTIVATION_FLL = {v: k for k, v in _ACTIVATIONS.items()}
 _COMPARATORS = ("<", "<=", "==", "!=", ">=", ">")
 _HEDGES = frozenset(ir.HEDGES)
 _SECTIONS = ("Engine", "InputVariable", "OutputVariable", "RuleBlock")
+# A rule's name travels in a trailing comment, which fuzzylite ignores: `rule: ... # name: NAME`.
+_RULE_NAME = re.compile(r"name:\s*([^\s#]+)")
 # Operators fuzzylite's Function.format_infix spaces apart in antecedents (besides and/or).
 _INFIX = re.compile(r"(\*\*|\.-|\.\+|[!~^*/%+\-(),])")
 
@@ -91,6 +94,7 @@ class _Line:
     key: str = ""
     value: str = ""
     value_column: int = 1
+    comment: str = ""  # what followed '#', for the `# name: NAME` of named rules
 
 
 @dataclass
@@ -131,6 +135,7 @@ class _Reader:
             if not stripped:
                 continue
             line = _Line(number, stripped, len(body) - len(body.lstrip()) + 1)
+            line.comment = raw[cut + 1 :].strip() if cut != -1 else ""
             key, sep, value = stripped.partition(":")
             if not sep:
                 raise self.error(
@@ -563,10 +568,12 @@ class _RuleParser:
             antecedent_tokens.extend(self.tokens(w.text, w.column, infix=True))
         antecedent = self.antecedent(antecedent_tokens)
         consequents = self.consequents(consequent_words)
+        named = _RULE_NAME.fullmatch(self.line.comment)
         return ir.Rule(
             antecedent,
             tuple(consequents),
             weight,
+            name=named.group(1) if named else None,
             span=self.reader.span(self.line, self.line.value_column, len(self.line.value)),
         )
 
@@ -806,8 +813,8 @@ def _expression(node: ir.Expression, parent: str | None = None) -> str:
 
 
 def _rule_line(rule: ir.Rule) -> str:
-    if rule.name:
-        raise _refuse(f"a rule name ({rule.name!r})", rule.span)
+    if rule.name and not _RULE_NAME.fullmatch(f"name: {rule.name}"):
+        raise _refuse(f"the rule name {rule.name!r} in a comment", rule.span)
     if not rule.enabled:
         raise _refuse("a disabled rule", rule.span)
     consequents = " and ".join(
@@ -816,6 +823,8 @@ def _rule_line(rule: ir.Rule) -> str:
     text = f"  rule: if {_expression(rule.antecedent)} then {consequents}"
     if rule.weight != 1.0:
         text += f" with {_num(rule.weight)}"
+    if rule.name:  # fuzzylite has no rule names; a comment keeps them for fuzzc
+        text += f"  # name: {rule.name}"
     return text
 
 

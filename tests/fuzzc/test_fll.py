@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -156,8 +157,6 @@ def test_writer_refuses_what_fll_cannot_say() -> None:
     block = system.rule_blocks[0]
     rule = block.rules[0]
     negated = ir.Rule(ir.Not(rule.antecedent), rule.consequents)
-    from dataclasses import replace
-
     bad = replace(system, rule_blocks=(replace(block, rules=(negated,)),))
     with pytest.raises(FuzzcError, match="NOT around"):
         fll.write(bad)
@@ -195,3 +194,15 @@ def test_fuzzylite_reads_our_fll_and_computes_the_same() -> None:
         np.testing.assert_allclose(ours, engine.output_values, rtol=1e-12, atol=1e-12)
         checked += 1
     assert checked >= 10
+
+
+def test_rule_names_travel_in_a_comment_fuzzylite_ignores() -> None:
+    system = fll.read(TIPPER)
+    block = system.rule_blocks[0]
+    named = replace(block, rules=(replace(block.rules[0], name="cheap_when_poor"), block.rules[1]))
+    system = replace(system, rule_blocks=(named,))
+    text = fll.write(system)
+    assert "# name: cheap_when_poor" in text
+    assert fll.read(text) == system
+    fl = pytest.importorskip("fuzzylite")
+    assert len(fl.FllImporter().from_string(text).rule_blocks[0].rules) == 2

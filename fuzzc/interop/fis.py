@@ -482,7 +482,13 @@ class _Reader:
             )
         input_codes = self.numbers(match.group(1), line.span)
         output_codes = self.numbers(match.group(2), line.span)
-        weight = parse_number(match.group(3)) if match.group(3) else 1.0
+        weight = 1.0
+        if match.group(3):
+            weights = self.numbers(match.group(3), line.span)
+            if len(weights) != 1:
+                raise self.error(f"expected one weight in (...), found {match.group(3)!r}",
+                                 line.span)  # fmt: skip
+            weight = weights[0]
         connective = match.group(4)
         if len(input_codes) != len(inputs):
             raise self.error(
@@ -518,6 +524,8 @@ class _Reader:
         return ir.Rule(chain(kind, list(antecedent)), tuple(consequents), weight, span=line.span)
 
     def proposition(self, code: float, variable: ir.Variable, span: ir.Span) -> ir.Proposition:
+        if not math.isfinite(code):
+            raise self.error(f"term code {code:g} is not a term index", span)
         magnitude = abs(code)
         index = math.floor(magnitude + 1e-9)
         fraction = magnitude - index

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fuzzc import ir
 from fuzzc.errors import FuzzcError
@@ -226,3 +228,24 @@ def test_writer_refuses_what_fcl_cannot_express() -> None:
     limit = ir.SafetyConstraint("tip", "<=", (20, 20), span=SPAN)
     with pytest.raises(FuzzcError, match="safety constraints"):
         fcl.write(ir.FuzzySystem(**{**system.__dict__, "safety": (limit,)}))
+
+
+_DAMAGE = st.sampled_from(
+    list("(),:;=.-0123456789 \n|*/") + ["AND ", "NC", "..", "TERM ", "END_VAR", "(*", "1e999"]
+)
+
+
+@settings(max_examples=150)
+@given(st.data(), st.sampled_from([STANDARD, FUZZYLITE]))
+def test_damaged_files_raise_only_located_errors(data: st.DataObject, text: str) -> None:
+    """Whatever the damage, the reader says where (a FuzzcError), never crashes."""
+    for _ in range(data.draw(st.integers(1, 3))):
+        at = data.draw(st.integers(0, len(text) - 1))
+        if data.draw(st.booleans()):
+            text = text[:at] + text[at + data.draw(st.integers(1, 8)) :]
+        else:
+            text = text[:at] + data.draw(_DAMAGE) + text[at:]
+    try:
+        fcl.read(text, "damaged.fcl")
+    except FuzzcError as error:
+        assert error.message

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fuzzc import ir
 from fuzzc.errors import FuzzcError
@@ -345,3 +347,23 @@ def test_writer_refuses_functions_per_block_operators_and_activation() -> None:
     fine = ir.Defuzzifier("centroid", 200)
     with pytest.raises(FuzzcError, match="resolution 200"):
         fis.write(mamdani(outputs=(ir.OutputVariable(**{**tip.__dict__, "defuzzifier": fine}),)))
+
+
+_DAMAGE = st.sampled_from(list("[](),:;=.'-0123456789 \n#%") + ["nan", "-inf", "1e999", "[Rules]"])
+
+
+@settings(max_examples=150)
+@given(st.data())
+def test_damaged_files_raise_only_located_errors(data: st.DataObject) -> None:
+    """Whatever the damage, the reader says where (a FuzzcError), never crashes."""
+    text = TIPPER
+    for _ in range(data.draw(st.integers(1, 3))):
+        at = data.draw(st.integers(0, len(text) - 1))
+        if data.draw(st.booleans()):
+            text = text[:at] + text[at + data.draw(st.integers(1, 8)) :]
+        else:
+            text = text[:at] + data.draw(_DAMAGE) + text[at:]
+    try:
+        fis.read(text, "damaged.fis")
+    except FuzzcError as error:
+        assert error.message

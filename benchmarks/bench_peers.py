@@ -1,13 +1,14 @@
 """fuzzc against its peers: the same systems, points and centroid resolution, one run.
 
     python benchmarks/bench_peers.py [--sizes 10000 1000000] [--budget 8] [--loop-points 200]
+                                     [--resolution 1000]
 
 Systems: the MATLAB tipper (reference mamdani/matlab/tipper.fll: 2 inputs, Mamdani), a 3-input
 Mamdani tipper written below (the reference set has no Mamdani system with more than 2 inputs),
 and a Takagi-Sugeno one (reference takagi_sugeno/octave/linear_tip_calculator.fll). Points are
-uniform in each input's range (seed 0). Every library integrates the output at 1000 samples
-(fuzzylite and fuzzc: 1000 midpoints; scikit-fuzzy: a 1000-point universe; simpful: 1000
-subdivisions).
+uniform in each input's range (seed 0). Every library integrates the output at --resolution
+samples, 1000 by default (fuzzylite and fuzzc: that many midpoints; scikit-fuzzy: a universe of
+that many points; simpful: that many subdivisions).
 
 - fuzzc: `compile_system` in exact mode (float64 and float32) and smooth mode (float32), in
   batches of --batch points, torch on every core the machine has;
@@ -30,7 +31,7 @@ import math
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -89,9 +90,15 @@ class Case:
     name: str
     fll_text: str
 
-    @property
-    def system(self) -> ir.FuzzySystem:
-        return fll.read(self.fll_text, self.name)
+    def system(self, resolution: int) -> ir.FuzzySystem:
+        system = fll.read(self.fll_text, self.name)
+        outputs = []
+        for o in system.outputs:
+            d = o.defuzzifier
+            if d is not None and d.kind in ir.INTEGRAL_DEFUZZIFIERS:
+                o = replace(o, defuzzifier=replace(d, resolution=resolution))
+            outputs.append(o)
+        return replace(system, outputs=tuple(outputs))
 
 
 def cases() -> list[Case]:
@@ -147,10 +154,13 @@ def fuzzc_evaluator(system: ir.FuzzySystem, mode: str, dtype: torch.dtype) -> Ca
 # ------------------------------------------------------------------------------ pyfuzzylite
 
 
-def pyfuzzylite_evaluator(case: Case) -> Callable:
+def pyfuzzylite_evaluator(case: Case, resolution: int) -> Callable:
     import fuzzylite as fl
 
     engine = fl.FllImporter().from_string(case.fll_text)
+    for output in engine.output_variables:
+        if isinstance(output.defuzzifier, fl.IntegralDefuzzifier):
+            output.defuzzifier.resolution = resolution
 
     def evaluate(x: np.ndarray) -> np.ndarray:
         engine.input_values = x
@@ -181,7 +191,7 @@ def _shape(kind: str, params: tuple[float, ...], universe: np.ndarray) -> np.nda
     raise Unsupported(kind)
 
 
-def skfuzzy_evaluator(system: ir.FuzzySystem) -> Callable:
+def skfuzzy_evaluator(system: ir.FuzzySystem, resolution: int) -> Callable:
     from skfuzzy import control as ctrl
 
     if any(o.defuzzifier.kind != "centroid" for o in system.outputs):
@@ -191,7 +201,8 @@ def skfuzzy_evaluator(system: ir.FuzzySystem) -> Callable:
         # inputs are fuzzified by interpolation on this universe: sample it finely
         variables[v.name] = ctrl.Antecedent(np.linspace(v.minimum, v.maximum, 10001), v.name)
     for v in system.outputs:
-        variables[v.name] = ctrl.Consequent(np.linspace(v.minimum, v.maximum, 1000), v.name)
+        universe = np.linspace(v.minimum, v.maximum, resolution)
+        variables[v.name] = ctrl.Consequent(universe, v.name)
     for v in (*system.inputs, *system.outputs):
         for t in v.terms:
             variables[v.name][t.name] = _shape(t.kind, t.params, variables[v.name].universe)  # type: ignore[index, attr-defined]
@@ -229,7 +240,7 @@ def skfuzzy_evaluator(system: ir.FuzzySystem) -> Callable:
 # ---------------------------------------------------------------------------------- simpful
 
 
-def simpful_evaluator(system: ir.FuzzySystem) -> Callable:
+def simpful_evaluator(system: ir.FuzzySystem, resolution: int) -> Callable:
     import simpful as sf
 
     fs = sf.FuzzySystem(show_banner=False, verbose=False)
@@ -291,7 +302,7 @@ def simpful_evaluator(system: ir.FuzzySystem) -> Callable:
                 if sugeno:
                     result = fs.Sugeno_inference(outputs)
                 else:
-                    result = fs.Mamdani_inference(outputs, subdivisions=1000)
+                    result = fs.Mamdani_inference(outputs, subdivisions=resolution)
             rows.append([result[o] for o in outputs])
         return np.asarray(rows, dtype=float)
 
@@ -311,12 +322,13 @@ def main() -> None:
     parser.add_argument("--budget", type=float, default=8.0, help="seconds per measurement")
     parser.add_argument("--batch", type=int, default=16_384, help="points per fuzzc call")
     parser.add_argument("--loop-points", type=int, default=200, help="per-point peers' subset")
+    parser.add_argument("--resolution", type=int, default=1000, help="integration samples")
     args = parser.parse_args()
 
     console = Console(width=170)
     console.print(
         f"torch {torch.__version__}, {torch.get_num_threads()} threads; budget {args.budget} s "
-        "per measurement; centroid resolution 1000 everywhere"
+        f"per measurement; centroid resolution {args.resolution} everywhere"
     )
     table = Table(title="fuzzc vs peers: evaluations per second (higher is better)")
     columns = ("system", "points", "library", "evals/s", "measured on", "fuzzc exact f64 / this",
@@ -325,11 +337,12 @@ def main() -> None:
         table.add_column(column, justify="left" if column in ("system", "library") else "right")
 
     for case in cases():
-        system = case.system
+        system = case.system(args.resolution)
         for size in args.sizes:
             x = points(system, size)
             rows: list[tuple[str, Measurement | str]] = []
-            reference = timed(pyfuzzylite_evaluator(case), x, min(size, 20_000), args.budget)
+            pyfuzzylite = pyfuzzylite_evaluator(case, args.resolution)
+            reference = timed(pyfuzzylite, x, min(size, 20_000), args.budget)
             for label, mode, dtype in (
                 ("fuzzc exact f64", "exact", torch.float64),
                 ("fuzzc exact f32", "exact", torch.float32),
@@ -346,7 +359,7 @@ def main() -> None:
             ):
                 try:
                     with contextlib.redirect_stdout(io.StringIO()):  # simpful's notices
-                        evaluate = make(system)
+                        evaluate = make(system, args.resolution)
                     rows.append((label, timed(evaluate, subset, len(subset), args.budget)))
                 except Unsupported as why:
                     rows.append((label, f"n/a ({why})"))

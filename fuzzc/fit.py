@@ -33,7 +33,7 @@ from fuzzc.compile import compile_system
 from fuzzc.errors import FuzzcError
 from fuzzc.export import learned_system
 from fuzzc.ir import FuzzySystem
-from fuzzc.losses import MAX_WIDTH, MIN_WIDTH, SetPlace, membership_complexity, rule_sparsity
+from fuzzc.losses import MAX_WIDTH, MIN_WIDTH, SetTable, membership_complexity, rule_sparsity
 
 
 @dataclass(frozen=True)
@@ -186,28 +186,65 @@ def split(n: int, val_fraction: float, seed: int) -> tuple[Tensor, Tensor]:
 # ------------------------------------------------------------------------- interpretable sets
 
 
-def set_places(module: Any, system: FuzzySystem) -> list[SetPlace]:
-    """Centre and width (live tensors) of every set with a place on its universe."""
-    values = module.term_parameters()  # constrained values, differentiable
-    places = []
-    for variable in (*system.inputs, *system.outputs):
-        for term in variable.terms:
-            params = list(values[(variable.name, term.name)].unbind()) if term.params else []
-            centre = shapes.centre(term.kind, params)
-            if centre is None:
-                continue
-            places.append(
-                SetPlace(
-                    variable.name,
-                    term.name,
-                    variable.minimum,
-                    variable.maximum,
-                    centre,
-                    shapes.width(term.kind, params),
-                    system.term_learn(variable, term).enabled,
-                )
-            )
-    return places
+class SetGeometry:
+    """Centres and widths of every placed set, as two matrix products of the live parameters.
+
+    The formulas of `fuzzc.shapes` are linear in a term's parameters for every kind but
+    `discrete` (left out), so their coefficients are read once, off unit vectors, and each step
+    costs one concatenation and two matrix-vector products instead of Python per set.
+    """
+
+    def __init__(self, module: Any, system: FuzzySystem) -> None:
+        values = module.term_parameters()
+        self.keys = [key for key, value in values.items() if value.numel()]
+        starts, size = {}, 0
+        for key in self.keys:  # where each term's parameters sit in the concatenated vector
+            starts[key], size = size, size + values[key].numel()
+        names, centre_rows, width_rows, centre_at_0, width_at_0 = [], [], [], [], []
+        lo, hi, learnable = [], [], []
+        for variable in (*system.inputs, *system.outputs):
+            for term in variable.terms:
+                n, start = len(term.params), starts.get((variable.name, term.name))
+                if start is None or n != values[(variable.name, term.name)].numel():
+                    continue
+                zero = [0.0] * n
+                c0, w0 = shapes.centre(term.kind, zero), shapes.width(term.kind, zero)
+                if c0 is None or term.kind == "discrete":
+                    continue
+                centre_row, width_row = torch.zeros(size), torch.zeros(size)
+                for i in range(n):
+                    unit = [1.0 if j == i else 0.0 for j in range(n)]
+                    centre_row[start + i] = shapes.centre(term.kind, unit) - c0
+                    if w0 is not None:
+                        width_row[start + i] = shapes.width(term.kind, unit) - w0
+                names.append((variable.name, term.name))
+                centre_rows.append(centre_row)
+                width_rows.append(width_row)
+                centre_at_0.append(c0)
+                width_at_0.append(math.nan if w0 is None else w0)
+                lo.append(variable.minimum)
+                hi.append(variable.maximum)
+                learnable.append(system.term_learn(variable, term).enabled)
+        self.names = tuple(names)
+        self.centre_matrix = torch.stack(centre_rows) if names else torch.zeros(0, size)
+        self.width_matrix = torch.stack(width_rows) if names else torch.zeros(0, size)
+        self.centre_at_0 = torch.tensor(centre_at_0)
+        self.width_at_0 = torch.tensor(width_at_0)
+        self.minimum, self.maximum = torch.tensor(lo), torch.tensor(hi)
+        self.learnable = torch.tensor(learnable, dtype=torch.bool)
+
+    def table(self, module: Any) -> SetTable:
+        values = module.term_parameters()
+        flat = torch.cat([values[key].reshape(-1) for key in self.keys])
+        dtype = flat.dtype
+        return SetTable(
+            names=self.names,
+            centre=self.centre_matrix.to(dtype) @ flat + self.centre_at_0.to(dtype),
+            width=self.width_matrix.to(dtype) @ flat + self.width_at_0.to(dtype),
+            minimum=self.minimum.to(dtype),
+            maximum=self.maximum.to(dtype),
+            learnable=self.learnable,
+        )
 
 
 def initial_order(system: FuzzySystem) -> dict[str, list[str]]:
@@ -289,8 +326,10 @@ def fit(
             f"system {system.name!r} has nothing to learn",
             hint="mark variables, terms or rule weights `learn` in the .fz file",
         )
-    optimizer = torch.optim.Adam(learnable, lr=config.lr)
+    # foreach: one fused update over all the (many, small) parameter tensors of a fuzzy system.
+    optimizer = torch.optim.Adam(learnable, lr=config.lr, foreach=True)
     order = initial_order(system)
+    geometry = SetGeometry(module, system)
     batches = torch.Generator().manual_seed(config.seed + 1)
 
     state = _fresh_state(module)
@@ -329,9 +368,12 @@ def fit(
             for start in range(0, len(train_rows), batch_size):
                 rows = order_of_rows[start : start + batch_size]
                 task = task_loss(x_train[rows], y_train[rows])
-                places = set_places(module, system)
-                reg = membership_complexity(places, order, config.min_width, config.max_width)
-                interp = rule_sparsity(learnable_weights(module))
+                reg = interp = torch.zeros((), dtype=dtype)
+                if config.beta > 0:
+                    sets = geometry.table(module)
+                    reg = membership_complexity(sets, order, config.min_width, config.max_width)
+                if config.eta > 0:
+                    interp = rule_sparsity(learnable_weights(module))
                 loss = task + config.beta * reg + config.eta * interp
                 if not torch.isfinite(loss):
                     raise FuzzcError(

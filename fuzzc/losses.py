@@ -42,55 +42,104 @@ class SetPlace:
         return max(self.maximum - self.minimum, 1e-12)
 
 
-def width_penalty(
-    places: Iterable[SetPlace], min_width: float = MIN_WIDTH, max_width: float = MAX_WIDTH
-) -> Tensor:
+@dataclass(frozen=True)
+class SetTable:
+    """Many sets at once: one entry per set, so each hinge is a handful of vector operations.
+
+    `width` is NaN for sets without one (shoulders). `fuzzc.fit` builds it straight from the
+    module's parameters each step; `from_places` builds it from `SetPlace` records.
+    """
+
+    names: tuple[tuple[str, str], ...]  # (variable, term)
+    centre: Tensor
+    width: Tensor
+    minimum: Tensor
+    maximum: Tensor
+    learnable: Tensor  # bool
+
+    @property
+    def span(self) -> Tensor:
+        return (self.maximum - self.minimum).clamp_min(1e-12)
+
+    @classmethod
+    def from_places(cls, places: Sequence[SetPlace]) -> SetTable:
+        nan = torch.tensor(float("nan"))
+        return cls(
+            names=tuple((p.variable, p.term) for p in places),
+            centre=_stack([p.centre for p in places]),
+            width=_stack([nan if p.width is None else p.width for p in places]),
+            minimum=torch.tensor([p.minimum for p in places]),
+            maximum=torch.tensor([p.maximum for p in places]),
+            learnable=torch.tensor([p.learnable for p in places], dtype=torch.bool),
+        )
+
+
+Sets = SetTable | Sequence[SetPlace]
+
+
+def _table(sets: Sets) -> SetTable:
+    return sets if isinstance(sets, SetTable) else SetTable.from_places(list(sets))
+
+
+def width_penalty(sets: Sets, min_width: float = MIN_WIDTH, max_width: float = MAX_WIDTH) -> Tensor:
     """Mean squared hinge on widths below `min_width` or above `max_width` (universe fractions)."""
-    terms = []
-    for place in places:
-        if place.width is None or not place.learnable:
-            continue
-        fraction = place.width / place.span
-        collapse = torch.relu(1.0 - fraction / min_width)  # 1 at width 0, 0 from min_width on
-        spread = torch.relu(fraction / max_width - 1.0)  # 0 up to max_width, then grows
-        terms.append(collapse**2 + spread**2)
-    return _mean(terms)
+    table = _table(sets)
+    if not table.names:
+        return torch.zeros(())
+    sized = table.learnable & ~torch.isnan(table.width)
+    if not bool(sized.any()):
+        return torch.zeros(())
+    fraction = table.width[sized] / table.span[sized]
+    collapse = torch.relu(1.0 - fraction / min_width)  # 1 at width 0, 0 from min_width on
+    spread = torch.relu(fraction / max_width - 1.0)  # 0 up to max_width, then grows
+    return (collapse**2 + spread**2).mean()
 
 
-def universe_penalty(places: Iterable[SetPlace]) -> Tensor:
+def universe_penalty(sets: Sets) -> Tensor:
     """Mean squared distance (universe fractions) of each centre outside its universe."""
-    terms = [
-        (torch.relu(p.minimum - p.centre) + torch.relu(p.centre - p.maximum)) ** 2 / p.span**2
-        for p in places
-        if p.learnable
-    ]
-    return _mean(terms)
+    table = _table(sets)
+    if not table.names or not bool(table.learnable.any()):
+        return torch.zeros(())
+    centre, learned = table.centre[table.learnable], table.learnable
+    outside = torch.relu(table.minimum[learned] - centre) + torch.relu(
+        centre - table.maximum[learned]
+    )
+    return ((outside / table.span[learned]) ** 2).mean()
 
 
-def order_penalty(places: Sequence[SetPlace], order: dict[str, Sequence[str]]) -> Tensor:
+def order_penalty(sets: Sets, order: dict[str, Sequence[str]]) -> Tensor:
     """Mean squared hinge on neighbours that crossed: `order[variable]` lists terms left to right.
 
     The order is the one the rule author wrote (measured on the initial sets), so a set that
     starts to overtake its neighbour is pushed back before its name stops describing its place.
     """
-    by_name = {(p.variable, p.term): p for p in places}
-    terms = []
+    table = _table(sets)
+    index = {name: i for i, name in enumerate(table.names)}
+    left, right = [], []
     for variable, names in order.items():
         for left_name, right_name in zip(names, names[1:], strict=False):
-            left, right = by_name.get((variable, left_name)), by_name.get((variable, right_name))
-            if left is None or right is None:
-                continue
-            terms.append(torch.relu(left.centre - right.centre) ** 2 / left.span**2)
-    return _mean(terms)
+            i, j = index.get((variable, left_name)), index.get((variable, right_name))
+            if i is not None and j is not None:
+                left.append(i)
+                right.append(j)
+    if not left:
+        return torch.zeros(())
+    i, j = torch.tensor(left), torch.tensor(right)
+    moving = table.learnable[i] | table.learnable[j]  # two fixed sets are the author's business
+    if not bool(moving.any()):
+        return torch.zeros(())
+    crossing = torch.relu(table.centre[i] - table.centre[j]) / table.span[i]
+    return (crossing[moving] ** 2).mean()
 
 
 def membership_complexity(
-    places: Sequence[SetPlace],
+    places: Sets,
     order: dict[str, Sequence[str]],
     min_width: float = MIN_WIDTH,
     max_width: float = MAX_WIDTH,
 ) -> Tensor:
     """L_reg: width, order and universe hinges together (each already a mean over sets)."""
+    places = _table(places)
     return (
         width_penalty(places, min_width, max_width)
         + order_penalty(places, order)
@@ -106,7 +155,5 @@ def rule_sparsity(weights: Iterable[Tensor]) -> Tensor:
     return torch.cat(flat).mean()
 
 
-def _mean(terms: list[Tensor]) -> Tensor:
-    if not terms:
-        return torch.zeros(())
-    return torch.stack([t.reshape(()) for t in terms]).mean()
+def _stack(values: Sequence[Tensor | float]) -> Tensor:
+    return torch.stack([torch.as_tensor(v).reshape(()) for v in values])

@@ -225,3 +225,27 @@ def test_fit_command_writes_a_file_that_checks_and_simplifies(tmp_path: Path) ->
     assert "simplify:" in result.output and "RMSE train" in result.output
     assert load_system(out).name == "ramp"
     assert (tmp_path / "out.run" / "last.pt").is_file()
+
+
+def test_set_geometry_matches_the_shapes_of_the_learned_sets() -> None:
+    from fuzzc import shapes
+    from fuzzc.compile import compile_system
+    from fuzzc.fit import SetGeometry
+
+    system = parse(RULES)
+    module = compile_system(system, mode="smooth")
+    with torch.no_grad():
+        for parameter in module.parameters():
+            parameter.add_(0.1)
+    table = SetGeometry(module, system).table(module)
+    learned = module.to_ir()
+    for (variable, term), centre, width in zip(table.names, table.centre, table.width, strict=True):
+        t = learned.variable(variable).term(term)
+        assert centre.item() == pytest.approx(shapes.centre(t.kind, t.params), abs=1e-5)
+        expected = shapes.width(t.kind, t.params)
+        if expected is None:
+            assert torch.isnan(width)
+        else:
+            assert width.item() == pytest.approx(expected, abs=1e-5)
+    assert table.names[:3] == (("x", "low"), ("x", "medium"), ("x", "high"))
+    assert table.learnable.tolist()[:3] == [True, True, False]

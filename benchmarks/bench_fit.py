@@ -11,8 +11,9 @@ with no validation split (the paper trains on all 121 points) and keep their bes
 epoch. Learning rates: the best training RMSE of a sweep over {0.01, 0.03, 0.1} at 1000 epochs
 (fuzzy 0.1, MLP 0.03). Each model runs once per seed, timed with time.perf_counter; the table
 shows medians and the ratio of the fuzzy model's numbers to the MLP's from the same run. The
-fuzzy fit is full-batch from the rules' fixed starting point, so its seeds only vary the timing;
-the MLP's seeds vary its initialisation. One torch thread.
+fuzzy fit starts from the rules' fixed parameters, so its seed only changes the order of the
+rows (and with it the rounding of the full-batch sums, which compounds over epochs); the MLP's
+seed also draws its initial weights. One torch thread.
 """
 
 from __future__ import annotations

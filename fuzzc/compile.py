@@ -231,6 +231,7 @@ class TermParameters(nn.Module):
                 self.register_parameter(key, nn.Parameter(tensor))
             else:
                 self.register_buffer(key, tensor)
+        self._values: tuple[Any, list[Tensor]] | None = None
         self.register_buffer("height", torch.tensor(height, dtype=dtype), persistent=False)
         self.register_buffer("lower", torch.tensor(spec.lower, dtype=dtype), persistent=False)
         self.register_buffer("upper", torch.tensor(spec.upper, dtype=dtype), persistent=False)
@@ -249,6 +250,22 @@ class TermParameters(nn.Module):
     def constrained(self) -> Tensor:
         """The parameter values the membership function sees, in kind order."""
         return map_parameters(self.spec, self.raw()[None], self.lower[None], self.upper[None])[0]
+
+    def values(self) -> list[Tensor]:
+        """`constrained()` as one 0-d tensor per parameter, as exact mode consumes them.
+
+        A fixed term's values only change when its buffers change in place (load_state_dict)
+        or move (.to()): cached on their version counters, device and dtype.
+        """
+        if self.spec.learnable:
+            return list(self.constrained().unbind())
+        stored = self.parameters_in_order()
+        if not stored:
+            return []
+        key = (tuple(t._version for t in stored), stored[0].device, stored[0].dtype)
+        if self._values is None or self._values[0] != key:
+            self._values = (key, list(torch.stack(stored).unbind()))
+        return self._values[1]
 
 
 def map_parameters(spec: TermSpec, raw: Tensor, lower: Tensor, upper: Tensor) -> Tensor:
@@ -433,10 +450,7 @@ class FuzzyModule(nn.Module):
         return self.rules()
 
     def _term_values(self) -> dict[tuple[str, str], tuple[list[Tensor], Tensor]]:
-        return {
-            key: (list(module.constrained().unbind()), module.height)
-            for key, module in self._terms.items()
-        }
+        return {key: (module.values(), module.height) for key, module in self._terms.items()}
 
     def reset(self) -> None:
         """Forget the lock-previous state."""

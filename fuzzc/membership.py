@@ -41,9 +41,13 @@ def _nan_guard(x: Tensor) -> Tensor:
 
 
 def _where(cond: Tensor, a: Tensor | float, b: Tensor | float, like: Tensor) -> Tensor:
-    a = a if isinstance(a, Tensor) else torch.tensor(a, dtype=like.dtype, device=like.device)
-    b = b if isinstance(b, Tensor) else torch.tensor(b, dtype=like.dtype, device=like.device)
-    return torch.where(cond, a.to(like.dtype), b.to(like.dtype))
+    if isinstance(a, Tensor) or isinstance(b, Tensor):  # a Python number takes the tensor's dtype
+        return torch.where(cond, a, b)
+    return torch.where(
+        cond,
+        torch.tensor(a, dtype=like.dtype, device=like.device),
+        torch.tensor(b, dtype=like.dtype, device=like.device),
+    )
 
 
 def triangle(x: Tensor, a: Tensor, b: Tensor, c: Tensor, h: Tensor) -> Tensor:

@@ -386,3 +386,26 @@ def test_smooth_with_unit_weights_equals_exact() -> None:
     x = torch.rand(50, 2, dtype=torch.float64)
     exact = compile_system(system, "exact", torch.float64)(x)
     assert torch.allclose(compile_system(system, "smooth", torch.float64)(x), exact, atol=1e-12)
+
+
+def test_fixed_values_follow_load_state_dict(nav: ir.FuzzySystem) -> None:
+    module = compile_system(nav, "exact", torch.float64)
+    x = points().double()
+    before = module(x)
+    state = module.state_dict()
+    state["inputs.distance.moderate.mean"] = torch.tensor(2.0, dtype=torch.float64)
+    module.load_state_dict(state)
+    after = module(x)
+    assert not torch.allclose(before, after)
+    moved = replace(
+        nav.inputs[0],
+        terms=(
+            nav.inputs[0].terms[0],
+            replace(nav.inputs[0].terms[1], params=(2.0, 1.5)),
+            nav.inputs[0].terms[2],
+        ),
+    )
+    expected = compile_system(replace(nav, inputs=(moved, nav.inputs[1])), "exact", torch.float64)(
+        x
+    )
+    assert torch.equal(after, expected)

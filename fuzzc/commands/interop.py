@@ -55,18 +55,26 @@ def export_command(
     output: Annotated[
         Path | None, typer.Option("-o", "--output", help="Write the file here (else stdout).")
     ] = None,
+    matlab: Annotated[
+        bool,
+        typer.Option(
+            "--matlab",
+            help="FIS that MATLAB itself reads: refuse fuzzylite's extensions (its shapes, "
+            "heights, hedge codes, defaults, several rule blocks).",
+        ),
+    ] = False,
     debug: Debug = False,
 ) -> None:
     """Write a system as FuzzyLite FLL, MATLAB FIS or IEC 61131-7 FCL.
 
     What the target cannot express is refused with its location in the source file.
 
-    Example: fuzzc export rules/tipper.fz --to fis -o tipper.fis
+    Example: fuzzc export rules/tipper.fz --to fis --matlab -o tipper.fis
     """
     from fuzzc.interop.convert import export_system
 
     with reporting(debug):
-        exported = export_system(file, to)
+        exported = export_system(file, to, matlab=matlab)
         for what in exported.dropped:
             err_console.print(f"note: {to.upper()} has no place for {what}; left out",
                               style="yellow", markup=False)  # fmt: skip

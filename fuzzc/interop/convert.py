@@ -11,7 +11,7 @@ from pathlib import Path
 
 from fuzzc import ir
 from fuzzc.errors import Diagnostic, FuzzcError
-from fuzzc.interop import FORMATS, format_of, load, write_text
+from fuzzc.interop import FORMATS, fis, format_of, load, write_text
 from fuzzc.interop.common import dropped_metadata
 
 
@@ -58,15 +58,21 @@ def import_system(path: str | Path, fmt: str | None = None, samples: int | None 
     return Imported(system, to_text(system), tuple(check(system)))
 
 
-def export_system(path: str | Path, to: str, fmt: str | None = None) -> Exported:
-    """Read a .fz (checked) or interchange file and write it in the format `to`."""
+def export_system(
+    path: str | Path, to: str, fmt: str | None = None, matlab: bool = False
+) -> Exported:
+    """Read a .fz (checked) or interchange file and write it in the format `to`.
+
+    `matlab` writes FIS that MATLAB itself reads (no fuzzylite extensions; see fis.write)."""
     to = to.lower()
     if to not in FORMATS:
         raise FuzzcError(f"unknown target format {to!r}", hint="use --to fll, fis or fcl")
+    if matlab and to != "fis":
+        raise FuzzcError("--matlab applies to --to fis only")
     system = load(path, fmt)
     dropped = tuple(dropped_metadata(system)) if to in ("fis", "fcl") else ()
     try:
-        text = write_text(system, to)
+        text = fis.write(system, "matlab") if matlab else write_text(system, to)
     except FuzzcError as refusal:
         if refusal.source is None and refusal.span is not None:
             # the writer saw only the IR: attach the source so the message shows the line

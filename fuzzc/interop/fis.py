@@ -589,14 +589,39 @@ def read(text: str, file: str = "<string>", samples: int | None = None) -> ir.Fu
 FIS = "FIS"
 
 
-def write(system: ir.FuzzySystem) -> str:
-    """The system as a .fis file; FuzzcError for what FIS cannot express (construct and line)."""
-    return _Writer(system).write()
+DIALECTS = ("fuzzylite", "matlab")
+# Membership functions MATLAB's Fuzzy Logic Toolbox itself evaluates.
+MATLAB_MFS = frozenset((
+    "trimf", "trapmf", "gaussmf", "gauss2mf", "gbellmf", "sigmf", "dsigmf", "psigmf", "pimf",
+    "smf", "zmf", "linsmf", "linzmf", "constant", "linear",
+))  # fmt: skip
+
+
+def write(system: ir.FuzzySystem, dialect: str = "fuzzylite") -> str:
+    """The system as a .fis file; FuzzcError for what FIS cannot express (construct and line).
+
+    `dialect="fuzzylite"` (the default) also writes what fuzzylite's FIS dialect adds to MATLAB's:
+    its membership functions (`rampmf`, `concavemf`, ...), term heights, hedge codes, `Default`
+    and lock keys, several rule blocks, Tsukamoto and hybrid systems. `dialect="matlab"` refuses
+    all of these, so that MATLAB's `readfis` reads the file and `evalfis` computes the same.
+    """
+    if dialect not in DIALECTS:
+        raise FuzzcError(f"unknown FIS dialect {dialect!r}", hint="use fuzzylite or matlab")
+    return _Writer(system, dialect == "matlab").write()
 
 
 class _Writer:
-    def __init__(self, system: ir.FuzzySystem) -> None:
+    def __init__(self, system: ir.FuzzySystem, matlab: bool = False) -> None:
         self.system = system
+        self.matlab = matlab
+
+    def matlab_refuses(self, construct: str, span: ir.Span | None) -> FuzzcError:
+        return refuse(
+            "MATLAB's FIS",
+            construct,
+            span,
+            "fuzzylite's FIS dialect has it: export without --matlab",
+        )
 
     def write(self) -> str:
         s = self.system
@@ -604,6 +629,10 @@ class _Writer:
             raise refuse(FIS, "safety constraints", s.safety[0].span)
         self.check_names()
         fis_type = self.system_type()
+        if self.matlab and fis_type not in ("mamdani", "sugeno"):
+            raise self.matlab_refuses(f"a {fis_type} system", s.span)
+        if self.matlab and len(s.rule_blocks) > 1:
+            raise self.matlab_refuses("several rule blocks", s.rule_blocks[1].span)
         block = self.operators()
         agg, defuzz = self.output_methods(fis_type)
         implication = self.norm(block, "implication", TNORM_TO_FIS)
@@ -629,7 +658,9 @@ class _Writer:
         for i, variable in enumerate(s.outputs, start=1):
             lines += [f"[Output{i}]", *self.variable(variable), ""]
         lines.append("[Rules]")
-        named_blocks = len(s.rule_blocks) > 1 or any(b.name for b in s.rule_blocks)
+        named_blocks = not self.matlab and (
+            len(s.rule_blocks) > 1 or any(b.name for b in s.rule_blocks)
+        )
         for rule_block in s.rule_blocks:
             if named_blocks:
                 lines.append(f"# RuleBlock {rule_block.name}")
@@ -779,6 +810,8 @@ class _Writer:
     # -- variables ---------------------------------------------------------------------------
     def variable(self, variable: ir.Variable) -> list[str]:
         lines = [f"Name='{variable.name}'"]
+        if self.matlab:
+            self.check_matlab_variable(variable)
         if not variable.enabled:
             lines.append("Enabled=0")
         lines += [
@@ -796,7 +829,26 @@ class _Writer:
             lines.append("LockRange=1")
         return lines
 
+    def check_matlab_variable(self, variable: ir.Variable) -> None:
+        if not variable.enabled:
+            raise self.matlab_refuses(f"the disabled variable {variable.name!r}", variable.span)
+        if variable.lock_range:
+            raise self.matlab_refuses(f"clamping {variable.name!r} to its range", variable.span)
+        if isinstance(variable, ir.OutputVariable):
+            if not math.isnan(variable.default):
+                raise self.matlab_refuses(
+                    f"the default of {variable.name!r} (MATLAB uses the middle of the range)",
+                    variable.span,
+                )
+            if variable.lock_previous:
+                raise self.matlab_refuses(f"keeping the previous {variable.name!r}", variable.span)
+
     def term(self, term: ir.Term) -> str:
+        if self.matlab and term.height != 1.0:
+            raise self.matlab_refuses(f"the height of term {term.name!r}", term.span)
+        if self.matlab and term.kind == "rectangle":
+            a, b = term.params  # the same membership everywhere, in MATLAB's own shape
+            return f"'{term.name}':'trapmf',[{' '.join(fmt_number(p) for p in (a, a, b, b))}]"
         if term.kind == "function":
             raise refuse(
                 FIS,
@@ -810,6 +862,8 @@ class _Writer:
             mf, params = "linsmf", list(term.params)
         else:
             mf = KIND_TO_MF[term.kind]
+            if self.matlab and mf not in MATLAB_MFS:
+                raise self.matlab_refuses(f"the {term.kind} term {term.name!r} ({mf})", term.span)
             order = MF_TO_KIND[mf][1]
             params = list(term.params)
             if order is not None:
@@ -890,6 +944,10 @@ class _Writer:
         for value, names in HEDGE_CODES:
             if tuple(hedges) == names:
                 fraction = value
+        if self.matlab and hedges:
+            raise self.matlab_refuses(
+                f"the hedges {' '.join(proposition.hedges)!r}", proposition.span or rule.span
+            )
         if hedges and fraction is None:
             raise refuse(
                 FIS,

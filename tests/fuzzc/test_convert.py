@@ -129,6 +129,14 @@ end
     assert "note: FCL has no place for unit of 'a'" in result.output
 
 
+def test_export_matlab_flag(tipper_fis: Path) -> None:
+    result = runner.invoke(app, ["export", str(tipper_fis), "--to", "fis", "--matlab"])
+    assert result.exit_code == 0, result.output
+    assert fis.read(result.stdout) == fis.read(TIPPER)
+    refused = runner.invoke(app, ["export", str(tipper_fis), "--to", "fcl", "--matlab"])
+    assert refused.exit_code == 1 and "--matlab applies to --to fis only" in refused.output
+
+
 def test_unknown_target_format(tipper_fis: Path) -> None:
     with pytest.raises(FuzzcError, match="unknown target format 'xml'"):
         export_system(tipper_fis, "xml")

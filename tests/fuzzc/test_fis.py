@@ -367,3 +367,32 @@ def test_damaged_files_raise_only_located_errors(data: st.DataObject) -> None:
         fis.read(text, "damaged.fis")
     except FuzzcError as error:
         assert error.message
+
+
+def test_matlab_dialect_refuses_fuzzylite_extensions() -> None:
+    system = fis.read(TIPPER)
+    assert fis.write(system, "matlab") == fis.write(system)  # plain MATLAB: the same file
+    service = system.input("service")
+    for term, construct in (
+        (ir.Term("c", "concave", (1, 2), span=SPAN), "concave term 'c' (concavemf)"),
+        (ir.Term("h", "triangle", (0, 1, 2), 0.5, span=SPAN), "height of term 'h'"),
+    ):
+        changed = ir.InputVariable(**{**service.__dict__, "terms": (*service.terms, term)})
+        odd = mamdani(inputs=(changed, system.inputs[1]))
+        assert fis.read(fis.write(odd)).input("service").terms[-1] == term  # fuzzylite's dialect
+        with pytest.raises(FuzzcError, match="MATLAB's FIS cannot express") as caught:
+            fis.write(odd, "matlab")
+        assert construct in caught.value.message and caught.value.span == SPAN
+    hedged = with_rule(
+        ir.Rule(
+            ir.Proposition("service", "poor", ("very",), span=SPAN),
+            (ir.Proposition("tip", "cheap"),),
+        )
+    )
+    with pytest.raises(FuzzcError, match="hedges 'very'"):
+        fis.write(hedged, "matlab")
+    # a rectangle is MATLAB's trapmf [a a b b]: the same membership everywhere
+    box = ir.Term("box", "rectangle", (2, 4))
+    changed = ir.InputVariable(**{**service.__dict__, "terms": (box,)})
+    text = fis.write(mamdani(inputs=(changed, system.inputs[1]), rule_blocks=()), "matlab")
+    assert "MF1='box':'trapmf',[2 2 4 4]" in text

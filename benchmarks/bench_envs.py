@@ -3,8 +3,9 @@
     python benchmarks/bench_envs.py [--steps 20000] [--repeats 5] [--highway-steps 60]
 
 Single process, environments made with `gymnasium.make` (so with Gymnasium's usual wrappers),
-actions sampled beforehand so that sampling is not timed, resets counted in the time. Each
-environment is timed `repeats` times; the table shows the median and its ratio to CartPole-v1.
+actions sampled beforehand so that sampling is not timed, resets counted in the time. The
+environments are timed in turn, `repeats` rounds; the table shows each median and its ratio to
+CartPole-v1's.
 """
 
 from __future__ import annotations
@@ -54,12 +55,14 @@ def main() -> None:
     parser.add_argument("--shift", default="both", help="shift kind for the fuzzc envs")
     args = parser.parse_args()
 
-    rows: list[tuple[str, float]] = []
     env_ids = (BASELINE, *FAST)
-    for env_id in env_ids:
-        extra = {} if env_id == BASELINE else {"shift": args.shift}
-        runs = [steps_per_second(env_id, args.steps, seed=r, **extra) for r in range(args.repeats)]
-        rows.append((env_id, statistics.median(runs)))
+    runs: dict[str, list[float]] = {env_id: [] for env_id in env_ids}
+    # Round-robin over the environments, so a change in machine load hits all of them alike.
+    for repeat in range(args.repeats):
+        for env_id in env_ids:
+            extra = {} if env_id == BASELINE else {"shift": args.shift}
+            runs[env_id].append(steps_per_second(env_id, args.steps, seed=repeat, **extra))
+    rows = [(env_id, statistics.median(rates)) for env_id, rates in runs.items()]
     if args.highway_steps > 0:
         runs = [steps_per_second("fuzzc/Highway-v0", args.highway_steps, seed=r) for r in range(3)]
         rows.append(("fuzzc/Highway-v0", statistics.median(runs)))

@@ -282,13 +282,10 @@ class DynamicNavEnv(gym.Env):
     def _observation(self) -> np.ndarray:
         dx, dy = self.goal[0] - self.position[0], self.goal[1] - self.position[1]
         cos, sin = math.cos(self.heading), math.sin(self.heading)
-        obs = np.empty(self.observation_space.shape, dtype=np.float32)
-        obs[0] = cos * dx + sin * dy
-        obs[1] = -sin * dx + cos * dy
-        obs[2] = self.speed
-        obs[3] = self.turn_rate
-        obs[4:] = self._ranges
-        return obs
+        return np.array(
+            [cos * dx + sin * dy, -sin * dx + cos * dy, self.speed, self.turn_rate, *self._ranges],
+            dtype=np.float32,
+        )
 
     def _info(self, event: str) -> dict[str, Any]:
         dx, dy = self.goal[0] - self.position[0], self.goal[1] - self.position[1]

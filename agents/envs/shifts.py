@@ -84,15 +84,21 @@ def resolve_schedule(shift: ShiftSpec, default: ShiftSchedule) -> ShiftSchedule:
 
 
 class ShiftClock:
-    """Counts steps for a schedule (per episode or globally) and says what happens on each."""
+    """Counts steps for a schedule (per episode or globally) and says what happens on each.
+
+    The drift level and whether an abrupt event fires are worked out once per tick and then
+    read as often as the environment likes (they are read several times per step).
+    """
 
     def __init__(self, schedule: ShiftSchedule) -> None:
         self.schedule = schedule
         self.episode_step = 0
         self.global_step = 0
+        self._update()
 
     def reset(self) -> None:
         self.episode_step = 0
+        self._update()
 
     @property
     def now(self) -> int:
@@ -101,12 +107,18 @@ class ShiftClock:
     def tick(self) -> None:
         self.episode_step += 1
         self.global_step += 1
+        self._update()
+
+    def _update(self) -> None:
+        now = self.now
+        self._level = self.schedule.drift_level(now)
+        self._abrupt = self.schedule.abrupt_at(now)
 
     def drift_level(self) -> float:
-        return self.schedule.drift_level(self.now)
+        return self._level
 
     def abrupt_now(self) -> bool:
-        return self.schedule.abrupt_at(self.now)
+        return self._abrupt
 
 
 class RecoveryTracker:

@@ -108,13 +108,15 @@ class LaneKeepEnv(gym.Env):
         )
         self.state = (float(rng.uniform(-0.3, 0.3)), float(rng.uniform(-0.02, 0.02)), 0.0, 0.0)
         self.distance = 0.0
+        self._curvature = self.curvature(0.0)
         self._steps = 0
         self._return = 0.0
         self._offset_sum = 0.0
         return self._observation(), self._info("")
 
     def curvature(self, distance: float) -> float:
-        return sum(a * math.sin(k * distance + p) for a, k, p in self._road)
+        (a1, k1, p1), (a2, k2, p2) = self._road
+        return a1 * math.sin(k1 * distance + p1) + a2 * math.sin(k2 * distance + p2)
 
     def _apply_drift(self, level: float) -> None:
         scale = min(level * self.schedule.drift_scale, 1.0)
@@ -134,7 +136,7 @@ class LaneKeepEnv(gym.Env):
         slip_rear = -(v_y - lr * r) / vx
         force_front = self._tyre(self.cf, self.front_friction, self.fz_front, slip_front)
         force_rear = self._tyre(self.cr, self.rear_friction, self.fz_rear, slip_rear)
-        curvature = self.curvature(self.distance)
+        curvature = self._curvature  # where the car is now
         cos_steer = math.cos(steer)
         dv_y = (force_front * cos_steer + force_rear) / self.mass - vx * r
         dr = (lf * force_front * cos_steer - lr * force_rear) / self.yaw_inertia
@@ -157,6 +159,7 @@ class LaneKeepEnv(gym.Env):
             self._ice = max(1.0 - 0.3 * self.schedule.abrupt_scale, 0.05)
             self._apply_drift(self.clock.drift_level())
         self.state = (e_y, e_psi, v_y, r)
+        self._curvature = self.curvature(self.distance)
         self.recovery.observe(e_y)
         self._offset_sum += abs(e_y)
 
@@ -176,8 +179,18 @@ class LaneKeepEnv(gym.Env):
         return self._observation(), reward, terminated, truncated, info
 
     def _observation(self) -> np.ndarray:
-        obs = np.array([*self.state, self.curvature(self.distance)], dtype=np.float32)
-        return np.clip(obs, self.observation_space.low, self.observation_space.high)
+        e_y, e_psi, v_y, r = self.state
+        # Clipped by hand: np.clip costs more than the rest of the observation.
+        return np.array(
+            [
+                min(max(e_y, -ROAD_HALF_WIDTH), ROAD_HALF_WIDTH),
+                min(max(e_psi, -math.pi), math.pi),
+                min(max(v_y, -20.0), 20.0),
+                min(max(r, -5.0), 5.0),
+                self._curvature,
+            ],
+            dtype=np.float32,
+        )
 
     def _info(self, event: str) -> dict[str, Any]:
         e_y, e_psi, v_y, r = self.state
@@ -187,7 +200,7 @@ class LaneKeepEnv(gym.Env):
                 "heading_error": e_psi,
                 "lateral_velocity": v_y,
                 "yaw_rate": r,
-                "curvature": self.curvature(self.distance),
+                "curvature": self._curvature,
             },
             "drift_level": self.clock.drift_level(),
             "shift_event": event,

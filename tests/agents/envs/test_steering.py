@@ -10,6 +10,7 @@ from agents.envs.steering import LaneKeepEnv
 
 def straight(env: LaneKeepEnv) -> None:
     env._road = ((0.0, 1.0, 0.0), (0.0, 1.0, 0.0))
+    env._curvature = env.curvature(env.distance)
 
 
 def test_no_steering_on_a_straight_road_stays_put() -> None:

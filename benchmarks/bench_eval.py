@@ -10,7 +10,8 @@
    gaussian terms each and all 81 rules (membership and consequent parameters learnable, rule
    weights fixed, as in ANFIS; also zeroth order, constant consequents) against an MLP
    4-64-64-1 (ReLU), in the same run: the two are timed alternately, `repeats` times each, and
-   the table shows the medians (time.perf_counter) and their ratio. The CPU time of the timing
+   the table shows the medians (time.perf_counter) and their ratio; `layout=packed` stores one
+   tensor per group of terms instead of one per named parameter. The CPU time of the timing
    thread (time.thread_time) is shown too: on a machine shared with other work it is the
    steadier of the two.
 """
@@ -144,7 +145,12 @@ def alternate(
 
 
 def training_step_ratio(
-    threads: int, repeats: int, batch: int = 4096, learnable: bool = True, order: int = 1
+    threads: int,
+    repeats: int,
+    batch: int = 4096,
+    learnable: bool = True,
+    order: int = 1,
+    layout: str = "named",
 ) -> dict[str, float]:
     """One training step of each model. With `learnable=False` the fuzzy system's parameters are
     fixed and the gradient flows to the inputs instead: the same computation minus the
@@ -154,7 +160,7 @@ def training_step_ratio(
     system = grid_tsk(order=order)
     if not learnable:
         system = replace(system, learn=None)
-    fuzzy = compile_system(system, "smooth", torch.float32)
+    fuzzy = compile_system(system, "smooth", torch.float32, layout=layout)
     mlp = torch.nn.Sequential(
         torch.nn.Linear(4, 64),
         torch.nn.ReLU(),
@@ -219,13 +225,17 @@ def main() -> None:
         table.add_column(column, justify="right")
     learned: dict[str, float] = {}
     cases = (
-        ("1st order, learnable", True, 1, 1),
-        ("1st order, learnable", True, 2, 1),
-        ("0th order, learnable", True, 1, 0),
-        ("1st order, fixed (grad to x)", False, 1, 1),
+        ("1st order, learnable", True, 1, 1, "named"),
+        ("1st order, learnable", True, 2, 1, "named"),
+        ("1st order, learnable, layout=packed", True, 1, 1, "packed"),
+        ("1st order, learnable, layout=packed", True, 2, 1, "packed"),
+        ("0th order, learnable", True, 1, 0, "named"),
+        ("1st order, fixed (grad to x)", False, 1, 1, "named"),
     )
-    for label, learnable, threads, order in cases:
-        r = training_step_ratio(threads, args.repeats, learnable=learnable, order=order)
+    for label, learnable, threads, order, layout in cases:
+        r = training_step_ratio(
+            threads, args.repeats, learnable=learnable, order=order, layout=layout
+        )
         learned = learned or r
         table.add_row(
             label,
@@ -240,8 +250,9 @@ def main() -> None:
     console.print(table)
     console.print(
         f"fuzzy: {learned['fuzzy_parameters']:.0f} learnable parameters in "
-        f"{learned['fuzzy_tensors']:.0f} tensors (one per term parameter, so each is named); "
-        f"MLP: {learned['mlp_parameters']:.0f} in 6 tensors. Target: ratio <= 1.2x."
+        f"{learned['fuzzy_tensors']:.0f} tensors (one per term parameter, so each is named; "
+        f"layout=packed: one per group of terms); MLP: {learned['mlp_parameters']:.0f} in 6 "
+        "tensors. Target: ratio <= 1.2x."
     )
 
 

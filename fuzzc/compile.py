@@ -41,6 +41,7 @@ from fuzzc.inference import ExactInference, Trace
 from fuzzc.terms import TERM_KINDS, parameter_names
 
 MODES = ("exact", "smooth")
+LAYOUTS = ("named", "packed")
 ARTIFACT_FORMAT = "fuzzc-module"
 ARTIFACT_VERSION = 1
 
@@ -53,7 +54,7 @@ _ROLES: dict[str, tuple[str, ...]] = {
     "rectangle": (LOCATION,) * 2,
     "gaussian": (LOCATION, POSITIVE),
     "gaussian_product": (LOCATION, POSITIVE, LOCATION, POSITIVE),
-    "bell": (LOCATION, POSITIVE, FREE),
+    "bell": (LOCATION, POSITIVE, POSITIVE),  # a slope <= 0 turns the bell inside out
     "sigmoid": (LOCATION, FREE),
     "sigmoid_difference": (LOCATION, FREE, FREE, LOCATION),
     "sigmoid_product": (LOCATION, FREE, FREE, LOCATION),
@@ -217,15 +218,40 @@ def _unconstrained(spec: TermSpec, values: Sequence[float]) -> list[float]:
     return raw
 
 
+class PackedParameters(nn.Module):
+    """The stored values of several learnable terms that map alike, one row per term.
+
+    The `packed` layout trades per-parameter names for speed: one autograd leaf per group of
+    terms instead of one per scalar (see docs/compiler.md). `terms` lists (variable, term).
+    """
+
+    def __init__(self, rows: list[list[float]], terms: list[tuple[str, str]], dtype: torch.dtype):
+        super().__init__()
+        self.terms = terms
+        self.weight = nn.Parameter(torch.tensor(rows, dtype=dtype))
+
+
 class TermParameters(nn.Module):
     """One term's stored parameters: `nn.Parameter`s when it learns, buffers when fixed."""
 
-    def __init__(self, spec: TermSpec, values: Sequence[float], height: float, dtype: torch.dtype):
+    def __init__(
+        self,
+        spec: TermSpec,
+        values: Sequence[float],
+        height: float,
+        dtype: torch.dtype,
+        packed: tuple[PackedParameters, int] | None = None,
+    ):
         super().__init__()
         self.spec = spec
         self.keys_ = [safe_key(n) for n in spec.names]
+        # With the packed layout the stored values are row `packed[1]` of one shared parameter
+        # (kept in a list so that nn.Module does not register it a second time here).
+        self._packed = [packed] if packed is not None else []
         raw = _unconstrained(spec, values)
         for key, value, role in zip(self.keys_, raw, spec.roles, strict=True):
+            if packed is not None:
+                break
             tensor = torch.tensor(value, dtype=dtype)
             if spec.learnable and role != "fixed":
                 self.register_parameter(key, nn.Parameter(tensor))
@@ -238,11 +264,16 @@ class TermParameters(nn.Module):
 
     def parameters_in_order(self) -> list[Tensor]:
         """The stored tensors (parameters and buffers) in kind order."""
+        if self._packed:
+            return list(self.raw().unbind())
         # Straight from the module's dicts: nn.Module.__getattr__ is slow for hundreds of terms.
         params, buffers = self._parameters, self._buffers
         return [params[k] if k in params else buffers[k] for k in self.keys_]  # type: ignore[misc]
 
     def raw(self) -> Tensor:
+        if self._packed:
+            holder, row = self._packed[0]
+            return holder.weight[row]
         if not self.keys_:
             return self.height.new_zeros(0)
         return torch.stack(self.parameters_in_order())
@@ -398,14 +429,18 @@ class FuzzyModule(nn.Module):
         dtype: torch.dtype = torch.float32,
         clamp: bool | None = None,
         nan_policy: str = "default",
+        layout: str = "named",
     ) -> None:
         super().__init__()
         if mode not in MODES:
             raise FuzzcError(f"unknown mode {mode!r}", hint="use exact or smooth")
+        if layout not in LAYOUTS:
+            raise FuzzcError(f"unknown parameter layout {layout!r}", hint="use named or packed")
         self.system = system
         self.mode = mode
         self.dtype = dtype
         self.clamp = clamp
+        self.layout = layout
         self.input_names = tuple(v.name for v in system.inputs)
         self.output_names = tuple(v.name for v in system.outputs)
         self.inputs = _Namespace()
@@ -413,6 +448,7 @@ class FuzzyModule(nn.Module):
         # By (variable, term name); with repeated names the last term wins, as in fuzzylite.
         self._terms: dict[tuple[str, str], TermParameters] = {}
         self._positions: dict[tuple[str, int], TermParameters] = {}
+        packs = self._packs(system, dtype) if layout == "packed" else {}
         for group, variables in (("inputs", system.inputs), ("outputs", system.outputs)):
             container = getattr(self, group)
             for variable in variables:
@@ -420,7 +456,8 @@ class FuzzyModule(nn.Module):
                 container.add_module(safe_key(variable.name), holder)
                 for index, term in enumerate(variable.terms):
                     spec = _term_spec(system, group, variable, term)
-                    module = TermParameters(spec, term.params, term.height, dtype)
+                    packed = packs.get((variable.name, index))
+                    module = TermParameters(spec, term.params, term.height, dtype, packed)
                     key = safe_key(term.name)
                     while key in holder._modules:  # a repeated name keeps its own parameters
                         key += "_"
@@ -439,6 +476,37 @@ class FuzzyModule(nn.Module):
             from fuzzc.smooth import SmoothInference
 
             self.engine = SmoothInference(system, clamp=True if clamp is None else clamp)
+
+    def _packs(
+        self, system: ir.FuzzySystem, dtype: torch.dtype
+    ) -> dict[tuple[str, int], tuple[PackedParameters, int]]:
+        """Learnable terms grouped by how their parameters map, one parameter per group."""
+        groups: dict[tuple, list[tuple[str, int, TermSpec, list[float]]]] = {}  # type: ignore[type-arg]
+        for group, variables in (("inputs", system.inputs), ("outputs", system.outputs)):
+            for variable in variables:
+                for index, term in enumerate(variable.terms):
+                    spec = _term_spec(system, group, variable, term)
+                    if not spec.learnable or "fixed" in spec.roles:
+                        continue
+                    key = (
+                        group,
+                        spec.kind,
+                        len(spec.names),
+                        spec.roles,
+                        spec.chain,
+                        _bounded(spec),
+                    )
+                    raw = _unconstrained(spec, term.params)
+                    groups.setdefault(key, []).append((variable.name, index, spec, raw))
+        self.packed = _Namespace()
+        packs: dict[tuple[str, int], tuple[PackedParameters, int]] = {}
+        for number, (key, members) in enumerate(groups.items()):
+            names = [(v, system.variable(v).terms[i].name) for v, i, _, _ in members]
+            holder = PackedParameters([raw for _, _, _, raw in members], names, dtype)
+            self.packed.add_module(f"{key[0]}_{key[1]}_{number}", holder)
+            for row, (variable, index, _, _) in enumerate(members):
+                packs[(variable, index)] = (holder, row)
+        return packs
 
     # -- parameters ----------------------------------------------------------------------------
     def term_parameters(self) -> dict[tuple[str, str], Tensor]:
@@ -536,6 +604,7 @@ def compile_system(
     clamp: bool | None = None,
     *,
     nan_policy: str = "default",
+    layout: str = "named",
 ) -> FuzzyModule:
     """Compile an IR system to a torch module.
 
@@ -543,12 +612,17 @@ def compile_system(
     clamp: None follows each input's lock-range (exact) or clamps (smooth); True/False overrides.
     nan_policy: "default" (NaN inputs give the declared default and a warning) or "propagate"
     (fuzzylite's behaviour, used by conformance).
+    layout: "named" (one tensor per term parameter, `inputs.<variable>.<term>.<param>`) or
+    "packed" (one tensor per group of learnable terms that map alike, `packed.<group>`: much
+    less autograd bookkeeping when training many terms; to_ir and term_parameters work alike).
     """
     for variable in (*system.inputs, *system.outputs):
         for term in variable.terms:
             if term.kind not in TERM_KINDS:
                 raise FuzzcError(f"unknown term kind {term.kind!r}", term.span)
-    return FuzzyModule(system, mode=mode, dtype=dtype, clamp=clamp, nan_policy=nan_policy)
+    return FuzzyModule(
+        system, mode=mode, dtype=dtype, clamp=clamp, nan_policy=nan_policy, layout=layout
+    )
 
 
 # ------------------------------------------------------------------------------- artifacts
@@ -567,6 +641,7 @@ def save_artifact(module: FuzzyModule, path: str | Path) -> None:
         "mode": module.mode,
         "dtype": str(module.dtype).removeprefix("torch."),
         "clamp": module.clamp,
+        "layout": module.layout,
         "state_dict": {k: v.detach().cpu() for k, v in module.state_dict().items()},
     }
     buffer = io.BytesIO()
@@ -594,7 +669,13 @@ def load_artifact(path: str | Path, map_location: str | torch.device | None = "c
         raise FuzzcError(f"{path}: artifact version {payload.get('version')!r} is not supported")
     system = serialize.system_from_data(payload["system"])
     dtype = getattr(torch, str(payload.get("dtype", "float32")), torch.float32)
-    module = compile_system(system, payload.get("mode", "exact"), dtype, payload.get("clamp"))
+    module = compile_system(
+        system,
+        payload.get("mode", "exact"),
+        dtype,
+        payload.get("clamp"),
+        layout=payload.get("layout", "named"),
+    )
     try:
         module.load_state_dict(payload["state_dict"])
     except (RuntimeError, KeyError) as err:

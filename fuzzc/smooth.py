@@ -508,6 +508,15 @@ class _Stack:
         }
         self.shared = len(specs) == 1 and len(modules) > 1
         spec = modules[0].spec
+        holders = [m._packed[0] if m._packed else None for m in modules]
+        first = holders[0]
+        self.packed = (
+            first[0]
+            if first is not None
+            and all(h is not None and h[0] is first[0] and h[1] == i for i, h in enumerate(holders))
+            and first[0].weight.shape[0] == len(modules)
+            else None
+        )
         self.identity = not spec.learnable or (
             not spec.chain and all(r == FREE for r in spec.roles)
         )
@@ -520,8 +529,11 @@ class _Stack:
             return modules[0].constrained()[None]
         if not self.shared:
             return torch.stack([m.constrained() for m in modules])
-        raw = torch.stack([p for m in modules for p in m.parameters_in_order()])
-        raw = raw.view(len(modules), -1)
+        if self.packed is not None:  # the rows of one packed parameter, in order: no stacking
+            raw = self.packed.weight
+        else:
+            raw = torch.stack([p for m in modules for p in m.parameters_in_order()])
+            raw = raw.view(len(modules), -1)
         if self.identity:
             return raw
         lower, upper = _bounds(modules)

@@ -409,3 +409,29 @@ def test_fixed_values_follow_load_state_dict(nav: ir.FuzzySystem) -> None:
         x
     )
     assert torch.equal(after, expected)
+
+
+@pytest.mark.parametrize("mode", ["exact", "smooth"])
+def test_packed_layout_computes_and_learns_like_the_named_one(
+    nav: ir.FuzzySystem, mode: str, tmp_path: Path
+) -> None:
+    system = learnable(nav)
+    named = compile_system(system, mode, torch.float64)
+    packed = compile_system(system, mode, torch.float64, layout="packed")
+    names = [name for name, _ in packed.named_parameters()]
+    assert all(name.startswith(("packed.", "rules.")) for name in names)
+    assert len(names) == 10 + 4  # ten groups of terms that map alike, four rule weights
+    x = points().double()
+    assert torch.allclose(named(x), packed(x), atol=1e-12)
+    named(x).pow(2).sum().backward()
+    packed(x).pow(2).sum().backward()
+    for key, values in named.term_parameters().items():
+        assert torch.allclose(values, packed.term_parameters()[key])
+    # the same gradient, wherever it is stored
+    by_name = {n: p.grad for n, p in named.named_parameters()}
+    holder = packed.packed.inputs_gaussian_1
+    row = holder.terms.index(("distance", "moderate"))
+    assert torch.allclose(holder.weight.grad[row, 0], by_name["inputs.distance.moderate.mean"])
+    assert packed.to_ir() == named.to_ir()
+    save_artifact(packed, tmp_path / "p.pt")
+    assert torch.equal(load_artifact(tmp_path / "p.pt")(x), packed(x))

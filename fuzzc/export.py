@@ -16,6 +16,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
+from fuzzc.api import check_system
 from fuzzc.checkpoint import load_checkpoint
 from fuzzc.diff import order_warnings
 from fuzzc.ir import FuzzySystem
@@ -74,6 +75,10 @@ def export_text(
         )
         final = rounded
 
+    # The last word on whether the numbers still make a valid file is the checker's.
+    for problem in check_system(final):
+        if problem.severity == "error":
+            warnings.append(f"the learned rules do not pass `fuzzc check`: {problem.message}")
     text = to_text(final, _comments(source))
     if warnings:
         header = [f"# warning (fuzzc fit): {w}" for w in warnings]

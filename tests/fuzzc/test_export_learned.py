@@ -171,3 +171,11 @@ def test_simplify_on_export_reports_changes_and_cost(tmp_path: Path) -> None:
     assert any(r.startswith("simplify: merged sets") for r in exported.report)
     assert any("output change" in r for r in exported.report)
     assert len(parse(exported.text).input("x").terms) < 3
+
+
+def test_numbers_the_checker_refuses_are_flagged() -> None:
+    system = parse(RULES)
+    broken = parse(RULES.replace("gaussian(0.5, 0.2)", "gaussian(0.5, -0.2)"))
+    exported = export_text(system, broken)
+    assert any("do not pass `fuzzc check`: " in w and "sigma" in w for w in exported.warnings)
+    assert "# warning (fuzzc fit): the learned rules do not pass" in exported.text

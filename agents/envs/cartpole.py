@@ -179,10 +179,18 @@ class DriftCartPoleEnv(gym.Env):
         return self._observation(), reward, terminated, truncated, info
 
     def _observation(self) -> np.ndarray:
-        return np.clip(
-            np.array(self.state, dtype=np.float32),
-            self.observation_space.low,
-            self.observation_space.high,
+        # Position and angle end the episode long before their bounds (twice the limits), and
+        # the velocity bounds are out of reach: clipping by hand is cheaper than np.clip.
+        x, x_dot, theta, theta_dot = self.state
+        x_max, theta_max = 2 * self.x_threshold, 2 * self.theta_threshold
+        return np.array(
+            [
+                min(max(x, -x_max), x_max),
+                min(max(x_dot, -1e6), 1e6),
+                min(max(theta, -theta_max), theta_max),
+                min(max(theta_dot, -1e6), 1e6),
+            ],
+            dtype=np.float32,
         )
 
     def _info(self, event: str) -> dict[str, Any]:

@@ -249,3 +249,21 @@ def test_set_geometry_matches_the_shapes_of_the_learned_sets() -> None:
             assert width.item() == pytest.approx(expected, abs=1e-5)
     assert table.names[:3] == (("x", "low"), ("x", "medium"), ("x", "high"))
     assert table.learnable.tolist()[:3] == [True, True, False]
+
+
+def test_targets_map_columns_to_outputs() -> None:
+    two = parse(
+        RULES.replace(
+            "rules shape",
+            "output z [0, 1]\n    term c constant(0.5)\n    defuzzifier weighted_average\n"
+            "    default 0\nend\nrules shape",
+        )
+    )
+    header = ["x", "height", "y"]
+    rows = [[0.1, 0.7, 0.2], [0.3, 0.8, 0.4]]
+    data = make_dataset(two, header, rows, ["z=height", "y"])
+    assert data.outputs == ("z", "y")
+    assert data.targets.tolist() == [[0.7, 0.2], [0.8, 0.4]]
+    assert data.inputs.tolist() == [[0.1], [0.3]]
+    with pytest.raises(FuzzcError, match="no output 'height'"):
+        make_dataset(two, header, rows, ["height"])  # two outputs: the name must say which

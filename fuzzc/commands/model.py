@@ -40,6 +40,12 @@ def compile_command(
     ] = None,
     mode: Mode = "exact",
     dtype: Annotated[str, typer.Option("--dtype", help="float32 or float64.")] = "float32",
+    layout: Annotated[
+        str,
+        typer.Option(
+            "--layout", help="named (a tensor per term parameter) or packed (per group, faster)."
+        ),
+    ] = "named",
     debug: Debug = False,
 ) -> None:
     """Compile a fuzzy system to a torch module and save it (IR + state dict).
@@ -54,7 +60,7 @@ def compile_command(
         if dtype not in ("float32", "float64"):
             raise FuzzcError(f"--dtype: expected float32 or float64, got {dtype!r}")
         system = load_any(file)
-        module = compile_system(system, mode, getattr(torch, dtype))
+        module = compile_system(system, mode, getattr(torch, dtype), layout=layout)
         target = output or Path("build") / f"{file.stem}.pt"
         save_artifact(module, target)
         learnable, fixed = count_parameters(module)

@@ -39,9 +39,11 @@ def import_command(
 
     with reporting(debug):
         imported = import_system(file, source, samples)
+        # The conversion succeeded; what `fuzzc check` will say about the result is news too
+        # (e.g. a Sugeno output whose MATLAB range is [0 0]).
         for diagnostic in imported.diagnostics:
             style = "red" if diagnostic.severity == "error" else "yellow"
-            err_console.print(f"{file}: {diagnostic.severity}: {diagnostic.message}",
+            err_console.print(f"{file}: fuzzc check: {diagnostic.severity}: {diagnostic.message}",
                               style=style, markup=False)  # fmt: skip
         if output is not None:
             write_atomic(output, imported.text)

@@ -21,6 +21,8 @@ from torch import Tensor
 # Default limits on a set's half-membership width, as fractions of its universe.
 MIN_WIDTH = 0.02
 MAX_WIDTH = 0.75
+# Neighbouring sets are pushed apart once their centres come closer than this universe fraction.
+ORDER_MARGIN = 0.01
 
 
 @dataclass(frozen=True)
@@ -108,10 +110,13 @@ def universe_penalty(sets: Sets) -> Tensor:
 
 
 def order_penalty(sets: Sets, order: dict[str, Sequence[str]]) -> Tensor:
-    """Mean squared hinge on neighbours that crossed: `order[variable]` lists terms left to right.
+    """Hinge on neighbours closer than ORDER_MARGIN: `order[variable]` lists terms left to right.
 
     The order is the one the rule author wrote (measured on the initial sets), so a set that
     starts to overtake its neighbour is pushed back before its name stops describing its place.
+    Unlike the other hinges this one is linear and summed over pairs, not a mean of squares: a
+    squared hinge barely pushes at the moment of crossing, and one crossing among many pairs
+    must not be diluted, because a swapped pair makes two names lie.
     """
     table = _table(sets)
     index = {name: i for i, name in enumerate(table.names)}
@@ -128,8 +133,8 @@ def order_penalty(sets: Sets, order: dict[str, Sequence[str]]) -> Tensor:
     moving = table.learnable[i] | table.learnable[j]  # two fixed sets are the author's business
     if not bool(moving.any()):
         return torch.zeros(())
-    crossing = torch.relu(table.centre[i] - table.centre[j]) / table.span[i]
-    return (crossing[moving] ** 2).mean()
+    closeness = (table.centre[i] - table.centre[j]) / table.span[i] + ORDER_MARGIN
+    return torch.relu(closeness[moving]).sum()
 
 
 def membership_complexity(

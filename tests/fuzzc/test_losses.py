@@ -43,7 +43,7 @@ def test_shoulders_have_no_width_to_penalise() -> None:
 def test_crossed_neighbours_are_pushed_apart() -> None:
     left, right = _place("left", 6.0), _place("right", 4.0)
     loss = order_penalty([left, right], {"x": ["left", "right"]})
-    assert loss.item() == pytest.approx((2.0 / 10.0) ** 2)
+    assert loss.item() == pytest.approx(2.0 / 10.0 + 0.01)  # linear, with the margin
     loss.backward()
     assert left.centre.grad.item() > 0 and right.centre.grad.item() < 0
 

@@ -149,10 +149,16 @@ class Call:
 Node = Constant | Variable | Call
 
 
+# The term's own argument: the membership's x, or a Takagi-Sugeno rule's activation degree.
+# fuzzylite binds it on every evaluation (and refuses a system variable of that name).
+ARGUMENT = "x"
+
+
 def variables(node: Node) -> Iterator[str]:
-    """The variable names a formula reads, left to right (with repeats)."""
+    """The system variables a formula reads, left to right (with repeats); never `x`."""
     if isinstance(node, Variable):
-        yield node.name
+        if node.name != ARGUMENT:
+            yield node.name
     elif isinstance(node, Call):
         for arg in node.args:
             yield from variables(arg)

@@ -266,7 +266,7 @@ def function(x: Tensor, formula: expression.Node, context: Context) -> Tensor:
     values = dict(context.values)
     if x.dim() > 1:  # on an (N, R) grid each row reads its own variable values
         values = {k: v.reshape(-1, *([1] * (x.dim() - 1))) for k, v in values.items()}
-    values["x"] = x
+    values[expression.ARGUMENT] = x
     y = expression.evaluate_float(formula, values, x)
     return y.expand(torch.broadcast_shapes(y.shape, x.shape)).to(x.dtype)
 

@@ -72,8 +72,9 @@ def test_extensions_beyond_fuzzylite() -> None:
     assert evaluate(parse_formula("pi"), {}, x).item() == pytest.approx(math.pi)
 
 
-def test_variables_in_order() -> None:
-    assert list(variables(parse_formula("a * x + fabs(b - a)"))) == ["a", "x", "b", "a"]
+def test_variables_in_order_without_the_argument() -> None:
+    # `x` is the term's own argument, not a system variable (the checker relies on this)
+    assert list(variables(parse_formula("a * x + fabs(b - a)"))) == ["a", "b", "a"]
 
 
 @pytest.mark.parametrize(

@@ -105,16 +105,16 @@ class DynamicNavEnv(gym.Env):
         self.speed = 0.0
         self.turn_rate = 0.0
         self.active = np.zeros(self.n_obstacles, dtype=bool)  # forget the last episode's layout
+        self._active_obstacles = []
         self.goal = self._free_point(away_from=(self.position,), clearance=4.0)
         angle = rng.uniform(-math.pi, math.pi)
         self.goal_velocity = (math.cos(angle), math.sin(angle))
         self.radii = rng.uniform(0.3, 0.7, size=self.n_obstacles)
-        for i in range(self.n_obstacles):  # each clear of those already placed
-            self.obstacles[i] = self._free_point(
-                away_from=(self.position, self.goal), clearance=1.0 + self.radii[i]
-            )
+        for i, radius in enumerate(self.radii.tolist()):  # each clear of those already placed
+            x, y = self._free_point(away_from=(self.position, self.goal), clearance=1.0 + radius)
+            self.obstacles[i] = (x, y)
             self.active[i] = True
-        self._refresh_obstacles()
+            self._active_obstacles.append((x, y, radius))
         self._steps = 0
         self._return = 0.0
         self._distance = self._goal_distance()
@@ -131,11 +131,7 @@ class DynamicNavEnv(gym.Env):
         is taken, which only happens in arenas too crowded for the clearance asked.
         """
         candidates = self.np_random.uniform(0.7, self.arena - 0.7, size=(64, 2)).tolist()
-        blockers = [(x, y, 0.0) for x, y in away_from] + [
-            (float(x), float(y), float(r))
-            for (x, y), r, on in zip(self.obstacles, self.radii, self.active, strict=True)
-            if on
-        ]
+        blockers = [(x, y, 0.0) for x, y in away_from] + self._active_obstacles
         for x, y in candidates:
             if all(math.hypot(x - bx, y - by) - br > clearance for bx, by, br in blockers):
                 break
@@ -207,6 +203,7 @@ class DynamicNavEnv(gym.Env):
         on = np.flatnonzero(self.active)
         if on.size:
             self.active[rng.choice(on)] = False
+            self._refresh_obstacles()
         off = np.flatnonzero(~self.active)
         chosen = int(rng.choice(off))
         self.obstacles[chosen] = self._free_point(

@@ -49,6 +49,9 @@ _NOT_FIRING_HEDGES = {"not", "any"}  # hedges that can make a zero membership no
 @dataclass
 class _Report:
     diagnostics: list[Diagnostic] = field(default_factory=list)
+    # Look-ups built once per check: variables by name, and each variable's term names.
+    variables: dict[str, ir.InputVariable | ir.OutputVariable] = field(default_factory=dict)
+    term_names: dict[str, set[str]] = field(default_factory=dict)
 
     def error(self, message: str, span: ir.Span | None, hint: str | None = None) -> None:
         self.diagnostics.append(Diagnostic("error", message, span, hint))
@@ -60,6 +63,9 @@ class _Report:
 def check(system: ir.FuzzySystem) -> list[Diagnostic]:
     """Errors and warnings of `system`, in source order (diagnostics without a span last)."""
     report = _Report()
+    for v in (*system.inputs, *system.outputs):
+        report.variables.setdefault(v.name, v)
+        report.term_names.setdefault(v.name, {t.name for t in v.terms})
     _check_names(system, report)
     for variable in system.inputs:
         _check_variable(system, variable, report)
@@ -397,13 +403,6 @@ def _check_bindings(system: ir.FuzzySystem, report: _Report) -> None:
 # ------------------------------------------------------------------------------ rules
 
 
-def _lookup(system: ir.FuzzySystem) -> dict[str, ir.InputVariable | ir.OutputVariable]:
-    table: dict[str, ir.InputVariable | ir.OutputVariable] = {}
-    for v in (*system.inputs, *system.outputs):
-        table.setdefault(v.name, v)
-    return table
-
-
 def _check_proposition(
     system: ir.FuzzySystem,
     p: ir.Proposition,
@@ -412,8 +411,7 @@ def _check_proposition(
     report: _Report,
 ) -> bool:
     """Report problems of one proposition; True when it names a real variable and term."""
-    variables = _lookup(system)
-    variable = variables.get(p.variable)
+    variable = report.variables.get(p.variable)
     if variable is None:
         wanted = system.outputs if consequent else system.inputs
         report.error(
@@ -448,7 +446,7 @@ def _check_proposition(
     if "any" in p.hedges:
         report.error("`any` stands alone: it takes no term", p.span)
         return False
-    if not any(t.name == p.term for t in variable.terms):
+    if p.term not in report.term_names[variable.name]:
         report.error(
             f"unknown term {p.term!r} of variable {p.variable!r}",
             p.span,
@@ -459,16 +457,22 @@ def _check_proposition(
     return True
 
 
-def _walk(expression: ir.Expression) -> Iterator[ir.Expression]:
-    """Every node of an expression, without recursion (parsed trees are at most 200 deep)."""
+def _walk(expression: ir.Expression) -> list[ir.Expression]:
+    """Every node of an expression, parents first, without recursion."""
+    if type(expression) is ir.Proposition:  # most conditions of big rule sets are flat
+        return [expression]
+    nodes: list[ir.Expression] = []
     stack = [expression]
     while stack:
         node = stack.pop()
-        yield node
-        if isinstance(node, ir.Not):
-            stack.append(node.operand)
-        elif isinstance(node, ir.And | ir.Or):
-            stack.extend((node.right, node.left))
+        nodes.append(node)
+        kind = type(node)
+        if kind is ir.Not:
+            stack.append(node.operand)  # type: ignore[union-attr]
+        elif kind is not ir.Proposition:
+            stack.append(node.right)  # type: ignore[union-attr]
+            stack.append(node.left)  # type: ignore[union-attr]
+    return nodes
 
 
 def _check_block(
@@ -636,7 +640,7 @@ def _check_firing(
 ) -> None:
     # A dead term only kills the rule when nothing can turn its zero into a one: no `not`
     # around it (hedge or operator) and no `or` offering another way.
-    if any(isinstance(n, ir.Or | ir.Not) for n in nodes):
+    if any(isinstance(n, (ir.Or, ir.Not)) for n in nodes):
         return
     propositions = [n for n in nodes if isinstance(n, ir.Proposition)]
     for p in propositions:

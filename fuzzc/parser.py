@@ -12,9 +12,12 @@ semantic problem at once.
 
 from __future__ import annotations
 
+import gc
 import math
 import re
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from functools import cache
 from pathlib import Path
@@ -25,6 +28,7 @@ from lark.exceptions import LarkError, UnexpectedInput
 
 from fuzzc import ir
 from fuzzc.errors import FuzzcError, suggest
+from fuzzc.lexer import FzLexer
 from fuzzc.operators import DEFUZZIFIER_ALIASES, resolve_snorm, resolve_tnorm
 from fuzzc.printer import Comment
 from fuzzc.terms import ALIASES, TERM_KINDS
@@ -326,7 +330,7 @@ class _ToIR(Transformer):  # type: ignore[type-arg]
             if options:
                 raise FuzzcError("`defuzzifier none` takes no options", options[0].span)
             return _Setting("defuzzifier", None, span)
-        kind = DEFUZZIFIER_ALIASES.get(_snake(name))
+        kind = DEFUZZIFIER_ALIASES.get(name.lower()) or DEFUZZIFIER_ALIASES.get(_snake(name))
         if kind is None:
             raise FuzzcError(
                 f"unknown defuzzifier {name!r}",
@@ -385,7 +389,7 @@ class _ToIR(Transformer):  # type: ignore[type-arg]
         name = self._name(name_token)
         kind_text = self._name(kind_token)
         kind_span = self._span(kind_token)
-        kind = ALIASES.get(_snake(kind_text))
+        kind = ALIASES.get(kind_text.lower()) or ALIASES.get(_snake(kind_text))
         if kind is None:
             raise FuzzcError(
                 f"unknown kind of term {kind_text!r}",
@@ -516,6 +520,9 @@ class _ToIR(Transformer):  # type: ignore[type-arg]
             learn_weight=learn.value if learn is not None else None,
             span=join_spans(self._span(first), last),
         )
+
+    def fast_rule(self, children: list[Token]) -> ir.Rule:
+        return children[0].value  # type: ignore[return-value]
 
     def weight(self, children: list[_Number]) -> _Number:
         return children[0]
@@ -665,7 +672,8 @@ def _snake(name: str) -> str:
 def _operator(name: str | None, span: ir.Span, setting: str, *, snorm: bool) -> str | None:
     if name is None:
         return None
-    resolved = resolve_snorm(_snake(name)) if snorm else resolve_tnorm(_snake(name))
+    resolve = resolve_snorm if snorm else resolve_tnorm
+    resolved = resolve(name) or resolve(_snake(name))
     if resolved is None:
         family = ir.SNORMS if snorm else ir.TNORMS
         kind = "an s-norm" if snorm else "a t-norm"
@@ -822,17 +830,19 @@ def _parser() -> tuple[Lark, _ToIR]:
     lark = Lark(
         GRAMMAR_PATH.read_text(encoding="utf-8"),
         parser="lalr",
-        lexer="contextual",
+        lexer=FzLexer,
         transformer=transformer,
         maybe_placeholders=True,
-        lexer_callbacks={"COMMENT": _COMMENTS.append},
     )
+    lexer = lark.parser.lexer
+    lexer.comments = _COMMENTS
+    lexer.max_depth = MAX_EXPRESSION_DEPTH
     return lark, transformer
 
 
 def parse_with_comments(text: str, file: str = "<string>") -> tuple[ir.FuzzySystem, list[Comment]]:
     """Like `parse`, and the source's comments, for `fuzzc fmt` to put back."""
-    with _LOCK:
+    with _LOCK, _no_gc():
         _COMMENTS.clear()
         try:
             system = _parse_locked(text, file)
@@ -854,6 +864,19 @@ def parse_with_comments(text: str, file: str = "<string>") -> tuple[ir.FuzzySyst
     return system, comments
 
 
+@contextmanager
+def _no_gc() -> Iterator[None]:
+    """Pause the cyclic garbage collector: parsing allocates many small objects and no cycles,
+    and the collector's passes over them made parse time grow faster than the file."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def _next_code_line(text: str, position: int) -> tuple[int | None, str | None]:
     """(line number, first word) of the first line after `position` with code on it."""
     line = text.count("\n", 0, position) + 1
@@ -867,7 +890,7 @@ def _next_code_line(text: str, position: int) -> tuple[int | None, str | None]:
 
 def parse(text: str, file: str = "<string>") -> ir.FuzzySystem:
     """Parse `.fz` source into a FuzzySystem; any failure is a located FuzzcError."""
-    with _LOCK:
+    with _LOCK, _no_gc():
         try:
             return _parse_locked(text, file)
         finally:
@@ -884,7 +907,7 @@ def _parse_locked(text: str, file: str) -> ir.FuzzySystem:
                 ir.Span(file, 1, 1),
             )
         lark, transformer = _parser()
-        transformer.file = file
+        transformer.file = lark.parser.lexer.file = file
         return lark.parse(text)  # type: ignore[return-value]
     except FuzzcError as err:
         err.source = text

@@ -35,6 +35,8 @@ def _checkpoint() -> Checkpoint:
         stale_epochs=2,
         history=[{"epoch": 1.0, "train": 0.5, "val": 0.4}],
         data_digest="abc",
+        source="# rules\nsystem tiny\n",
+        sample=torch.linspace(0, 1, 5, dtype=torch.float64).reshape(5, 1),
     )
 
 
@@ -55,6 +57,8 @@ def test_round_trip_keeps_every_field(tmp_path: Path) -> None:
     assert torch.equal(loaded.model_state["inputs.x.low.a"], original.model_state["inputs.x.low.a"])
     assert torch.equal(loaded.rng_state, original.rng_state)
     assert loaded.history == original.history
+    assert loaded.source == original.source
+    assert torch.equal(loaded.sample, original.sample)
 
 
 def test_save_replaces_atomically_and_leaves_no_temp_files(tmp_path: Path) -> None:

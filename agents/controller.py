@@ -25,7 +25,7 @@ clipped into bounds); a Discrete action is the driving output rounded to the nea
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, NamedTuple
 
@@ -327,8 +327,12 @@ def run_rules(
     shift: str = "none",
     mode: str = "exact",
     env_kwargs: Mapping[str, Any] | None = None,
+    on_step: Callable[[int, int], None] | None = None,
 ) -> RunReport:
     """Run `episodes` episodes (seeds seed, seed+1, ...) driven by the rules alone.
+
+    `on_step(step, finished)` is called after every time step with how many episodes have
+    finished (for a progress display).
 
     The episodes run side by side, so the fuzzy module evaluates one batch per time step.
     With a shift, each episode also reports its mean reward per step before the shift began
@@ -358,7 +362,9 @@ def run_rules(
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        results = _run_side_by_side(controller, envs, seed, track_shift=shift != "none")
+        results = _run_side_by_side(
+            controller, envs, seed, track_shift=shift != "none", on_step=on_step
+        )
     finally:
         torch.set_num_threads(threads)
         for env in envs:
@@ -367,13 +373,18 @@ def run_rules(
 
 
 def _run_side_by_side(
-    controller: RuleController, envs: list[Any], seed: int, track_shift: bool
+    controller: RuleController,
+    envs: list[Any],
+    seed: int,
+    track_shift: bool,
+    on_step: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, float]]:
     """Every env from reset (seed + i) to the end of its episode; their final metrics."""
     features = [env.reset(seed=seed + i)[1]["features"] for i, env in enumerate(envs)]
     results: list[dict[str, float]] = [{} for _ in envs]
     splits = [ShiftSplit() for _ in envs]
     running = list(range(len(envs)))
+    step = 0
     while running:
         actions = controller.actions([features[i] for i in running])
         still = []
@@ -388,4 +399,7 @@ def _run_side_by_side(
             else:
                 still.append(i)
         running = still
+        step += 1
+        if on_step is not None:
+            on_step(step, len(envs) - len(running))
     return results

@@ -9,9 +9,10 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from fuzzc.commands.common import console, reporting, write_atomic
+from fuzzc.commands.common import console, err_console, reporting, write_atomic
 
 
 class Mode(str, Enum):
@@ -61,9 +62,22 @@ def run(
 
         system = load_system(rules)
         try:
-            report = run_rules(
-                system, env, episodes=episodes, seed=seed, shift=shift.value, mode=mode.value
-            )
+            columns = (SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn())
+            with Progress(*columns, transient=True, console=err_console) as progress:
+                task = progress.add_task(f"0/{episodes} episodes done", total=None)
+
+                def show(step: int, finished: int) -> None:
+                    progress.update(task, description=f"step {step}: {finished}/{episodes} done")
+
+                report = run_rules(
+                    system,
+                    env,
+                    episodes=episodes,
+                    seed=seed,
+                    shift=shift.value,
+                    mode=mode.value,
+                    on_step=show,
+                )
         except FuzzcError as err:  # a binding error points into the file: show the line
             if err.source is None and err.span is not None and err.span.file == str(rules):
                 err.source = read_source(rules)

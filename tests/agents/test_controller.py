@@ -176,3 +176,10 @@ def test_apply_safety_clips_in_order_and_passes_gradients_where_unclipped() -> N
     assert out.tolist() == [[0.5, -0.5], [pytest.approx(0.1), 0.5]]
     out.sum().backward()
     assert y.grad.tolist() == [[0.0, 0.0], [1.0, 1.0]]
+
+
+def test_on_step_reports_steps_and_finished_episodes() -> None:
+    seen: list[tuple[int, int]] = []
+    run_rules(parse_text(FORCE), episodes=2, seed=0, on_step=lambda s, f: seen.append((s, f)))
+    assert seen[0][0] == 1 and [s for s, _ in seen] == list(range(1, len(seen) + 1))
+    assert seen[-1][1] == 2 and all(a[1] <= b[1] for a, b in zip(seen, seen[1:], strict=False))

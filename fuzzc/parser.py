@@ -585,7 +585,7 @@ class _ToIR(Transformer):  # type: ignore[type-arg]
         first = name or _if or output
         if op not in ("<=", ">="):
             raise FuzzcError(
-                f"a safety limit is `<=` or `>=`, not {op!r}",
+                f"a safety limit is `<=` or `>=`, not `{op}`",
                 self._span(op),
                 hint="write `OUTPUT in [lo, hi]` for both limits at once",
             )

@@ -171,7 +171,11 @@ def _unexpected_token(err: UnexpectedToken, text: str, file: str) -> FuzzcError:
         before = stack[-2] if len(stack) > 1 else None
         hedges = {"VERY", "SOMEWHAT", "EXTREMELY", "SELDOM", "NOT", "IS"}
         after_is = before.type in hedges if isinstance(before, Token) else before is not None
-        if after_is:
+        if isinstance(before, Token) and before.type == "THEN":
+            message = f"expected a conclusion after 'then', found '{previous}'"
+        elif isinstance(before, Token) and before.type == "IF":
+            message = f"expected a condition after 'if', found '{previous}'"
+        elif after_is:
             message = f"expected a term name after 'is', found '{previous}'"
         else:
             message = f"expected a name, found the keyword '{previous}'"

@@ -63,7 +63,8 @@ def run(
         system = load_system(rules)
         try:
             columns = (SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn())
-            with Progress(*columns, transient=True, console=err_console) as progress:
+            quiet = not err_console.is_terminal  # no progress line in logs or pipes
+            with Progress(*columns, transient=True, console=err_console, disable=quiet) as progress:
                 task = progress.add_task(f"0/{episodes} episodes done", total=None)
 
                 def show(step: int, finished: int) -> None:

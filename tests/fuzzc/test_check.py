@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 from hypothesis import HealthCheck, given, settings
 
@@ -273,3 +275,30 @@ def test_diagnostics_come_in_source_order() -> None:
     )
     lines = [d[2] for d in diagnose(text)]
     assert lines == sorted(lines)
+
+
+def test_check_command_exit_codes_and_summary(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from fuzzc.cli import app
+
+    clean, warned = tmp_path / "clean.fz", tmp_path / "warned.fz"
+    clean.write_text(HEADER + RULES)
+    warned.write_text(HEADER + RULES.replace("if heading is right then speed is fast\n", ""))
+    runner = CliRunner()
+    result = runner.invoke(app, ["check", str(clean), str(warned)])
+    assert result.exit_code == 0
+    assert "2 files checked: 0 errors, 1 warning" in result.output
+    assert f"{warned}:8:5: warning: term 'right' of 'heading' is used by no rule" in result.output
+    assert runner.invoke(app, ["check", "--strict", str(warned)]).exit_code == 1
+    broken = tmp_path / "broken.fz"
+    broken.write_text(HEADER + RULES.replace("is close then", "is clse then"))
+    result = runner.invoke(app, ["check", str(broken)])
+    assert result.exit_code == 1 and "did you mean 'close'?" in result.output
+
+
+def test_shipped_rule_files_are_clean() -> None:
+    repo = Path(__file__).resolve().parents[2]
+    for path in sorted((repo / "rules").glob("*.fz")):
+        diagnostics = check(parse(path.read_text(), str(path)))
+        assert diagnostics == [], (path, [d.message for d in diagnostics])

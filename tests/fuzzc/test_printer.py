@@ -124,3 +124,31 @@ def test_fmt_keeps_comments_next_to_their_construct() -> None:
     assert lines[-1] == "# trailing words"
     assert parse_with_comments(text)[0] == system
     assert to_text(*parse_with_comments(text)) == text
+
+
+def test_fmt_command_rewrites_in_place_and_check_reports(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from fuzzc.cli import app
+
+    path = tmp_path / "s.fz"
+    path.write_text(SKETCH.read_text())
+    runner = CliRunner()
+    result = runner.invoke(app, ["fmt", "--check", str(path)])
+    assert result.exit_code == 1 and f"would reformat {path}" in result.output
+    assert path.read_text() == SKETCH.read_text()  # --check changes nothing
+    assert runner.invoke(app, ["fmt", str(path)]).exit_code == 0
+    assert parse(path.read_text()) == parse(SKETCH.read_text())
+    assert "# fuzzylite Function term" in path.read_text()  # comments survive
+    assert runner.invoke(app, ["fmt", "--check", str(path)]).exit_code == 0
+
+
+def test_show_command_prints_tables() -> None:
+    from typer.testing import CliRunner
+
+    from fuzzc.cli import app
+
+    result = CliRunner().invoke(app, ["show", str(SKETCH)])
+    assert result.exit_code == 0, result.output
+    for words in ("variables", "goal_distance", "trapezoid", "rule blocks", "far_fast", "safety"):
+        assert words in result.output

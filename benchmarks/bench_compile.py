@@ -4,8 +4,9 @@
 
 Each file has 8 inputs with 5 triangle terms each (universe [0, 10], fully covered), 2 outputs
 with 5 terms each, and N distinct rules on 4 of the inputs (`if a is .. and b is .. and c is ..
-and d is .. then y is .. and z is ..`, 43,750 possible), drawn with a fixed seed. The table shows the best of `repeats` runs for each stage
-(time.perf_counter) and seconds per 1,000 rules: a constant last column is linear growth.
+and d is .. then y is .. and z is ..`, 43,750 possible), drawn with a fixed seed. The table
+shows the best of `repeats` runs for each stage (time.perf_counter) and seconds per 1,000
+rules: a constant last column is linear growth (the 100-rule row carries fixed costs).
 Target: 10,000 rules in under 2 s for the three stages together.
 """
 
@@ -83,6 +84,13 @@ def main() -> None:
     except ImportError:  # the compiler may not be installed in a language-only checkout
         compile_system = None
 
+    # Lark builds the LALR tables once per process; the table below times warm parses.
+    from fuzzc.parser import _parser
+
+    start = time.perf_counter()
+    _parser()
+    grammar_s = time.perf_counter() - start
+
     table = Table(title=f"parse + check + compile ({args.mode}), best of {args.repeats}")
     for column in ("rules", "source KiB", "parse s", "check s", "compile s", "total s"):
         table.add_column(column, justify="right")
@@ -111,7 +119,9 @@ def main() -> None:
             f"{total:.3f}",
             f"{total / size * 1000:.3f}",
         )
-    Console().print(table)
+    console = Console()
+    console.print(table)
+    console.print(f"grammar tables built once per process in {grammar_s:.3f} s (not in the table)")
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 import math
 from collections import defaultdict
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -162,8 +162,11 @@ def _check_term(
     term: ir.Term,
     report: _Report,
 ) -> None:
-    spec = TERM_KINDS[term.kind]
     label = f"term {term.name!r} of {v.name!r}"
+    spec = TERM_KINDS.get(term.kind)
+    if spec is None:  # IR from elsewhere (an importer) with a kind fuzzc does not know
+        report.error(f"{label}: unknown kind of term {term.kind!r}", term.span)
+        return
     params = term.params
     if term.kind in _CONSEQUENT_KINDS and isinstance(v, ir.InputVariable):
         report.error(
@@ -622,7 +625,9 @@ def _degree(v: ir.InputVariable | ir.OutputVariable, term: ir.Term) -> np.ndarra
 
 
 def _valid_params(term: ir.Term) -> bool:
-    spec = TERM_KINDS[term.kind]
+    spec = TERM_KINDS.get(term.kind)
+    if spec is None:
+        return False
     if term.kind == "discrete":
         xs = term.params[0::2]
         return len(term.params) >= 2 and len(term.params) % 2 == 0 and list(xs) == sorted(xs)

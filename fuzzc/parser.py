@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from lark import Lark, Token, Transformer
-from lark.exceptions import LarkError, UnexpectedInput
+from lark.exceptions import UnexpectedInput
 
 from fuzzc import ir
 from fuzzc.errors import FuzzcError, suggest
@@ -916,7 +916,7 @@ def _parse_locked(text: str, file: str) -> ir.FuzzySystem:
         raise
     except UnexpectedInput as err:
         raise translate(err, text, file) from None
-    except (LarkError, RecursionError, ValueError, TypeError, OverflowError, MemoryError) as err:
+    except Exception as err:  # noqa: BLE001 - the contract: nothing but FuzzcError escapes
         # The grammar and transformer are written to never get here; if they do, the user still
         # gets a located message rather than a traceback.
         raise FuzzcError(

@@ -237,3 +237,25 @@ def test_the_fast_path_takes_plain_rules_and_leaves_the_rest_to_the_grammar() ->
         slow = parse(text, "f.fz")
     assert fast == slow
     assert list(spans(fast)) == list(spans(slow))
+
+
+def test_the_language_tour_uses_every_term_kind_and_hedge_and_is_clean() -> None:
+    from fuzzc.check import check
+    from fuzzc.terms import TERM_KINDS
+
+    path = REPO / "examples" / "language_tour.fz"
+    s = parse(path.read_text(), str(path))
+    kinds = {t.kind for v in (*s.inputs, *s.outputs) for t in v.terms}
+    assert kinds == set(TERM_KINDS)
+    hedges = {h for _, r in s.rules() for n in _nodes(r.antecedent) for h in n.hedges}
+    assert hedges == set(ir.HEDGES)
+    assert check(s) == []
+    assert parse(to_text(s)) == s
+
+
+def _nodes(expression: ir.Expression) -> list[ir.Proposition]:
+    if isinstance(expression, ir.Proposition):
+        return [expression]
+    if isinstance(expression, ir.Not):
+        return _nodes(expression.operand)
+    return _nodes(expression.left) + _nodes(expression.right)

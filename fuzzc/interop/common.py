@@ -130,11 +130,15 @@ def refuse(fmt: str, construct: str, span: ir.Span | None, hint: str | None = No
     return FuzzcError(f"{fmt} cannot express {construct}", span, hint)
 
 
-def dropped_metadata(system: ir.FuzzySystem) -> list[str]:
-    """fuzzc-only annotations an FIS/FCL export leaves out (they do not change any output value)."""
+def dropped_metadata(system: ir.FuzzySystem, fmt: str = "fis") -> list[str]:
+    """fuzzc-only annotations an export leaves out (they do not change any output value).
+
+    FLL keeps descriptions; FIS and FCL have no place for them either."""
     dropped: list[str] = []
 
     def note(what: str, span: ir.Span | None) -> None:
+        if fmt == "fll" and what.startswith(("description", "the system's description")):
+            return
         dropped.append(f"{what}{where(span)}")
 
     if system.description:
@@ -159,6 +163,8 @@ def dropped_metadata(system: ir.FuzzySystem) -> list[str]:
     for block in system.rule_blocks:
         if block.description:
             note(f"description of rule block {block.name!r}", block.span)
+        if block.role is not None:
+            note(f"role of rule block {block.name!r}", block.span)
         for rule in block.rules:
             if rule.learn_weight is not None:
                 note("a rule's learn setting", rule.span)

@@ -70,7 +70,7 @@ def export_system(
     if matlab and to != "fis":
         raise FuzzcError("--matlab applies to --to fis only")
     system = load(path, fmt)
-    dropped = tuple(dropped_metadata(system)) if to in ("fis", "fcl") else ()
+    dropped = tuple(dropped_metadata(system, to))
     try:
         text = fis.write(system, "matlab") if matlab else write_text(system, to)
     except FuzzcError as refusal:

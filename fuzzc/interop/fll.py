@@ -846,6 +846,9 @@ def _check_name(name: str, what: str, span: ir.Span | None) -> None:
 
 def write(system: ir.FuzzySystem) -> str:
     """The system as FLL text that fuzzylite (and `read`) loads back unchanged."""
+    if system.safety:
+        # Hard limits change what an agent may do; dropping them silently would be unsafe.
+        raise _refuse("safety constraints", system.safety[0].span)
     out = [f"Engine: {system.name}"]
     if system.description:
         out.append(f"  description: {system.description}")

@@ -206,3 +206,13 @@ def test_rule_names_travel_in_a_comment_fuzzylite_ignores() -> None:
     assert fll.read(text) == system
     fl = pytest.importorskip("fuzzylite")
     assert len(fl.FllImporter().from_string(text).rule_blocks[0].rules) == 2
+
+
+def test_writer_refuses_safety_constraints_instead_of_dropping_them() -> None:
+    from fuzzc.api import load_system
+
+    system = load_system(Path(__file__).resolve().parents[2] / "rules" / "pendulum.fz")
+    assert system.safety, "pendulum.fz declares hard limits"
+    with pytest.raises(FuzzcError, match="FLL cannot express safety constraints") as err:
+        fll.write(system)
+    assert err.value.span is not None and err.value.span.line > 1

@@ -38,6 +38,7 @@ from torch import Tensor, nn
 from fuzzc import ir, serialize
 from fuzzc.errors import FuzzcError
 from fuzzc.inference import ExactInference, Trace
+from fuzzc.membership import MONOTONIC
 from fuzzc.terms import TERM_KINDS, parameter_names
 
 MODES = ("exact", "smooth")
@@ -620,6 +621,19 @@ def compile_system(
         for term in variable.terms:
             if term.kind not in TERM_KINDS:
                 raise FuzzcError(f"unknown term kind {term.kind!r}", term.span)
+    for output in system.outputs:
+        # A declared Tsukamoto defuzzifier inverts each consequent; say which term cannot be
+        # inverted here rather than failing inside the first forward pass.
+        d = output.defuzzifier
+        if d is not None and d.ts_type == "tsukamoto":
+            for term in output.terms:
+                if term.kind not in MONOTONIC:
+                    raise FuzzcError(
+                        f"Tsukamoto defuzzification of {output.name!r} needs monotonic terms; "
+                        f"{term.name!r} is a {term.kind}",
+                        term.span,
+                        hint="use ramp, sigmoid, s_shape, z_shape, concave ... or takagi_sugeno",
+                    )
     return FuzzyModule(
         system, mode=mode, dtype=dtype, clamp=clamp, nan_policy=nan_policy, layout=layout
     )

@@ -435,3 +435,33 @@ def test_packed_layout_computes_and_learns_like_the_named_one(
     assert packed.to_ir() == named.to_ir()
     save_artifact(packed, tmp_path / "p.pt")
     assert torch.equal(load_artifact(tmp_path / "p.pt")(x), packed(x))
+
+
+def test_tsukamoto_with_a_non_monotonic_term_is_a_located_error() -> None:
+    from fuzzc.errors import FuzzcError
+
+    span = ir.Span("t.fz", 7, 5)
+    system = ir.FuzzySystem(
+        "t",
+        inputs=(ir.InputVariable("x", 0, 1, (ir.Term("lo", "ramp", (1, 0)),)),),
+        outputs=(
+            ir.OutputVariable(
+                "y",
+                0,
+                1,
+                (ir.Term("peak", "triangle", (0, 0.5, 1), span=span),),
+                defuzzifier=ir.Defuzzifier("weighted_average", ts_type="tsukamoto"),
+                default=0.0,
+            ),
+        ),
+        rule_blocks=(
+            ir.RuleBlock(
+                "r",
+                (ir.Rule(ir.Proposition("x", "lo"), (ir.Proposition("y", "peak"),)),),
+            ),
+        ),
+    )
+    for mode in ("exact", "smooth"):
+        with pytest.raises(FuzzcError, match="needs monotonic terms") as err:
+            compile_system(system, mode=mode)
+        assert err.value.span == span

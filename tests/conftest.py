@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -14,7 +15,10 @@ settings.register_profile(
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
-settings.load_profile("fuzzc")
+# CI replays the same examples every run, so a landing never hinges on a lucky draw; developers
+# keep exploring new examples locally.
+settings.register_profile("ci", parent=settings.get_profile("fuzzc"), derandomize=True)
+settings.load_profile("ci" if os.environ.get("CI") else "fuzzc")
 
 REPO = Path(__file__).resolve().parents[1]
 REFERENCE = REPO.parent / "shared" / "reference"

@@ -52,6 +52,8 @@ class _Report:
     # Look-ups built once per check: variables by name, and each variable's term names.
     variables: dict[str, ir.InputVariable | ir.OutputVariable] = field(default_factory=dict)
     term_names: dict[str, set[str]] = field(default_factory=dict)
+    # Inputs that a concluded linear or function term reads: used even if no condition names them.
+    read_by_conclusions: set[str] = field(default_factory=set)
 
     def error(self, message: str, span: ir.Span | None, hint: str | None = None) -> None:
         self.diagnostics.append(Diagnostic("error", message, span, hint))
@@ -66,6 +68,7 @@ def check(system: ir.FuzzySystem) -> list[Diagnostic]:
     for v in (*system.inputs, *system.outputs):
         report.variables.setdefault(v.name, v)
         report.term_names.setdefault(v.name, {t.name for t in v.terms})
+    report.read_by_conclusions = _read_by_conclusions(system)
     _check_names(system, report)
     for variable in system.inputs:
         _check_variable(system, variable, report)
@@ -141,7 +144,17 @@ def _check_variable(
             hint="give the range the variable really takes, e.g. [0, 10]",
         )
         return
-    if v.minimum >= v.maximum:
+    if v.minimum == v.maximum and _weighted(v):
+        # Weighted defuzzifiers average the terms' values and never sample the universe, so
+        # MATLAB accepts Sugeno outputs with Range=[0 0] (juggler.fis); only learning and
+        # plotting need a real range.
+        report.warning(
+            f"the universe of {v.name!r} is empty; Takagi-Sugeno outputs do not use it, "
+            "but learning and plotting do",
+            v.span,
+            hint="give the range the output really takes, e.g. [lowest, highest] of its terms",
+        )
+    elif v.minimum >= v.maximum:
         what = "empty" if v.minimum == v.maximum else "inverted"
         report.error(
             f"the universe of {v.name!r} is {what}: "
@@ -150,7 +163,7 @@ def _check_variable(
             hint="write it as [lowest, highest] with lowest < highest",
         )
         return
-    if not v.terms:
+    if not v.terms and v.name not in report.read_by_conclusions:
         report.warning(f"{kind} {v.name!r} has no terms", v.span)
     for term in v.terms:
         _check_term(system, v, term, report)
@@ -238,6 +251,8 @@ def _check_term(
         return
     if term.kind == "binary" and params[1] == params[0]:
         report.error(f"{label}: direction must differ from start", term.span)
+    if not _valid_universe(v):  # an empty Takagi-Sugeno universe: nothing to compare with
+        return
     if term.kind == "constant" and not v.minimum <= params[0] <= v.maximum:
         report.warning(
             f"{label}: {format_number(params[0])} lies outside the universe "
@@ -598,6 +613,15 @@ def _never_firing_terms(system: ir.FuzzySystem) -> dict[tuple[str, str], str]:
     return never
 
 
+def _weighted(v: ir.InputVariable | ir.OutputVariable) -> bool:
+    """Whether `v` is an output with a weighted (Takagi-Sugeno) defuzzifier."""
+    return (
+        isinstance(v, ir.OutputVariable)
+        and v.defuzzifier is not None
+        and v.defuzzifier.kind in ir.WEIGHTED_DEFUZZIFIERS
+    )
+
+
 def _valid_universe(v: ir.InputVariable | ir.OutputVariable) -> bool:
     return _finite(v.minimum) and _finite(v.maximum) and v.minimum < v.maximum
 
@@ -738,7 +762,8 @@ def _check_usage(system: ir.FuzzySystem, report: _Report) -> None:
     for _, rule in system.rules():
         for consequent in rule.consequents:
             used.add((consequent.variable, consequent.term))
-    used_variables = {name for name, _ in used}
+    # An input read through a linear/function conclusion is used; its own terms may not be.
+    used_variables = {name for name, _ in used} | report.read_by_conclusions
     for v in (*system.inputs, *system.outputs):
         if system.rule_blocks and v.terms and v.name not in used_variables:
             kind = "input" if isinstance(v, ir.InputVariable) else "output"
@@ -751,6 +776,47 @@ def _check_usage(system: ir.FuzzySystem, report: _Report) -> None:
                     term.span,
                     hint="remove it, or write a rule that uses it",
                 )
+
+
+def _read_by_conclusions(system: ir.FuzzySystem) -> set[str]:
+    """Variables read by the linear and function terms that some rule concludes.
+
+    A Takagi-Sugeno output's `linear(...)` term reads every input with a non-zero coefficient,
+    and a `function("...")` term every variable its formula names, without any condition
+    naming them; those inputs are used (they need no terms of their own).
+    """
+    concluded = {(c.variable, c.term) for _, rule in system.rules() for c in rule.consequents}
+    read: set[str] = set()
+    for output in system.outputs:
+        for term in output.terms:
+            if (output.name, term.name) not in concluded:
+                continue
+            if term.kind == "linear":
+                # One coefficient per input in order, then the constant (`check` reports a
+                # wrong count); a zero coefficient ignores its input.
+                read.update(
+                    v.name
+                    for v, coefficient in zip(system.inputs, term.params, strict=False)
+                    if coefficient != 0
+                )
+            elif term.kind == "function" and term.formula:
+                read.update(_formula_variables(term.formula))
+    return read
+
+
+def _formula_variables(formula: str) -> set[str]:
+    """The names a function term's formula reads; none if it does not parse (reported apart)."""
+    try:
+        expression = importlib.import_module("fuzzc.expression")
+    except ImportError:  # the formula parser lives with the compiler; without it, none known
+        return set()
+    from fuzzc.errors import FuzzcError
+
+    try:
+        node = expression.parse_formula(formula)
+    except FuzzcError:
+        return set()
+    return set(getattr(expression, "variables", lambda _: ())(node))
 
 
 # --------------------------------------------------------------------------- coverage

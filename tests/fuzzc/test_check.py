@@ -302,3 +302,64 @@ def test_shipped_rule_files_are_clean() -> None:
     for path in sorted((repo / "rules").glob("*.fz")):
         diagnostics = check(parse(path.read_text(), str(path)))
         assert diagnostics == [], (path, [d.message for d in diagnostics])
+
+
+TAKAGI_SUGENO = """system s
+input distance [0, 10]
+    term close triangle(0, 0, 5)
+    term far   triangle(5, 10, 10)
+end
+input rate [-1, 1]
+end
+input bare [-1, 1]
+end
+output speed [0, 1]
+    term slow linear(distance=0, rate=0.5, bare=0, constant=0)
+    term fast function("0.1 * bare")
+    defuzzifier weighted_average
+    default 0
+end
+rules r
+    if distance is close then speed is slow
+    if distance is far then speed is fast
+end
+"""
+
+
+def test_inputs_read_by_linear_and_function_conclusions_are_used() -> None:
+    # `rate` is read by the linear term, `bare` by the formula: neither needs terms or a
+    # condition of its own (no workaround term covering the whole universe).
+    assert diagnose(TAKAGI_SUGENO) == []
+
+
+def test_an_input_read_only_by_an_unconcluded_or_zero_coefficient_term_is_unused() -> None:
+    text = TAKAGI_SUGENO.replace("rate=0.5", "rate=0").replace('"0.1 * bare"', '"0.1"')
+    text = text.replace("input rate [-1, 1]", "input rate [-1, 1] term r triangle(-1, 0, 1)")
+    warnings = [(d[1], d[2]) for d in diagnose(text) if d[0] == "warning"]
+    assert warnings == [("input 'rate' is used by no rule", 6), ("input 'bare' has no terms", 8)]
+
+
+def test_unused_terms_of_an_input_read_by_a_linear_conclusion_are_still_warned() -> None:
+    text = TAKAGI_SUGENO.replace("input rate [-1, 1]", "input rate [-1, 1] term r ramp(0, 1)")
+    message, line, _, _ = only(text, "warning")
+    assert (message, line) == ("term 'r' of 'rate' is used by no rule", 6)
+
+
+def test_an_empty_takagi_sugeno_universe_is_a_warning() -> None:
+    # MATLAB's juggler.fis has a Sugeno output with Range=[0 0]: weighted defuzzifiers never
+    # sample the universe, so inference is unaffected.
+    text = TAKAGI_SUGENO.replace("output speed [0, 1]", "output speed [0, 0]")
+    text = text.replace('function("0.1 * bare")', "constant(0.7)")
+    message, line, _, hint = only(text.replace("bare=0", "bare=1"), "warning")
+    assert message == (
+        "the universe of 'speed' is empty; Takagi-Sugeno outputs do not use it, "
+        "but learning and plotting do"
+    )
+    assert line == 10 and hint is not None
+    assert errors(check(parse(text.replace("weighted_average", "weighted_sum")))) == []
+
+
+def test_an_empty_universe_is_still_an_error_for_integral_outputs() -> None:
+    text = HEADER.replace("output speed [0, 1]", "output speed [0, 0]") + RULES
+    message, line, _, _ = only(text)
+    assert (message, line) == ("the universe of 'speed' is empty: [0, 0]", 10)

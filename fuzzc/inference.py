@@ -27,7 +27,7 @@ from torch import Tensor
 from fuzzc import expression, ir
 from fuzzc.errors import FuzzcError
 from fuzzc.membership import MONOTONIC, TAKAGI_SUGENO, Context, membership, tsukamoto
-from fuzzc.norms import HEDGES, SNORMS, TNORMS, apply_hedges
+from fuzzc.norms import HEDGES, SNORMS, TNORMS, Norm, apply_hedges
 
 # (variable, term) -> (parameters in kind order, height)
 TermValues = Mapping[tuple[str, str], tuple[list[Tensor], Tensor]]
@@ -591,27 +591,28 @@ def sample_points(
 def _integral(d: ir.Defuzzifier, out: ir.OutputVariable, fuzzy: _Fuzzy, ev: _Evaluator) -> Tensor:
     nan = ev.nan
     x = sample_points(d, out.minimum, out.maximum, nan.dtype, nan.device)[None, :]
-    y = torch.zeros((nan.shape[0], x.shape[1]), dtype=nan.dtype, device=nan.device)
     activated_terms, merged = _merge_by_term(out, fuzzy.terms)
-    if activated_terms:
-        snorm = SNORMS[out.aggregation or ""]
-        cache: dict[str, Tensor] = {}
-        for activated in activated_terms:
-            name = activated.term.name
-            if name not in cache:
-                cache[name] = ev.term_membership(out.name, activated.term, x)
-        if merged and not _needs_grad(activated_terms, cache):
-            return _INTEGRALS[d.kind](x, _aggregate_on_supports(y, activated_terms, cache))
-        for activated in activated_terms:
-            implied = TNORMS[activated.implication or ""](
-                activated.degree[:, None], cache[activated.term.name]
-            )
-            aggregated = snorm(y, implied)
-            y = (
-                aggregated
-                if activated.mask is None
-                else torch.where(activated.mask[:, None], aggregated, y)
-            )
+    # The output terms' memberships on the grid do not depend on the batch: (1, resolution) each,
+    # computed once per call and broadcast against the (rows, 1) degrees.
+    cache: dict[str, Tensor] = {}
+    for activated in activated_terms:
+        name = activated.term.name
+        if name not in cache:
+            cache[name] = ev.term_membership(out.name, activated.term, x)
+    if not _needs_grad(activated_terms, cache):
+        return _integral_no_grad(d, out, x, activated_terms, merged, cache, nan.shape[0])
+    y = torch.zeros((nan.shape[0], x.shape[1]), dtype=nan.dtype, device=nan.device)
+    snorm = SNORMS[out.aggregation or ""]
+    for activated in activated_terms:
+        implied = TNORMS[activated.implication or ""](
+            activated.degree[:, None], cache[activated.term.name]
+        )
+        aggregated = snorm(y, implied)
+        y = (
+            aggregated
+            if activated.mask is None
+            else torch.where(activated.mask[:, None], aggregated, y)
+        )
     return _INTEGRALS[d.kind](x, y)
 
 
@@ -623,22 +624,124 @@ def _needs_grad(terms: list[_Activated], cache: dict[str, Tensor]) -> bool:
     )
 
 
-def _aggregate_on_supports(y: Tensor, terms: list[_Activated], cache: dict[str, Tensor]) -> Tensor:
+# Values per (rows, resolution) block of the no-gradient integral: 32K float64 values are 256 KiB,
+# so the block and the few temporaries of an s-norm stay in a core's L2 cache (1 MiB here) instead
+# of streaming (N, resolution) tensors through memory once per operation. The merged path does
+# only one or two cheap operations per value, in place, so there larger blocks win: fewer calls.
+_BLOCK_VALUES = 1 << 15
+_MERGED_BLOCK_VALUES = 1 << 17
+
+
+def _integral_no_grad(
+    d: ir.Defuzzifier,
+    out: ir.OutputVariable,
+    x: Tensor,
+    terms: list[_Activated],
+    merged: bool,
+    cache: dict[str, Tensor],
+    n: int,
+) -> Tensor:
+    """The integral in row blocks that fit in cache: per row the same operations in the same
+    order as the differentiable path (so the same values), on far less memory traffic."""
+    resolution = x.shape[1]
+    budget = _MERGED_BLOCK_VALUES if merged else _BLOCK_VALUES
+    rows = max(1, min(n, budget // max(resolution, 1)))
+    plan = _SupportPlan(terms, cache, resolution) if merged else None
+    snorm = SNORMS[out.aggregation or ""]
+    integral = _INTEGRALS[d.kind]
+    centroid = d.kind == "centroid"
+    # Centroid: numerator and denominator of every row in one product with [x, 1] per block.
+    x1 = torch.stack([x[0], torch.ones_like(x[0])], dim=1) if centroid else x
+    sums = torch.empty((n, 2), dtype=x.dtype, device=x.device)
+    result = torch.empty((n,), dtype=x.dtype, device=x.device)
+    block = torch.empty((rows, resolution), dtype=x.dtype, device=x.device)
+    for start in range(0, n, rows):
+        stop = min(n, start + rows)
+        if plan is not None:
+            y = block[: stop - start]
+            plan.aggregate(y, start, stop)
+        else:
+            y = block[: stop - start].zero_()
+            for a in terms:
+                tnorm = TNORMS[a.implication or ""]
+                implied = tnorm(a.degree[start:stop, None], cache[a.term.name])
+                aggregated = snorm(y, implied)
+                y = (
+                    aggregated
+                    if a.mask is None
+                    else torch.where(a.mask[start:stop, None], aggregated, y)
+                )
+        if centroid:
+            torch.mm(y, x1, out=sums[start:stop])
+        else:
+            result[start:stop] = integral(x, y)
+    if centroid:
+        torch.div(sums[:, 0], sums[:, 1], out=result)
+    return result
+
+
+class _SupportPlan:
     """max-aggregation of merged terms, touching only the grid columns where a term is nonzero.
 
-    Exact: outside a term's support T(d, 0) <= 0 <= y, so the maximum leaves y as it is there.
-    In place, so only without gradients.
+    Exact: with degrees d >= 0 and memberships mu >= 0 (never NaN), max(0, T(d, mu)) == T(d, mu)
+    for the minimum and the product, and outside a term's support T(d, 0) == 0 leaves the maximum
+    as it is. So a term whose support no earlier term touched writes T(d, mu) straight into the
+    block, later overlapping ones take the maximum in place, and only columns no such first term
+    covers are zeroed. Degrees are clamped at 0 first: max(0, T(d, mu)) == T(max(d, 0), mu) for
+    mu >= 0, which is what the maximum with the initial zeros gives for a negative weight.
     """
-    for activated in terms:
-        mu = cache[activated.term.name]
-        nonzero = torch.nonzero(mu.reshape(-1) != 0)
-        if nonzero.numel() == 0:
-            continue
-        lo, hi = int(nonzero[0]), int(nonzero[-1]) + 1
-        implied = TNORMS[activated.implication or ""](activated.degree[:, None], mu[:, lo:hi])
-        window = y[:, lo:hi]
-        window.copy_(torch.maximum(window, implied))
-    return y
+
+    def __init__(self, terms: list[_Activated], cache: dict[str, Tensor], resolution: int):
+        self.windows: list[tuple[Tensor, Tensor, Norm, int, int, bool]] = []
+        covered = torch.zeros(resolution, dtype=torch.bool)
+        written = torch.zeros(resolution, dtype=torch.bool)  # by a first (fresh) term
+        for activated in terms:
+            mu = cache[activated.term.name]
+            nonzero = torch.nonzero(mu.reshape(-1) != 0)
+            if nonzero.numel() == 0:
+                continue
+            lo, hi = int(nonzero[0]), int(nonzero[-1]) + 1
+            fresh = not bool(covered[lo:hi].any())
+            covered[lo:hi] = True
+            if fresh:
+                written[lo:hi] = True
+            degree = activated.degree.clamp_min(0.0)[:, None]
+            tnorm = TNORMS[activated.implication or ""]
+            self.windows.append((degree, mu[:, lo:hi], tnorm, lo, hi, fresh))
+        self.zero = _runs(~written)
+
+    def aggregate(self, y: Tensor, start: int, stop: int) -> None:
+        for lo, hi in self.zero:
+            y[:, lo:hi].zero_()
+        for degree, mu, tnorm, lo, hi, fresh in self.windows:
+            window = y[:, lo:hi]
+            if fresh:
+                _tnorm_into(tnorm, degree[start:stop], mu, window)
+            else:
+                torch.maximum(window, tnorm(degree[start:stop], mu), out=window)
+
+
+def _tnorm_into(tnorm: Norm, a: Tensor, b: Tensor, out: Tensor) -> None:
+    if tnorm is torch.minimum:
+        torch.minimum(a, b, out=out)
+    elif tnorm is TNORMS["algebraic_product"]:
+        torch.mul(a, b, out=out)
+    else:
+        out.copy_(tnorm(a, b))
+
+
+def _runs(mask: Tensor) -> list[tuple[int, int]]:
+    """The [lo, hi) runs of True in a 1-d mask."""
+    runs, start = [], None
+    for i, value in enumerate(mask.tolist()):
+        if value and start is None:
+            start = i
+        elif not value and start is not None:
+            runs.append((start, i))
+            start = None
+    if start is not None:
+        runs.append((start, len(mask)))
+    return runs
 
 
 # Memberships that are never negative (nor NaN on a grid): the merge below is exact for them.

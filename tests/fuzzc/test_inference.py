@@ -483,22 +483,40 @@ def test_random_systems_agree_with_fuzzylite(system: ir.FuzzySystem, seed: int) 
     assert close.all(), (fll.write(system), x[~close.all(axis=1)], got, expected)
 
 
-def test_fast_aggregation_path_equals_the_differentiable_one() -> None:
-    # Under no_grad, max aggregation is computed per term on its support only; with gradients
-    # the plain rule-by-rule path runs. Both must give the same numbers.
+@pytest.mark.parametrize(
+    ("implication", "aggregation"),
+    [
+        ("Minimum", "Maximum"),
+        ("AlgebraicProduct", "Maximum"),
+        ("EinsteinProduct", "Maximum"),
+        ("Minimum", "EinsteinSum"),
+    ],
+)
+@pytest.mark.parametrize(
+    "defuzzifier", ["Centroid 500", "Bisector 500", "MeanOfMaximum 500", "LargestOfMaximum 500"]
+)
+def test_fast_aggregation_path_equals_the_differentiable_one(
+    implication: str, aggregation: str, defuzzifier: str
+) -> None:
+    # Under no_grad the integral runs in cache-sized row blocks, and max aggregation with min or
+    # product implication per term on its support only, in place; with gradients the plain
+    # rule-by-rule path over the whole batch runs. Both must give the same numbers. 2000 rows:
+    # several blocks and a partial last one.
     text = BASE.format(
-        aggregation="Maximum",
-        defuzzifier="Centroid 500",
+        aggregation=aggregation,
+        defuzzifier=defuzzifier,
         conjunction="Minimum",
         disjunction="Maximum",
-        implication="AlgebraicProduct",
+        implication=implication,
         activation="General",
     )
     system = replace(fll.read(text), learn=ir.Learn())
     module = compile_system(system, "exact", torch.float64)
-    x = torch.tensor(GRID, dtype=torch.float64)
+    x = torch.cat(
+        [torch.tensor(GRID), torch.rand(2000, 2, generator=torch.Generator().manual_seed(0))]
+    )
     with torch.no_grad():
         fast = module(x)
-    dense = module(x)
-    assert dense.requires_grad
-    assert torch.allclose(fast, dense.detach(), rtol=1e-13, atol=1e-13)
+    dense = module(x)  # the differentiable path: the learnable parameters require gradients
+    assert dense.requires_grad or not defuzzifier.startswith("Centroid")  # maxima: piecewise
+    torch.testing.assert_close(fast, dense.detach(), rtol=1e-13, atol=1e-13, equal_nan=True)

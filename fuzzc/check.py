@@ -120,7 +120,9 @@ def _check_names(system: ir.FuzzySystem, report: _Report) -> None:
     _duplicates(((v.name, v.span) for v in variables), "variable", report)
     for v in variables:
         _duplicates(((t.name, t.span) for t in v.terms), f"term of {v.name!r}", report)
-    _duplicates(((b.name, b.span) for b in system.rule_blocks), "rule block", report)
+    # Unnamed blocks (name "", as the importers make them) cannot clash with each other.
+    named_blocks = ((b.name or None, b.span) for b in system.rule_blocks)
+    _duplicates(named_blocks, "rule block", report)
     _duplicates(((r.name, r.span) for _, r in system.rules()), "rule name", report)
     _duplicates(((c.name, c.span) for c in system.safety), "safety constraint name", report)
 

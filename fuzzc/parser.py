@@ -429,14 +429,16 @@ class _ToIR(Transformer):  # type: ignore[type-arg]
     # -- rule blocks ----------------------------------------------------------------------
     def rules_block(self, children: list[Any]) -> ir.RuleBlock:
         keyword, name_token, *items, end = children
-        name = self._name(name_token)
+        # An unnamed block (`rules` alone) is the IR's name "", as the importers produce.
+        name = self._name(name_token) if name_token is not None else ""
+        owner = f"rules {name!r}" if name else f"the unnamed rule block at {keyword.line}"
         settings: dict[str, _Setting] = {}
         rules: list[ir.Rule] = []
         for item in items:
             if isinstance(item, ir.Rule):
                 rules.append(item)
             else:
-                _set_once(settings, item, f"rules {name!r}")
+                _set_once(settings, item, owner)
         value = _values(settings)
         role = value.get("role")
         return ir.RuleBlock(

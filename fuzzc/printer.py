@@ -265,7 +265,8 @@ def format_rule(rule: ir.Rule) -> str:
 
 
 def _block_lines(b: ir.RuleBlock) -> list[_Line]:
-    header = f"rules {format_name(b.name)}"
+    # Importers give unnamed blocks the name "": print `rules` alone, which parses back to "".
+    header = f"rules {format_name(b.name)}" if b.name else "rules"
     if b.role is not None:
         header += f" role {b.role}"
         if b.fusion is not None:

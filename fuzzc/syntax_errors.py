@@ -98,8 +98,10 @@ def _open_block(stack: list[object]) -> tuple[str, Token, str] | None:
         value = stack[index]
         if isinstance(value, Token) and value.type in _OPENERS:
             name = ""
-            if index + 1 < len(stack) and isinstance(stack[index + 1], Token):
-                name = " " + str(stack[index + 1])
+            following = stack[index + 1] if index + 1 < len(stack) else None
+            # A `rules` block may have no name: then a keyword or rule follows the opener.
+            if isinstance(following, Token) and following.type in ("NAME", "QUOTED_NAME"):
+                name = " " + str(following)
             return _OPENERS[value.type], value, name
     return None
 

@@ -363,3 +363,8 @@ def test_an_empty_universe_is_still_an_error_for_integral_outputs() -> None:
     text = HEADER.replace("output speed [0, 1]", "output speed [0, 0]") + RULES
     message, line, _, _ = only(text)
     assert (message, line) == ("the universe of 'speed' is empty: [0, 0]", 10)
+
+
+def test_unnamed_rule_blocks_are_not_duplicates() -> None:
+    text = HEADER + RULES.replace("rules r", "rules") + RULES.replace("rules r", "rules")
+    assert not [d for d in diagnose(text) if "duplicate" in d[1]]

@@ -259,3 +259,16 @@ def _nodes(expression: ir.Expression) -> list[ir.Proposition]:
     if isinstance(expression, ir.Not):
         return _nodes(expression.operand)
     return _nodes(expression.left) + _nodes(expression.right)
+
+
+def test_a_rule_block_may_have_no_name() -> None:
+    s = system_with(
+        "rules\n    if a is x then o is t\nend\n"
+        "rules role advisory if a is x then o is t end\n"
+        "rules `role` if a is x then o is t end\n"
+    )
+    blocks = [(b.name, b.role) for b in s.rule_blocks]
+    assert blocks == [("", None), ("", "advisory"), ("role", None)]
+    assert len(s.rule_blocks[0].rules) == 1 and s.rule_blocks[0].span.line == 4
+    with pytest.raises(FuzzcError, match="unterminated block 'rules' opened at 4:1"):
+        system_with("rules\n    if a is x then o is t\n")

@@ -152,3 +152,61 @@ def test_show_command_prints_tables() -> None:
     assert result.exit_code == 0, result.output
     for words in ("variables", "goal_distance", "trapezoid", "rule blocks", "far_fast", "safety"):
         assert words in result.output
+
+
+UNNAMED = """system s
+
+input a [0, 1]
+    term x  triangle(0, 0, 1)
+end
+
+output o [0, 1]
+    term t  triangle(0, 0, 1)
+    aggregation maximum
+    defuzzifier centroid resolution 1000
+    default 0
+end
+
+rules
+    conjunction minimum
+    disjunction maximum
+    implication minimum
+    activation general
+    if a is x then o is t
+end
+
+rules role advisory
+    conjunction minimum
+    disjunction maximum
+    implication minimum
+    activation general
+    if a is x then o is t
+end
+"""
+
+
+def test_unnamed_rule_blocks_print_as_plain_rules_and_round_trip() -> None:
+    system = parse(UNNAMED)
+    assert [(b.name, b.role) for b in system.rule_blocks] == [("", None), ("", "advisory")]
+    assert to_text(system) == UNNAMED
+    named = ir.RuleBlock(name="", rules=system.rule_blocks[0].rules)
+    assert "\nrules\n" in to_text(ir.FuzzySystem(name="s", rule_blocks=(named,)))
+
+
+FLL_DIMMER = REPO.parent / "shared" / "reference" / "fuzzylite" / "mamdani" / "simple_dimmer.fll"
+
+
+@pytest.mark.skipif(not FLL_DIMMER.is_file(), reason=f"reference file not found: {FLL_DIMMER}")
+def test_an_imported_unnamed_block_prints_as_rules_and_parses_back() -> None:
+    from typer.testing import CliRunner
+
+    from fuzzc.cli import app
+    from fuzzc.interop import load
+
+    result = CliRunner().invoke(app, ["import", str(FLL_DIMMER)])
+    assert result.exit_code == 0, result.output
+    text = result.output
+    assert "\nrules\n" in text and "``" not in text
+    system = parse(text)
+    assert system == load(FLL_DIMMER) and system.rule_blocks[0].name == ""
+    assert to_text(system) == text

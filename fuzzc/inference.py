@@ -650,9 +650,13 @@ def _integral_no_grad(
     snorm = SNORMS[out.aggregation or ""]
     integral = _INTEGRALS[d.kind]
     centroid = d.kind == "centroid"
-    # Centroid: numerator and denominator of every row in one product with [x, 1] per block.
-    x1 = torch.stack([x[0], torch.ones_like(x[0])], dim=1) if centroid else x
-    sums = torch.empty((n, 2), dtype=x.dtype, device=x.device)
+    if centroid and plan is not None and plan.disjoint():
+        return plan.centroid(x[0], n)
+    # Centroid: numerator (a matrix-vector product) and denominator of every row per block,
+    # divided once at the end. (A product with [x, 1] would be one pass, but gemm with two
+    # columns is several times slower than mv plus sum.)
+    numerator = torch.empty((n,), dtype=x.dtype, device=x.device)
+    denominator = torch.empty((n,), dtype=x.dtype, device=x.device)
     result = torch.empty((n,), dtype=x.dtype, device=x.device)
     block = torch.empty((rows, resolution), dtype=x.dtype, device=x.device)
     for start in range(0, n, rows):
@@ -672,11 +676,12 @@ def _integral_no_grad(
                     else torch.where(a.mask[start:stop, None], aggregated, y)
                 )
         if centroid:
-            torch.mm(y, x1, out=sums[start:stop])
+            torch.mv(y, x[0], out=numerator[start:stop])
+            torch.sum(y, dim=1, out=denominator[start:stop])
         else:
             result[start:stop] = integral(x, y)
     if centroid:
-        torch.div(sums[:, 0], sums[:, 1], out=result)
+        torch.div(numerator, denominator, out=result)
     return result
 
 
@@ -709,6 +714,45 @@ class _SupportPlan:
             tnorm = TNORMS[activated.implication or ""]
             self.windows.append((degree, mu[:, lo:hi], tnorm, lo, hi, fresh))
         self.zero = _runs(~written)
+
+    def disjoint(self) -> bool:
+        """No two supports share a column (tipper's triangles on the midpoints, for instance)."""
+        return all(fresh for *_, fresh in self.windows) and all(
+            tnorm is torch.minimum or tnorm is TNORMS["algebraic_product"]
+            for _, _, tnorm, *_ in self.windows
+        )
+
+    def centroid(self, x: Tensor, n: int) -> Tensor:
+        """The centroid without the (N, resolution) grid, when the supports are disjoint.
+
+        Then y is T(d_t, mu_t) on term t's window and 0 elsewhere, so the sums split by window:
+        with the product, sum(d mu) = d sum(mu); with the minimum, over the window's memberships
+        sorted ascending, sum(min(d, mu)) = (sum of the k below d) + d (w - k), k found by binary
+        search, and likewise for sum(x min(d, mu)). The same sums in another order: O(log w)
+        per row and term instead of O(w). Prefix sums are taken in float64, so float32 results
+        are no less accurate than summing the grid.
+        """
+        wide = torch.float64
+        numerator = torch.zeros((n,), dtype=wide, device=x.device)
+        denominator = torch.zeros((n,), dtype=wide, device=x.device)
+        for degree, mu, tnorm, lo, hi, _ in self.windows:
+            d = degree[:n, 0]
+            xs, m = x[lo:hi].to(wide), mu[0].to(wide)
+            if tnorm is not torch.minimum:  # algebraic product
+                numerator += d * (m * xs).sum()
+                denominator += d * m.sum()
+                continue
+            order = torch.argsort(mu[0], stable=True)
+            sorted_mu = mu[0][order].contiguous()
+            zero = torch.zeros((1,), dtype=wide, device=x.device)
+            below_mu = torch.cat([zero, m[order].cumsum(0)])  # sum of the k smallest
+            below_xmu = torch.cat([zero, (m * xs)[order].cumsum(0)])
+            above_x = torch.cat([xs[order].flip(0).cumsum(0).flip(0), zero])  # sum of x from k
+            k = torch.searchsorted(sorted_mu, d.contiguous(), side="left")
+            dw = d.to(wide)
+            denominator += below_mu[k] + dw * (hi - lo - k)
+            numerator += below_xmu[k] + dw * above_x[k]
+        return (numerator / denominator).to(x.dtype)
 
     def aggregate(self, y: Tensor, start: int, stop: int) -> None:
         for lo, hi in self.zero:

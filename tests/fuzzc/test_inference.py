@@ -520,3 +520,36 @@ def test_fast_aggregation_path_equals_the_differentiable_one(
     dense = module(x)  # the differentiable path: the learnable parameters require gradients
     assert dense.requires_grad or not defuzzifier.startswith("Centroid")  # maxima: piecewise
     torch.testing.assert_close(fast, dense.detach(), rtol=1e-13, atol=1e-13, equal_nan=True)
+
+
+@pytest.mark.parametrize("implication", ["Minimum", "AlgebraicProduct"])
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_centroid_over_disjoint_supports_equals_the_grid_sum(
+    implication: str, dtype: torch.dtype
+) -> None:
+    # Output terms whose supports share no grid column: under no_grad the centroid is summed per
+    # term from sorted memberships (binary search), never building the grid; the differentiable
+    # path sums the grid. Degrees on knots (0, 1, equal to a membership) included.
+    text = BASE.replace(
+        "  term: small Triangle 0 0.25 0.5\n  term: medium Bell 0.5 0.2 2\n"
+        "  term: large Trapezoid 0.5 0.75 1 1\n",
+        "  term: small Triangle 0 0.15 0.3\n  term: medium Triangle 0.3 0.45 0.6\n"
+        "  term: large Trapezoid 0.6 0.8 1 1\n",
+    ).format(
+        aggregation="Maximum",
+        defuzzifier="Centroid 200",
+        conjunction="Minimum",
+        disjunction="Maximum",
+        implication=implication,
+        activation="General",
+    )
+    system = replace(fll.read(text), learn=ir.Learn())
+    module = compile_system(system, "exact", dtype)
+    generator = torch.Generator().manual_seed(1)
+    x = torch.cat([torch.tensor(GRID), torch.rand(3000, 2, generator=generator)]).to(dtype)
+    with torch.no_grad():
+        fast = module(x)
+    dense = module(x)
+    assert dense.requires_grad
+    tolerance = 1e-12 if dtype == torch.float64 else 1e-5
+    torch.testing.assert_close(fast, dense.detach(), rtol=tolerance, atol=tolerance, equal_nan=True)

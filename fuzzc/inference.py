@@ -147,23 +147,28 @@ class _Fuzzy:
     output: ir.OutputVariable
     terms: list[_Activated] = field(default_factory=list)
 
-    def grouped(self) -> dict[str, tuple[ir.Term, Tensor, Tensor]]:
-        """Degrees per term name, combined with the aggregation (or the unbounded sum)."""
+    def grouped(self) -> dict[str, tuple[ir.Term, Tensor, Tensor | None]]:
+        """Degrees per term name, combined with the aggregation (or the unbounded sum).
+
+        The third value is the rows where some rule activated the term; None means every row
+        (rules without a mask, as under general activation), which spares the row selections.
+        """
         snorm = SNORMS[self.output.aggregation or "unbounded_sum"]
-        groups: dict[str, tuple[ir.Term, Tensor, Tensor]] = {}
+        groups: dict[str, tuple[ir.Term, Tensor, Tensor | None]] = {}
         for activated in self.terms:
-            d = activated.degree
-            mask = (
-                activated.mask
-                if activated.mask is not None
-                else torch.ones_like(d, dtype=torch.bool)
-            )
+            d, mask = activated.degree, activated.mask
             if activated.term.name not in groups:
-                groups[activated.term.name] = (activated.term, torch.where(mask, d, 0.0), mask)
+                first = d if mask is None else torch.where(mask, d, 0.0)
+                groups[activated.term.name] = (activated.term, first, mask)
                 continue
             term, g, has = groups[activated.term.name]
-            combined = torch.where(has, _nan_to_num(snorm(g, d)), d)
-            groups[term.name] = (term, torch.where(mask, combined, g), has | mask)
+            combined = _nan_to_num(snorm(g, d))
+            if has is not None:
+                combined = torch.where(has, combined, d)
+            if mask is not None:
+                combined = torch.where(mask, combined, g)
+            both = None if has is None or mask is None else has | mask
+            groups[term.name] = (term, combined, both)
         return groups
 
     def activation_degree(self, term: str, like: Tensor) -> Tensor:
@@ -876,9 +881,14 @@ def _weighted(
             z = tsukamoto(term.kind, w, params, height)
         else:
             z = ev.term_membership(out.name, term, w)
-        weighted_sum = torch.where(has, weighted_sum + w * z, weighted_sum)
-        weights = torch.where(has, weights + w, weights)
-        any_term = any_term | has
+        if has is None:  # activated in every row
+            weighted_sum = weighted_sum + w * z
+            weights = weights + w
+            any_term = torch.ones_like(any_term)
+        else:
+            weighted_sum = torch.where(has, weighted_sum + w * z, weighted_sum)
+            weights = torch.where(has, weights + w, weights)
+            any_term = any_term | has
     weighted_sum = torch.where(any_term, weighted_sum, nan)
     y = weighted_sum / weights
     if kind == "weighted_sum":

@@ -257,7 +257,16 @@ def linear(x: Tensor, coefficients: Sequence[Tensor], context: Context) -> Tenso
     y = coefficients[-1].to(inputs.dtype).expand(inputs.shape[0])
     if len(coefficients) > 1:
         coef = torch.stack(list(coefficients[:-1])).to(inputs.dtype)
-        y = (inputs * coef).sum(dim=1) + coefficients[-1]
+        if inputs.shape[1] < 8:
+            # numpy sums fewer than 8 values left to right (pairwise blocks start at 8): the same
+            # order by hand is the same result, and much faster than torch's reduction over a
+            # short inner dimension.
+            y = inputs[:, 0] * coef[0]
+            for i in range(1, inputs.shape[1]):
+                y = y + inputs[:, i] * coef[i]
+            y = y + coefficients[-1]
+        else:
+            y = (inputs * coef).sum(dim=1) + coefficients[-1]
     # Shape (N, 1) on a grid (N, R) so each row uses its own inputs; (N,) for x of shape (N,).
     return y.reshape(-1, *([1] * (x.dim() - 1))) if x.dim() > 1 else y
 

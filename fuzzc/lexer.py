@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterator
+from copy import copy
 from typing import Any
 
-from lark.exceptions import UnexpectedCharacters
+from lark.exceptions import UnexpectedCharacters, UnexpectedToken
 from lark.lexer import Lexer, LexerState, Token
+from lark.parsers.lalr_analysis import Shift
 
 from fuzzc.rule_scanner import scan_rule
 
@@ -35,6 +37,45 @@ _MASTER = re.compile(
     re.VERBOSE,
 )
 _FIXED_TYPES = {"QUOTED_NAME": "QUOTED_NAME", "STRING": "STRING", "NUMBER": "NUMBER"}
+
+
+def next_terminals(parser_state: Any) -> set[str]:
+    """The terminals that can really come next in `parser_state` (a Lark LALR ParserState).
+
+    The keys of the state's action table are not that set: LALR merges the states of every
+    place a construct occurs, so after a number in `triangle(0, 0.5` the table also lists what
+    may follow a number in a universe, an activation or a defuzzifier, and a wrong token may
+    even be reduced on before the error shows. Feeding each candidate to a copy of the parser
+    (without the transformer's callbacks) keeps those that get shifted, as Lark's
+    `InteractiveParser.accepts()` does; this works on the bare state the lexer has too. Only
+    error paths call it, so its cost (one trial parse step per candidate) does not matter.
+    """
+    conf = copy(parser_state.parse_conf)
+    conf.callbacks = {}  # no IR building (and no errors from it) on fake, empty tokens
+    return {
+        terminal
+        for terminal in conf.states[parser_state.position]
+        # Upper case: a terminal; the table also holds the nonterminals' goto entries.
+        if terminal.isupper() and _takes(parser_state, conf, terminal)
+    }
+
+
+def _takes(parser_state: Any, conf: Any, terminal: str) -> bool:
+    """Whether the parser in `parser_state` shifts `terminal` (after any reductions)."""
+    trial = parser_state.copy(deepcopy_values=False)
+    trial.parse_conf = conf
+    try:
+        trial.feed_token(Token(terminal, ""), terminal == "$END")
+    except UnexpectedToken:
+        return False
+    return True
+
+
+def _really_accepted(parser_state: Any, choices: list[str]) -> list[str]:
+    """Those of `choices` (terminals the state's table lists) that can really come next."""
+    conf = copy(parser_state.parse_conf)
+    conf.callbacks = {}
+    return [c for c in choices if _takes(parser_state, conf, c)]
 
 
 class FzLexer(Lexer):
@@ -80,13 +121,12 @@ class FzLexer(Lexer):
         while position < end:
             match = match_at(text, position)
             if match is None:
-                accepted = set(states[parser_state.position])
                 raise UnexpectedCharacters(
                     text,
                     position,
                     line,
                     position - line_start + 1,
-                    allowed=accepted,
+                    allowed=next_terminals(parser_state),
                     state=parser_state.position,
                 )
             group = match.lastgroup
@@ -136,9 +176,16 @@ class FzLexer(Lexer):
                         start,
                         line,
                         column,
-                        allowed=set(states[parser_state.position]),
+                        allowed=next_terminals(parser_state),
                         state=parser_state.position,
                     )
                 accepted = states[parser_state.position]
-                kind = next((c for c in candidates if c in accepted), candidates[0])
+                choices = [c for c in candidates if c in accepted]
+                if len(choices) > 1 and accepted[choices[0]][0] is not Shift:
+                    # A word that is a keyword or a name, and the table would reduce on the
+                    # keyword: LALR merges lookaheads across contexts, so that reduction may
+                    # lead nowhere (`learn >= 0  learn <= 1` in a safety block, with an output
+                    # named learn). Shifts are exact; only this rare case needs a trial.
+                    choices = _really_accepted(parser_state, choices) or choices
+                kind = choices[0] if choices else candidates[0]
             yield Token(kind, value, start, line, column, line, column + len(value), position)

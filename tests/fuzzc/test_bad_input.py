@@ -36,7 +36,7 @@ EXPECTED = {
     "unterminated_string.fz": (1, 10, "unterminated string"),
     "missing_term.fz": (5, 13, "expected a term name after 'is', found 'then'"),
     "missing_conclusion.fz": (5, 1, "expected a conclusion after 'then', found 'end'"),
-    "misspelled_keyword.fz": (5, 15, "unexpected name 'thn'"),
+    "misspelled_keyword.fz": (5, 15, "expected 'then' after the condition, found name 'thn'"),
     "stray_character.fz": (2, 17, "unexpected character '@'"),
     "unknown_term_kind.fz": (3, 16, "unknown kind of term 'triangel'"),
     "missing_default.fz": (2, 8, "output 'o' has no default value"),
@@ -44,7 +44,50 @@ EXPECTED = {
     "bad_keyword_argument.fz": (3, 29, "a gaussian term has no parameter 'sigm'"),
     "fractional_action.fz": (2, 27, "an action index must be a whole number, not 1.5"),
     "strict_comparison_in_safety.fz": (3, 7, "a safety limit is `<=` or `>=`, not `<`"),
+    # Typical typos: each message names only what can really come next, in words.
+    "missing_comma_in_arguments.fz": (
+        3, 29, "expected ',' or ')' after an argument of triangle(...), found number 1"
+    ),
+    "missing_closing_parenthesis.fz": (
+        4, 5, "expected ',' or ')' after an argument of triangle(...), found 'term'"
+    ),
+    "missing_opening_parenthesis.fz": (3, 22, "expected '(' after 'term lo triangle'"),
+    "missing_kind_of_term.fz": (3, 13, "expected the kind of term after 'term lo', found '('"),
+    "missing_equals_in_keyword_argument.fz": (
+        3, 37, "expected '=' after the parameter name 'sigma' in gaussian(...)"
+    ),
+    "missing_then.fz": (5, 15, "expected 'then' after the condition, found name 'o'"),
+    "missing_is.fz": (5, 10, "expected 'is' after 'd', found name 'x'"),
+    "equals_for_is.fz": (5, 10, "expected 'is' after 'd', found '='"),
+    "number_for_variable_name.fz": (2, 7, "expected a name after 'input', found number 5"),
+    "number_for_term_name.fz": (5, 13, "expected a term name after 'is', found number 1"),
+    "missing_universe.fz": (3, 5, "expected the universe [lowest, highest] after 'input d'"),
+    "missing_comma_in_universe.fz": (
+        2, 12, "expected ',' between the bounds of the universe of 'd', found number 10"
+    ),
+    "missing_default_value.fz": (4, 1, "expected a number after 'default', found 'end'"),
+    "unclosed_parenthesis_in_condition.fz": (
+        5, 16, "expected ')' to close the '(' at 5:8, found 'then'"
+    ),
+    "misspelled_setting.fz": (
+        3, 5, "expected a term, a setting or 'end' in 'input d', found name 'unti'"
+    ),
+    "rule_without_if.fz": (
+        5, 5, "expected a rule (if ...), a setting or 'end' in 'rules r', found name 'd'"
+    ),
+    "two_conclusions_without_and.fz": (
+        5, 27, "expected 'and' (another conclusion), 'with' (a weight), the next rule or 'end'"
+    ),
 }  # fmt: skip
+
+# Hints that go with some of the corpus messages.
+HINTS = {
+    "misspelled_keyword.fz": "did you mean 'then'?",
+    "misspelled_setting.fz": "did you mean 'unit'?",
+    "equals_for_is.fz": "write `d is ...`, not `=`",
+    "missing_comma_in_arguments.fz": "separate the arguments with commas",
+    "missing_universe.fz": "e.g. `input d [0, 10]`",
+}
 
 
 def test_every_corpus_file_has_an_expectation() -> None:
@@ -61,6 +104,35 @@ def test_corpus_file_gives_one_located_error(name: str) -> None:
     assert err.span is not None and (err.span.line, err.span.column) == (line, column), err
     assert words in err.message
     assert err.span.file == str(path) and err.source is not None
+
+
+@pytest.mark.parametrize("name", sorted(HINTS))
+def test_corpus_hints(name: str) -> None:
+    path = CORPUS / name
+    with pytest.raises(FuzzcError) as raised:
+        parse(read_source(path), str(path))
+    assert raised.value.hint is not None and HINTS[name] in raised.value.hint
+
+
+def test_syntax_errors_name_only_what_can_come_next() -> None:
+    # LALR's table after `0.5` lists whatever may follow a number anywhere (Takagi-Sugeno
+    # types, comparisons, `activation`, ...); the message must not.
+    text = "system x\ninput a [0, 1]\n  term lo triangle(0, 0.5 1)\nend\n"
+    with pytest.raises(FuzzcError) as raised:
+        parse(text)
+    assert raised.value.message == (
+        "expected ',' or ')' after an argument of triangle(...), found number 1"
+    )
+    with pytest.raises(FuzzcError) as raised:
+        parse("system x\ninput a [0, 1]\n  term lo triangle(0; 0.5, 1)\nend\n")
+    assert raised.value.message == "unexpected character ';'"
+    assert raised.value.hint == "expected ')' or ','"
+    for name in EXPECTED:
+        path = CORPUS / name
+        with pytest.raises(FuzzcError) as raised:
+            parse(read_source(path), str(path))
+        shown = raised.value.message + (raised.value.hint or "")
+        assert "Takagi-Sugeno" not in shown and " or ..." not in shown, name
 
 
 def test_the_cli_prints_one_located_error_and_exits_1() -> None:

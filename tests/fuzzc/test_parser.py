@@ -272,3 +272,16 @@ def test_a_rule_block_may_have_no_name() -> None:
     assert len(s.rule_blocks[0].rules) == 1 and s.rule_blocks[0].span.line == 4
     with pytest.raises(FuzzcError, match="unterminated block 'rules' opened at 4:1"):
         system_with("rules\n    if a is x then o is t\n")
+
+
+def test_a_keyword_spelt_name_is_a_name_where_only_a_name_can_come() -> None:
+    # After `learn >= 0` LALR's merged table would also reduce on the keyword `learn` (a rule's
+    # `with 0.5 learn`); the lexer must read the name the grammar really takes here.
+    s = parse(
+        "system s\ninput a [0, 1] term x triangle(0, 0, 1) end\n"
+        "output learn [0, 1] term t triangle(0, 0, 1) defuzzifier centroid default 0 end\n"
+        "rules r if a is x then learn is t with 0.5 learn end\n"
+        "safety\n    learn >= 0\n    learn <= 1\nend\n"
+    )
+    assert [(c.output, c.op) for c in s.safety] == [("learn", ">="), ("learn", "<=")]
+    assert s.rule_blocks[0].rules[0].learn_weight is not None

@@ -442,6 +442,6 @@ def _after_keyword(previous: Token | None, expected: set[str], found: str) -> _W
         if previous is not None and expected == {"COLON"}:
             return f"expected ':' after the rule name '{previous}', found {found}", None
         return None
-    if len(expected) > 4:
+    if len(expected) > 4 or previous.type in ("RPAR", "RSQB"):  # "after ']'" says nothing
         return None
     return f"expected {_describe_expected(expected)} after '{previous}', found {found}", None

@@ -25,13 +25,25 @@ def _zero(a: Tensor) -> Tensor:
     return torch.zeros((), dtype=a.dtype, device=a.device)
 
 
+# a * b is computed once: the same value either way, one pass over the operands fewer (these run
+# on (rows, resolution) blocks in integrals).
+def _einstein_product(a: Tensor, b: Tensor) -> Tensor:
+    ab = a * b
+    return ab / (2.0 - (a + b - ab))
+
+
+def _hamacher_product(a: Tensor, b: Tensor) -> Tensor:
+    ab = a * b
+    return _where(a + b != 0.0, ab / (a + b - ab), 0.0, a)
+
+
 TNORMS: dict[str, Norm] = {
     "minimum": torch.minimum,
     "algebraic_product": lambda a, b: a * b,
     "bounded_difference": lambda a, b: torch.maximum(_zero(a), a + b - 1),
     "drastic_product": lambda a, b: _where(torch.maximum(a, b) == 1.0, torch.minimum(a, b), 0.0, a),
-    "einstein_product": lambda a, b: (a * b) / (2.0 - (a + b - a * b)),
-    "hamacher_product": lambda a, b: _where(a + b != 0.0, (a * b) / (a + b - a * b), 0.0, a),
+    "einstein_product": _einstein_product,
+    "hamacher_product": _hamacher_product,
     "nilpotent_minimum": lambda a, b: _where(a + b > 1.0, torch.minimum(a, b), 0.0, a),
 }
 

@@ -11,7 +11,8 @@ samples, 1000 by default (fuzzylite and fuzzc: that many midpoints; scikit-fuzzy
 that many points; simpful: that many subdivisions).
 
 - fuzzc: `compile_system` in exact mode (float64 and float32) and smooth mode (float32), in
-  batches of --batch points, torch on every core the machine has;
+  batches of --batch points, torch on every core the machine has (OMP_WAIT_POLICY=PASSIVE
+  unless set: see below);
 - pyfuzzylite 8: vectorised, `engine.input_values = array`, `engine.process()`;
 - scikit-fuzzy and simpful: their per-point loops on --loop-points points.
 
@@ -28,11 +29,17 @@ import argparse
 import contextlib
 import io
 import math
+import os
 import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
+
+# Idle OpenMP workers sleep instead of spinning (set before torch loads): exact mode runs many
+# small cache-sized operations, and on a shared machine a spinning worker takes the core the
+# main thread needs, which made fuzzc's figures swing by 10x from run to run.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np
 import torch

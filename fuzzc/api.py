@@ -17,7 +17,9 @@ def read_source(path: str | Path) -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError as err:
         line = data[: err.start].count(b"\n") + 1
-        raise FuzzcError(f"{path}:{line}: not a text file (invalid UTF-8 at byte {err.start})") from None
+        raise FuzzcError(
+            f"{path}:{line}: not a text file (invalid UTF-8 at byte {err.start})"
+        ) from None
 
 
 def parse_text(text: str, file: str = "<string>") -> FuzzySystem:

@@ -292,7 +292,7 @@ class RuleBlock:
 
 @dataclass(frozen=True)
 class SafetyConstraint:
-    """A hard limit on an action: `[IF condition THEN] output <= / >= value` or `output in [lo, hi]`.
+    """A hard limit on an action: `[IF cond THEN] output <= / >= value` or `output in [lo, hi]`.
 
     `op` is "<=", ">=" or "in"; for "in", `bounds` holds (lo, hi), otherwise `bounds` is
     (value, value). With no condition the limit always holds.

@@ -26,8 +26,12 @@ class TermKind:
 TERM_KINDS: dict[str, TermKind] = {
     k.name: k
     for k in (
-        TermKind("triangle", ("a", "b", "c"), "Triangle", ("tri",), description="rises a->b, falls b->c"),
-        TermKind("trapezoid", ("a", "b", "c", "d"), "Trapezoid", ("trap",), description="plateau b..c"),
+        TermKind(
+            "triangle", ("a", "b", "c"), "Triangle", ("tri",), description="rises a->b, falls b->c"
+        ),
+        TermKind(
+            "trapezoid", ("a", "b", "c", "d"), "Trapezoid", ("trap",), description="plateau b..c"
+        ),
         TermKind("rectangle", ("start", "end"), "Rectangle", description="1 on [start, end]"),
         TermKind("gaussian", ("mean", "sigma"), "Gaussian", ("gauss",)),
         TermKind(
@@ -95,6 +99,6 @@ def parameter_names(kind: str, count: int, inputs: tuple[str, ...] = ()) -> tupl
     if kind == "discrete":
         return tuple(f"{axis}{i // 2}" for i, axis in zip(range(count), "xy" * count, strict=False))
     if kind == "linear":
-        names = tuple(inputs[:count - 1]) if inputs else tuple(f"c{i}" for i in range(count - 1))
+        names = tuple(inputs[: count - 1]) if inputs else tuple(f"c{i}" for i in range(count - 1))
         return (*names, "constant")
     return spec.params

@@ -36,6 +36,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from fuzzc import ir, serialize
+from fuzzc.allocation import no_gc
 from fuzzc.errors import FuzzcError
 from fuzzc.inference import ExactInference, Trace
 from fuzzc.membership import MONOTONIC
@@ -634,9 +635,10 @@ def compile_system(
                         term.span,
                         hint="use ramp, sigmoid, s_shape, z_shape, concave ... or takagi_sugeno",
                     )
-    return FuzzyModule(
-        system, mode=mode, dtype=dtype, clamp=clamp, nan_policy=nan_policy, layout=layout
-    )
+    with no_gc():
+        return FuzzyModule(
+            system, mode=mode, dtype=dtype, clamp=clamp, nan_policy=nan_policy, layout=layout
+        )
 
 
 # ------------------------------------------------------------------------------- artifacts

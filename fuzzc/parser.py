@@ -12,12 +12,9 @@ semantic problem at once.
 
 from __future__ import annotations
 
-import gc
 import math
 import re
 import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from functools import cache
 from pathlib import Path
@@ -27,6 +24,7 @@ from lark import Lark, Token, Transformer
 from lark.exceptions import UnexpectedInput
 
 from fuzzc import ir
+from fuzzc.allocation import no_gc
 from fuzzc.errors import FuzzcError, suggest
 from fuzzc.lexer import FzLexer
 from fuzzc.operators import DEFUZZIFIER_ALIASES, resolve_snorm, resolve_tnorm
@@ -844,7 +842,7 @@ def _parser() -> tuple[Lark, _ToIR]:
 
 def parse_with_comments(text: str, file: str = "<string>") -> tuple[ir.FuzzySystem, list[Comment]]:
     """Like `parse`, and the source's comments, for `fuzzc fmt` to put back."""
-    with _LOCK, _no_gc():
+    with _LOCK, no_gc():
         _COMMENTS.clear()
         try:
             system = _parse_locked(text, file)
@@ -866,19 +864,6 @@ def parse_with_comments(text: str, file: str = "<string>") -> tuple[ir.FuzzySyst
     return system, comments
 
 
-@contextmanager
-def _no_gc() -> Iterator[None]:
-    """Pause the cyclic garbage collector: parsing allocates many small objects and no cycles,
-    and the collector's passes over them made parse time grow faster than the file."""
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if enabled:
-            gc.enable()
-
-
 def _next_code_line(text: str, position: int) -> tuple[int | None, str | None]:
     """(line number, first word) of the first line after `position` with code on it."""
     line = text.count("\n", 0, position) + 1
@@ -892,7 +877,7 @@ def _next_code_line(text: str, position: int) -> tuple[int | None, str | None]:
 
 def parse(text: str, file: str = "<string>") -> ir.FuzzySystem:
     """Parse `.fz` source into a FuzzySystem; any failure is a located FuzzcError."""
-    with _LOCK, _no_gc():
+    with _LOCK, no_gc():
         try:
             return _parse_locked(text, file)
         finally:

@@ -17,24 +17,21 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agents.envs.catalog import FEATURES
+from agents.envs.base import ShiftingEnv
 from agents.envs.drawing import Canvas
 from agents.envs.shifts import (
     RecoveryTracker,
-    ShiftClock,
     ShiftSchedule,
     ShiftSpec,
-    resolve_schedule,
 )
 
 DEFAULT_SHIFT = ShiftSchedule(drift_start=100, drift_steps=300, abrupt_steps=(250,))
 
 
-class DriftCartPoleEnv(gym.Env):
+class DriftCartPoleEnv(ShiftingEnv):
     """`fuzzc/DriftCartPole-v0` (Discrete(2)) and, with `continuous=True`, the force variant."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -55,11 +52,7 @@ class DriftCartPoleEnv(gym.Env):
     ) -> None:
         self.continuous = continuous
         self.env_id = "fuzzc/DriftCartPoleContinuous-v0" if continuous else "fuzzc/DriftCartPole-v0"
-        self.feature_names = FEATURES[self.env_id]
-        self.schedule = resolve_schedule(shift, DEFAULT_SHIFT)
-        self.clock = ShiftClock(self.schedule)
-        self.max_steps = max_steps
-        self.render_mode = render_mode
+        self._init_shifting(self.env_id, shift, DEFAULT_SHIFT, render_mode, max_steps)
         self.gravity = gravity
         self.masscart = masscart
         self.nominal = {

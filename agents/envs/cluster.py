@@ -24,13 +24,12 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agents.envs.catalog import FEATURES
+from agents.envs.base import ShiftingEnv
 from agents.envs.drawing import Canvas
-from agents.envs.shifts import ShiftClock, ShiftSchedule, ShiftSpec, resolve_schedule
+from agents.envs.shifts import ShiftSchedule, ShiftSpec
 
 ENV_ID = "fuzzc/ClusterAlloc-v0"
 DEFAULT_SHIFT = ShiftSchedule(drift_start=48, drift_steps=240, abrupt_steps=(150,))
@@ -51,7 +50,7 @@ def erlang_c(servers: int, offered: float) -> float:
     return b / (1.0 - rho * (1.0 - b))
 
 
-class ClusterAllocEnv(gym.Env):
+class ClusterAllocEnv(ShiftingEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(
@@ -70,11 +69,7 @@ class ClusterAllocEnv(gym.Env):
         server_kw: float = 0.2,
         switch_kwh: float = 0.01,
     ) -> None:
-        self.feature_names = FEATURES[ENV_ID]
-        self.schedule = resolve_schedule(shift, DEFAULT_SHIFT)
-        self.clock = ShiftClock(self.schedule)
-        self.max_steps = max_steps
-        self.render_mode = render_mode
+        self._init_shifting(ENV_ID, shift, DEFAULT_SHIFT, render_mode, max_steps)
         self.max_servers = max_servers
         self.min_servers = min_servers
         self.max_step = max_step

@@ -20,15 +20,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agents.envs.catalog import FEATURES
-from agents.envs.shifts import ShiftClock, ShiftSchedule, ShiftSpec, resolve_schedule
+from agents.envs.base import ShiftingEnv
+from agents.envs.shifts import ShiftSchedule, ShiftSpec
 
 ENV_ID = "fuzzc/Highway-v0"
 DEFAULT_SHIFT = ShiftSchedule(drift_start=5, drift_steps=20, abrupt_steps=(15,))
 MAX_GAP = 100.0  # m: what "no vehicle ahead" reads as
 
 
-class HighwayEnv(gym.Env):
+class HighwayEnv(ShiftingEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
 
     def __init__(
@@ -39,10 +39,7 @@ class HighwayEnv(gym.Env):
     ) -> None:
         import highway_env  # noqa: F401  (registers highway-fast-v0)
 
-        self.feature_names = FEATURES[ENV_ID]
-        self.schedule = resolve_schedule(shift, DEFAULT_SHIFT)
-        self.clock = ShiftClock(self.schedule)
-        self.render_mode = render_mode
+        self._init_shifting(ENV_ID, shift, DEFAULT_SHIFT, render_mode)
         settings = {"action": {"type": "ContinuousAction"}, **(config or {})}
         self._env = gym.make("highway-fast-v0", config=settings, render_mode=render_mode)
         inner = self._env.observation_space

@@ -17,13 +17,12 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agents.envs.catalog import FEATURES
+from agents.envs.base import ShiftingEnv
 from agents.envs.drawing import Canvas
-from agents.envs.shifts import ShiftClock, ShiftSchedule, ShiftSpec, resolve_schedule
+from agents.envs.shifts import ShiftSchedule, ShiftSpec
 
 ENV_ID = "fuzzc/DynamicNav-v0"
 DEFAULT_SHIFT = ShiftSchedule(drift_start=10, drift_steps=50, abrupt_steps=(40,))
@@ -33,7 +32,7 @@ def wrap_angle(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
-class DynamicNavEnv(gym.Env):
+class DynamicNavEnv(ShiftingEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(
@@ -51,11 +50,7 @@ class DynamicNavEnv(gym.Env):
         goal_radius: float = 0.4,
         vehicle_radius: float = 0.2,
     ) -> None:
-        self.feature_names = FEATURES[ENV_ID]
-        self.schedule = resolve_schedule(shift, DEFAULT_SHIFT)
-        self.clock = ShiftClock(self.schedule)
-        self.max_steps = max_steps
-        self.render_mode = render_mode
+        self._init_shifting(ENV_ID, shift, DEFAULT_SHIFT, render_mode, max_steps)
         self.arena = arena
         self.n_obstacles = n_obstacles
         self.sensor_range = sensor_range

@@ -16,18 +16,15 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agents.envs.catalog import FEATURES
+from agents.envs.base import ShiftingEnv
 from agents.envs.drawing import Canvas
 from agents.envs.shifts import (
     RecoveryTracker,
-    ShiftClock,
     ShiftSchedule,
     ShiftSpec,
-    resolve_schedule,
 )
 
 ENV_ID = "fuzzc/DriftPendulum-v0"
@@ -39,7 +36,7 @@ def wrap_angle(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
-class DriftPendulumEnv(gym.Env):
+class DriftPendulumEnv(ShiftingEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
 
     def __init__(
@@ -54,11 +51,7 @@ class DriftPendulumEnv(gym.Env):
         max_torque: float = 2.0,
         max_speed: float = 8.0,
     ) -> None:
-        self.feature_names = FEATURES[ENV_ID]
-        self.schedule = resolve_schedule(shift, DEFAULT_SHIFT)
-        self.clock = ShiftClock(self.schedule)
-        self.max_steps = max_steps
-        self.render_mode = render_mode
+        self._init_shifting(ENV_ID, shift, DEFAULT_SHIFT, render_mode, max_steps)
         self.gravity = gravity
         self.nominal = {"mass": mass, "length": length, "friction": friction}
         self.mass, self.length, self.friction = mass, length, friction

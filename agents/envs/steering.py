@@ -23,18 +23,15 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agents.envs.catalog import FEATURES
+from agents.envs.base import ShiftingEnv
 from agents.envs.drawing import Canvas
 from agents.envs.shifts import (
     RecoveryTracker,
-    ShiftClock,
     ShiftSchedule,
     ShiftSpec,
-    resolve_schedule,
 )
 
 ENV_ID = "fuzzc/LaneKeep-v0"
@@ -42,7 +39,7 @@ DEFAULT_SHIFT = ShiftSchedule(drift_start=50, drift_steps=250, abrupt_steps=(200
 ROAD_HALF_WIDTH = 2.0  # m: beyond this the car is off the road
 
 
-class LaneKeepEnv(gym.Env):
+class LaneKeepEnv(ShiftingEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
 
     def __init__(
@@ -61,11 +58,7 @@ class LaneKeepEnv(gym.Env):
         max_steer: float = 0.1,
         max_curvature: float = 0.006,
     ) -> None:
-        self.feature_names = FEATURES[ENV_ID]
-        self.schedule = resolve_schedule(shift, DEFAULT_SHIFT)
-        self.clock = ShiftClock(self.schedule)
-        self.max_steps = max_steps
-        self.render_mode = render_mode
+        self._init_shifting(ENV_ID, shift, DEFAULT_SHIFT, render_mode, max_steps)
         self.speed = speed
         self.mass = mass
         self.yaw_inertia = yaw_inertia

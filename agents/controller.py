@@ -31,10 +31,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import torch
+from fuzzc.agents.envs.features import feature_matrix
 
-from agents.envs.catalog import ACTIONS, FEATURES
-from agents.envs.features import feature_matrix
 from fuzzc import ir
+from fuzzc.environments import ACTIONS, FEATURES
 from fuzzc.errors import FuzzcError, suggest
 
 SAFETY_THRESHOLD = 0.5
@@ -181,13 +181,12 @@ class RuleController:
         action_space: Any = None,
         mode: str = "exact",
     ) -> RuleController:
-        from fuzzc.compile import compile_system
+        from fuzzc.compiler.compile import compile_system
 
         binding = bind(system, env_id)
         if action_space is None:
+            import fuzzc.agents.envs  # noqa: F401  (registers fuzzc/)
             import gymnasium as gym
-
-            import agents.envs  # noqa: F401  (registers fuzzc/)
 
             env = gym.make(env_id)
             action_space = env.action_space
@@ -338,10 +337,9 @@ def run_rules(
     With a shift, each episode also reports its mean reward per step before the shift began
     (the first step with a drift level above 0 or an abrupt event) and from then on.
     """
+    import fuzzc.agents.envs  # noqa: F401  (registers fuzzc/)
     import gymnasium as gym
-
-    import agents.envs  # noqa: F401  (registers fuzzc/)
-    from agents.envs.shifts import SHIFT_KINDS
+    from fuzzc.agents.envs.shifts import SHIFT_KINDS
 
     if shift not in SHIFT_KINDS:
         raise FuzzcError(f"unknown --shift {shift!r}", hint=f"use one of {', '.join(SHIFT_KINDS)}")

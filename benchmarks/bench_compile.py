@@ -21,8 +21,8 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from fuzzc.check import check
-from fuzzc.parser import parse
+from fuzzc.language.check import check
+from fuzzc.language.parser import parse
 
 INPUTS = tuple(f"x{i}" for i in range(8))
 OUTPUTS = ("y", "z")
@@ -80,12 +80,12 @@ def main() -> None:
     args = parser.parse_args()
 
     try:
-        from fuzzc.compile import compile_system
+        from fuzzc.compiler.compile import compile_system
     except ImportError:  # the compiler may not be installed in a language-only checkout
         compile_system = None
 
     # Lark builds the LALR tables once per process; the table below times warm parses.
-    from fuzzc.parser import _parser
+    from fuzzc.language.parser import _parser
 
     start = time.perf_counter()
     _parser()

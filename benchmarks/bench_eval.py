@@ -31,7 +31,7 @@ from rich.console import Console
 from rich.table import Table
 
 from fuzzc import ir
-from fuzzc.compile import compile_system
+from fuzzc.compiler.compile import compile_system
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -5,7 +5,7 @@
 Training data: the paper's 121 points on an 11 x 11 grid of [-10, 10]^2; test data: a 40 x 40 grid
 of cell midpoints, none of them a training point (examples/sinc/make_data.py). The fuzzy model is
 examples/sinc/sinc.fz (16 first-order Takagi-Sugeno rules, 4 bells per input, 72 parameters),
-trained by `fuzzc.fit.fit` in smooth mode with its default regularisers; the baseline is an MLP
+trained by `fuzzc.api.fit` in smooth mode with its default regularisers; the baseline is an MLP
 2-18-1 with tanh (73 parameters). Both use Adam on the full batch for the same number of epochs
 with no validation split (the paper trains on all 121 points) and keep their best training
 epoch. Learning rates: the best training RMSE of a sweep over {0.01, 0.03, 0.1} at 1000 epochs
@@ -30,7 +30,7 @@ from rich.console import Console
 from rich.table import Table
 
 from fuzzc.api import load_system
-from fuzzc.fit import FitConfig, fit, make_dataset
+from fuzzc.learning.fit import FitConfig, fit, make_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
 SINC = ROOT / "examples" / "sinc"

@@ -1,44 +1,71 @@
-"""The Python API in one place: what the CLI does, callable from code."""
+"""The Python API in one place: what the CLI does, callable from code.
+
+`from fuzzc.api import load_system, compile_system, fit, ...`: every public function of every
+stage is importable from here, and only the stage a name comes from is imported when it is
+first used, so `import fuzzc.api` stays cheap (no torch until something compiles).
+"""
 
 from __future__ import annotations
 
-from pathlib import Path
+import importlib
+from typing import TYPE_CHECKING, Any
 
-from fuzzc.errors import CheckFailed, Diagnostic, FuzzcError
-from fuzzc.ir import FuzzySystem
+# name -> the module that defines it, stage by stage.
+_WHERE: dict[str, str] = {
+    # the shared vocabulary
+    "FuzzySystem": "fuzzc.ir",
+    "FuzzcError": "fuzzc.errors",
+    "CheckFailed": "fuzzc.errors",
+    "Diagnostic": "fuzzc.errors",
+    # language: text -> checked IR, and back
+    "read_source": "fuzzc.language.source",
+    "parse_text": "fuzzc.language.source",
+    "check_system": "fuzzc.language.source",
+    "load_system": "fuzzc.language.source",
+    "to_text": "fuzzc.language.printer",
+    # compiler: IR -> torch module, and artifacts
+    "FuzzyModule": "fuzzc.compiler.compile",
+    "compile_system": "fuzzc.compiler.compile",
+    "save_artifact": "fuzzc.compiler.compile",
+    "load_artifact": "fuzzc.compiler.compile",
+    "count_parameters": "fuzzc.compiler.compile",
+    # interop: other tools' formats, and conformance with fuzzylite
+    "load": "fuzzc.interop",
+    "read_text": "fuzzc.interop",
+    "write_text": "fuzzc.interop",
+    "import_system": "fuzzc.interop.convert",
+    "export_system": "fuzzc.interop.convert",
+    "conform_file": "fuzzc.interop.conform",
+    "conform_dir": "fuzzc.interop.conform",
+    # learning: parameters from data, and readable rules back out
+    "fit": "fuzzc.learning.fit",
+    "FitConfig": "fuzzc.learning.fit",
+    "read_table": "fuzzc.learning.fit",
+    "load_checkpoint": "fuzzc.learning.checkpoint",
+    "save_checkpoint": "fuzzc.learning.checkpoint",
+    "export_checkpoint": "fuzzc.learning.export",
+    "export_text": "fuzzc.learning.export",
+    "learned_system": "fuzzc.learning.export",
+    "diff_systems": "fuzzc.learning.diff",
+    "simplify": "fuzzc.learning.simplify",
+    "write_comparison": "fuzzc.learning.plot_compare",
+}
+
+__all__ = sorted(_WHERE)
 
 
-def read_source(path: str | Path) -> str:
-    try:
-        data = Path(path).read_bytes()
-    except OSError as err:
-        raise FuzzcError(f"{path}: cannot read: {err.strerror}") from None
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as err:
-        line = data[: err.start].count(b"\n") + 1
-        raise FuzzcError(
-            f"{path}:{line}: not a text file (invalid UTF-8 at byte {err.start})"
-        ) from None
+def __getattr__(name: str) -> Any:
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module 'fuzzc.api' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # later look-ups skip this function
+    return value
 
 
-def parse_text(text: str, file: str = "<string>") -> FuzzySystem:
-    from fuzzc.parser import parse
-
-    return parse(text, file)
+def __dir__() -> list[str]:
+    return __all__
 
 
-def check_system(system: FuzzySystem) -> list[Diagnostic]:
-    from fuzzc.check import check
-
-    return check(system)
-
-
-def load_system(path: str | Path, *, allow_warnings: bool = True) -> FuzzySystem:
-    """Parse and check a .fz file; raise CheckFailed (all errors, with locations) if it has any."""
-    text = read_source(path)
-    system = parse_text(text, str(path))
-    diagnostics = check_system(system)
-    if any(d.severity == "error" for d in diagnostics):
-        raise CheckFailed(diagnostics, source=text)
-    return system
+if TYPE_CHECKING:  # static checkers and IDEs see the real definitions
+    pass

@@ -8,22 +8,22 @@ metrics in `info["metrics"]` on its last step, so no TimeLimit wrapper is regist
 
 from __future__ import annotations
 
+from fuzzc.agents.envs.shifts import SHIFT_KINDS, ShiftSchedule
 from gymnasium.envs.registration import register, registry
 
-from agents.envs.catalog import ACTIONS, ENV_IDS, FEATURES, METRICS
-from agents.envs.shifts import SHIFT_KINDS, ShiftSchedule
+from fuzzc.environments import ACTIONS, ENV_IDS, FEATURES, METRICS
 
 _ENTRY_POINTS: dict[str, tuple[str, dict[str, object]]] = {
-    "fuzzc/DynamicNav-v0": ("agents.envs.navigation:DynamicNavEnv", {}),
-    "fuzzc/ClusterAlloc-v0": ("agents.envs.cluster:ClusterAllocEnv", {}),
-    "fuzzc/DriftCartPole-v0": ("agents.envs.cartpole:DriftCartPoleEnv", {}),
+    "fuzzc/DynamicNav-v0": ("fuzzc.agents.envs.navigation:DynamicNavEnv", {}),
+    "fuzzc/ClusterAlloc-v0": ("fuzzc.agents.envs.cluster:ClusterAllocEnv", {}),
+    "fuzzc/DriftCartPole-v0": ("fuzzc.agents.envs.cartpole:DriftCartPoleEnv", {}),
     "fuzzc/DriftCartPoleContinuous-v0": (
-        "agents.envs.cartpole:DriftCartPoleEnv",
+        "fuzzc.agents.envs.cartpole:DriftCartPoleEnv",
         {"continuous": True},
     ),
-    "fuzzc/DriftPendulum-v0": ("agents.envs.pendulum:DriftPendulumEnv", {}),
-    "fuzzc/LaneKeep-v0": ("agents.envs.steering:LaneKeepEnv", {}),
-    "fuzzc/Highway-v0": ("agents.envs.highway:HighwayEnv", {}),
+    "fuzzc/DriftPendulum-v0": ("fuzzc.agents.envs.pendulum:DriftPendulumEnv", {}),
+    "fuzzc/LaneKeep-v0": ("fuzzc.agents.envs.steering:LaneKeepEnv", {}),
+    "fuzzc/Highway-v0": ("fuzzc.agents.envs.highway:HighwayEnv", {}),
 }
 
 for _env_id, (_entry_point, _kwargs) in _ENTRY_POINTS.items():

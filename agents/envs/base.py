@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import gymnasium as gym
+from fuzzc.agents.envs.shifts import ShiftClock, ShiftSchedule, ShiftSpec, resolve_schedule
 
-from agents.envs.catalog import FEATURES
-from agents.envs.shifts import ShiftClock, ShiftSchedule, ShiftSpec, resolve_schedule
+from fuzzc.environments import FEATURES
 
 
 class ShiftingEnv(gym.Env):

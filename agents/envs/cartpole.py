@@ -5,7 +5,7 @@ Barto's friction terms on the cart and the pole. `total_mass` and `polemass_leng
 properties computed from the current masses and length: Gymnasium computes them once in
 `__init__`, so drifting the mass there silently keeps the old dynamics.
 
-Shifts (see `agents.envs.shifts`): the drift ramps pole mass (+100%), half-length (+50%) and both
+Shifts (see `shifts`): the drift ramps pole mass (+100%), half-length (+50%) and both
 friction coefficients (x5) by `drift_scale`; an abrupt event pushes the pole (+1 rad/s on the
 angular velocity) and doubles the pole mass from then on, both scaled by `abrupt_scale`.
 Metrics: return, failure (terminated before the time limit), length, recovery_steps (steps until
@@ -18,15 +18,14 @@ import math
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
-
-from agents.envs.base import ShiftingEnv
-from agents.envs.drawing import Canvas
-from agents.envs.shifts import (
+from fuzzc.agents.envs.base import ShiftingEnv
+from fuzzc.agents.envs.drawing import Canvas
+from fuzzc.agents.envs.shifts import (
     RecoveryTracker,
     ShiftSchedule,
     ShiftSpec,
 )
+from gymnasium import spaces
 
 DEFAULT_SHIFT = ShiftSchedule(drift_start=100, drift_steps=300, abrupt_steps=(250,))
 

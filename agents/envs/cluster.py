@@ -25,11 +25,10 @@ import math
 from typing import Any
 
 import numpy as np
+from fuzzc.agents.envs.base import ShiftingEnv
+from fuzzc.agents.envs.drawing import Canvas
+from fuzzc.agents.envs.shifts import ShiftSchedule, ShiftSpec
 from gymnasium import spaces
-
-from agents.envs.base import ShiftingEnv
-from agents.envs.drawing import Canvas
-from agents.envs.shifts import ShiftSchedule, ShiftSpec
 
 ENV_ID = "fuzzc/ClusterAlloc-v0"
 DEFAULT_SHIFT = ShiftSchedule(drift_start=48, drift_steps=240, abrupt_steps=(150,))

@@ -18,10 +18,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from fuzzc.agents.envs.base import ShiftingEnv
+from fuzzc.agents.envs.shifts import ShiftSchedule, ShiftSpec
 from gymnasium import spaces
-
-from agents.envs.base import ShiftingEnv
-from agents.envs.shifts import ShiftSchedule, ShiftSpec
 
 ENV_ID = "fuzzc/Highway-v0"
 DEFAULT_SHIFT = ShiftSchedule(drift_start=5, drift_steps=20, abrupt_steps=(15,))

@@ -24,15 +24,14 @@ import math
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
-
-from agents.envs.base import ShiftingEnv
-from agents.envs.drawing import Canvas
-from agents.envs.shifts import (
+from fuzzc.agents.envs.base import ShiftingEnv
+from fuzzc.agents.envs.drawing import Canvas
+from fuzzc.agents.envs.shifts import (
     RecoveryTracker,
     ShiftSchedule,
     ShiftSpec,
 )
+from gymnasium import spaces
 
 ENV_ID = "fuzzc/LaneKeep-v0"
 DEFAULT_SHIFT = ShiftSchedule(drift_start=50, drift_steps=250, abrupt_steps=(200,))

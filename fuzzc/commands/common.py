@@ -4,13 +4,32 @@ from __future__ import annotations
 
 import os
 import sys
-import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
-from pathlib import Path
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
+
+from fuzzc.files import write_atomic
+
+__all__ = [
+    "Debug",
+    "console",
+    "err_console",
+    "flag",
+    "reporting",
+    "stdout_write",
+    "write_atomic",
+]
+
+
+def flag(*names: str, **settings: Any) -> Any:
+    """An on/off option, shown in --help without a value placeholder (Typer prints `<bool>`)."""
+    return typer.Option(*names, metavar="", **settings)
+
+
+Debug = Annotated[bool, flag("--debug", help="Show the traceback of an error.")]
 
 # Piped output (CI logs, `| tee`) gets a wide console so tables are not cut to 80 columns.
 _WIDTH = None if sys.stdout.isatty() else int(os.environ.get("COLUMNS", "160"))
@@ -30,22 +49,6 @@ def reporting(debug: bool = False) -> Iterator[None]:
             raise
         err_console.print(err.render(), style="red", markup=False)
         raise typer.Exit(1) from None
-
-
-def write_atomic(path: str | Path, data: str | bytes) -> None:
-    """Write a file so that a crash never leaves it half-written: temp file, then rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data.encode() if isinstance(data, str) else data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def stdout_write(text: str) -> None:

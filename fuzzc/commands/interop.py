@@ -7,9 +7,7 @@ from typing import Annotated
 
 import typer
 
-from fuzzc.commands.common import err_console, reporting, stdout_write, write_atomic
-
-Debug = Annotated[bool, typer.Option("--debug", help="Show the traceback of an error.")]
+from fuzzc.commands.common import Debug, err_console, flag, reporting, stdout_write, write_atomic
 
 
 def import_command(
@@ -59,7 +57,7 @@ def export_command(
     ] = None,
     matlab: Annotated[
         bool,
-        typer.Option(
+        flag(
             "--matlab",
             help="FIS that MATLAB itself reads: refuse fuzzylite's extensions (its shapes, "
             "heights, hedge codes, defaults, several rule blocks).",

@@ -10,12 +10,12 @@ from rich.table import Table
 from rich.text import Text
 
 from fuzzc import ir
-from fuzzc.commands.common import console, err_console, reporting, write_atomic
+from fuzzc.commands.common import Debug, console, err_console, flag, reporting, write_atomic
 from fuzzc.errors import FuzzcError
 
-Files = Annotated[list[Path], typer.Argument(help="Rule files (.fz; .fll/.fis/.fcl for check).")]
-Debug = Annotated[bool, typer.Option("--debug", help="Show the traceback of an error.")]
-
+Files = Annotated[
+    list[Path], typer.Argument(metavar="FILE", help="Rule files (.fz; .fll/.fis/.fcl for check).")
+]
 _STYLE = {"error": "red", "warning": "yellow", "note": "cyan"}
 
 
@@ -25,7 +25,7 @@ def _load(path: Path) -> tuple[ir.FuzzySystem, str]:
 
     text = read_source(path)
     if path.suffix.lower() in (".fz", ""):
-        from fuzzc.parser import parse
+        from fuzzc.language.parser import parse
 
         return parse(text, str(path)), text
     from fuzzc.interop import format_of, read_text
@@ -35,7 +35,7 @@ def _load(path: Path) -> tuple[ir.FuzzySystem, str]:
 
 def check_files(paths: list[Path]) -> tuple[int, int]:
     """Print every file's diagnostics; return (errors, warnings) over all files."""
-    from fuzzc.check import check
+    from fuzzc.language.check import check
 
     n_errors = n_warnings = 0
     for path in paths:
@@ -59,7 +59,7 @@ def _plural(count: int, word: str) -> str:
 
 def check_command(
     files: Files,
-    strict: Annotated[bool, typer.Option("--strict", help="Fail on warnings too.")] = False,
+    strict: Annotated[bool, flag("--strict", help="Fail on warnings too.")] = False,
     debug: Debug = False,
 ) -> None:
     """Check rule files like a compiler: located errors and warnings, exit 1 on errors.
@@ -82,8 +82,8 @@ def check_command(
 def format_file(path: Path) -> tuple[str, str]:
     """(current text, canonical text) of a .fz file; comments are kept."""
     from fuzzc.api import read_source
-    from fuzzc.parser import parse, parse_with_comments
-    from fuzzc.printer import to_text
+    from fuzzc.language.parser import parse, parse_with_comments
+    from fuzzc.language.printer import to_text
 
     text = read_source(path)
     system, comments = parse_with_comments(text, str(path))
@@ -100,7 +100,7 @@ def format_file(path: Path) -> tuple[str, str]:
 def fmt_command(
     files: Files,
     check: Annotated[
-        bool, typer.Option("--check", help="Change nothing; exit 1 if a file would change.")
+        bool, flag("--check", help="Change nothing; exit 1 if a file would change.")
     ] = False,
     debug: Debug = False,
 ) -> None:
@@ -128,7 +128,7 @@ def fmt_command(
 
 
 def _params(system: ir.FuzzySystem, term: ir.Term) -> str:
-    from fuzzc.printer import format_number
+    from fuzzc.language.printer import format_number
     from fuzzc.terms import parameter_names
 
     if term.kind == "function":
@@ -154,7 +154,7 @@ def _row(table: Table, *cells: str) -> None:
 
 def system_tables(system: ir.FuzzySystem) -> list[Table]:
     """The system as rich tables: variables, terms, rule blocks, rules, safety."""
-    from fuzzc.printer import format_constraint, format_number, format_rule
+    from fuzzc.language.printer import format_constraint, format_number, format_rule
 
     variables = Table(title=f"{system.name}: variables", title_justify="left")
     for column in ("variable", "role", "universe", "unit", "binding", "terms", "settings"):

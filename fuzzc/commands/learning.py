@@ -4,7 +4,7 @@
     fuzzc export-learned RUN/last.pt -o LEARNED.fz [--digits N] [--simplify]
     fuzzc diff BEFORE.fz AFTER.fz                               how the sets and rules moved
 
-Thin wrappers: the work is in `fuzzc.fit`, `fuzzc.export`, `fuzzc.simplify` and `fuzzc.diff`.
+Thin wrappers: the work is in `fuzzc.learning` (fit, export, simplify and diff).
 """
 
 from __future__ import annotations
@@ -16,9 +16,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from fuzzc.commands.common import console, err_console, reporting, write_atomic
-
-Debug = Annotated[bool, typer.Option("--debug", help="Show the traceback of an error.")]
+from fuzzc.commands.common import Debug, console, err_console, flag, reporting, write_atomic
 
 
 def register(app: typer.Typer) -> None:
@@ -33,14 +31,19 @@ def fit_command(
     data: Annotated[Path, typer.Argument(help="CSV with a header row: inputs and targets.")],
     target: Annotated[
         list[str],
-        typer.Option("--target", "-t", help="Column to fit: COLUMN (an output) or OUTPUT=COLUMN."),
+        typer.Option(
+            "--target",
+            "-t",
+            metavar="COLUMN",
+            help="Column to fit: COLUMN (an output) or OUTPUT=COLUMN.",
+        ),
     ],
     output: Annotated[Path, typer.Option("--output", "-o", help="Where to write the .fz.")],
     run_dir: Annotated[
         Path | None, typer.Option(help="Checkpoint directory (default: LEARNED.run beside -o).")
     ] = None,
     resume: Annotated[
-        bool, typer.Option("--resume", help="Continue from the run's last checkpoint.")
+        bool, flag("--resume", help="Continue from the run's last checkpoint.")
     ] = False,
     epochs: Annotated[int, typer.Option(help="Most epochs to run.")] = 2000,
     lr: Annotated[float, typer.Option(help="Adam learning rate.")] = 0.01,
@@ -53,9 +56,9 @@ def fit_command(
     threads: Annotated[int, typer.Option(help="Torch threads (1: bit-reproducible).")] = 1,
     checkpoint_every: Annotated[int, typer.Option(help="Epochs between checkpoints.")] = 10,
     simplify: Annotated[
-        bool, typer.Option("--simplify", help="Simplify the learned rules on export.")
+        bool, flag("--simplify", help="Simplify the learned rules on export.")
     ] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    quiet: Annotated[bool, flag("--quiet", "-q", help="No progress bar.")] = False,
     debug: Debug = False,
 ) -> None:
     """Fit a rule file's learnable parameters to data and write the learned rules.
@@ -63,8 +66,8 @@ def fit_command(
     Example: fuzzc fit examples/sinc/sinc.fz train.csv --target z -o sinc.learned.fz
     """
     from fuzzc.api import load_system, read_source
-    from fuzzc.export import export_text
-    from fuzzc.fit import FitConfig, fit, make_dataset, read_table
+    from fuzzc.learning.export import export_text
+    from fuzzc.learning.fit import FitConfig, fit, make_dataset, read_table
 
     with reporting(debug):
         system = load_system(rules)
@@ -115,7 +118,7 @@ def export_learned_command(
         int | None, typer.Option(help="Round learned numbers to N significant digits.")
     ] = None,
     simplify: Annotated[
-        bool, typer.Option("--simplify", help="Merge, drop and prune (Setnes 1998).")
+        bool, flag("--simplify", help="Merge, drop and prune (Setnes 1998).")
     ] = False,
     similarity: Annotated[float, typer.Option(help="Merge sets with Jaccard above this.")] = 0.8,
     min_weight: Annotated[float, typer.Option(help="Prune rules weighing less.")] = 0.05,
@@ -127,8 +130,8 @@ def export_learned_command(
 
     Example: fuzzc export-learned sinc.learned.run -o sinc.learned.fz --digits 4
     """
-    from fuzzc.export import export_checkpoint
-    from fuzzc.simplify import SimplifyConfig
+    from fuzzc.learning.export import export_checkpoint
+    from fuzzc.learning.simplify import SimplifyConfig
 
     with reporting(debug):
         exported = export_checkpoint(
@@ -153,7 +156,7 @@ def diff_command(
     Example: fuzzc diff examples/sinc/sinc.fz sinc.learned.fz
     """
     from fuzzc.api import load_system
-    from fuzzc.diff import diff_systems
+    from fuzzc.learning.diff import diff_systems
 
     with reporting(debug):
         changes = diff_systems(load_system(before), load_system(after))

@@ -11,7 +11,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from fuzzc.commands.common import console, reporting, stdout_write, write_atomic
+from fuzzc.commands.common import Debug, console, reporting, stdout_write, write_atomic
 from fuzzc.errors import FuzzcError
 
 FILE_HELP = "A .fz rule file, or .fll / .fis / .fcl, or a compiled .pt artifact."
@@ -20,7 +20,7 @@ FILE_HELP = "A .fz rule file, or .fll / .fis / .fcl, or a compiled .pt artifact.
 def load_any(path: Path):  # type: ignore[no-untyped-def]
     """The IR of any file the CLI accepts (a compiled artifact gives its learned system)."""
     if path.suffix == ".pt":
-        from fuzzc.compile import load_artifact
+        from fuzzc.compiler.compile import load_artifact
 
         return load_artifact(path).to_ir()
     from fuzzc.interop import load
@@ -30,7 +30,6 @@ def load_any(path: Path):  # type: ignore[no-untyped-def]
 
 File = Annotated[Path, typer.Argument(help=FILE_HELP)]
 Mode = Annotated[str, typer.Option("--mode", help="exact (fuzzylite semantics) or smooth.")]
-Debug = Annotated[bool, typer.Option("--debug", help="Show the traceback of an error.")]
 
 
 def compile_command(
@@ -54,7 +53,7 @@ def compile_command(
     """
     import torch
 
-    from fuzzc.compile import compile_system, count_parameters, save_artifact
+    from fuzzc.compiler.compile import compile_system, count_parameters, save_artifact
 
     with reporting(debug):
         if dtype not in ("float32", "float64"):
@@ -140,7 +139,8 @@ def _read_points(path: Path, names: tuple[str, ...]) -> list[list[float]]:
 def eval_command(
     file: File,
     sets: Annotated[
-        list[str] | None, typer.Option("--set", help="An input value, name=value (repeat).")
+        list[str] | None,
+        typer.Option("--set", metavar="NAME=VALUE", help="An input value, name=value (repeat)."),
     ] = None,
     points: Annotated[
         Path | None, typer.Option("--input", help="CSV with a header of input names.")
@@ -165,7 +165,7 @@ def eval_command(
     """
     import torch
 
-    from fuzzc.compile import compile_system, with_sampling
+    from fuzzc.compiler.compile import compile_system, with_sampling
 
     sets = sets or []
     with reporting(debug):
@@ -224,7 +224,7 @@ def plot_command(
     with reporting(debug):
         system = load_any(file)
         if compare is not None:
-            from fuzzc.plot_compare import comparison_figure
+            from fuzzc.learning.plot_compare import comparison_figure
 
             figure = comparison_figure(system, load_any(compare))
         else:
@@ -243,7 +243,7 @@ def plot_system(system):  # type: ignore[no-untyped-def]
     import matplotlib.pyplot as plt
     import torch
 
-    from fuzzc.compile import compile_system
+    from fuzzc.compiler.compile import compile_system
 
     module = compile_system(system, "exact", torch.float64)
     values = module._term_values()
@@ -265,7 +265,7 @@ def plot_system(system):  # type: ignore[no-untyped-def]
             if term.kind in ("linear", "function"):  # depends on the inputs: nothing to draw
                 axis.plot([], [], color=color, label=f"{term.name} ({term.kind})")
                 continue
-            from fuzzc.membership import membership
+            from fuzzc.compiler.membership import membership
 
             y = membership(term.kind, x, params, height)
             axis.plot(x.numpy(), y.detach().numpy(), color=color, label=term.name)
@@ -296,7 +296,7 @@ def conform_command(
 
     Example: fuzzc conform ../shared/reference/fuzzylite
     """
-    from fuzzc.conform import conform_dir
+    from fuzzc.interop.conform import conform_dir
 
     with reporting(debug):
         with console.status("evaluating reference systems...") as status:

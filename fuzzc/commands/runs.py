@@ -12,7 +12,7 @@ import typer
 from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from fuzzc.commands.common import console, err_console, reporting, write_atomic
+from fuzzc.commands.common import Debug, console, err_console, reporting, write_atomic
 
 
 class Mode(str, Enum):
@@ -49,14 +49,14 @@ def run(
         Path | None,
         typer.Option("--output", "-o", help="Also write every episode's metrics as JSON here."),
     ] = None,
-    debug: Annotated[bool, typer.Option("--debug", help="Show the traceback of an error.")] = False,
+    debug: Debug = False,
 ) -> None:
     """Drive an environment with the rules alone and print its episode metrics.
 
     Example: fuzzc run rules/control.fz --env fuzzc/DriftCartPole-v0 --episodes 20 --shift drift
     """
     with reporting(debug):
-        from agents.controller import run_rules
+        from fuzzc.agents.controller import run_rules
         from fuzzc.api import load_system, read_source
         from fuzzc.errors import FuzzcError
 
@@ -104,7 +104,7 @@ def envs() -> None:
 
     Example: fuzzc envs
     """
-    from agents.envs.catalog import ACTIONS, FEATURES, METRICS
+    from fuzzc.environments import ACTIONS, FEATURES, METRICS
 
     table = Table(
         title="fuzzc environments (bind inputs with `from FEATURE`, outputs with `to action N`)"

@@ -2,6 +2,9 @@
 
 Each format module has `read(text, file) -> FuzzySystem` and `write(system) -> str`; `write`
 raises FuzzcError naming the construct (and its line) that the target format cannot express.
+normalize repairs what other tools write loosely, convert is import/export with its notes, and
+conform evaluates reference systems against fuzzylite's recorded outputs. Imports the language
+and (for conform) the compiler, never learning.
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ def load(path: str | Path, fmt: str | None = None) -> FuzzySystem:
     """Any supported file (.fz, .fll, .fis, .fcl) as IR."""
     fmt = format_of(path, fmt)
     if fmt == "fz":
-        from fuzzc.api import load_system
+        from fuzzc.language.source import load_system
 
         return load_system(path)
     try:

@@ -46,8 +46,8 @@ def with_samples(system: ir.FuzzySystem, samples: int) -> ir.FuzzySystem:
 
 def import_system(path: str | Path, fmt: str | None = None, samples: int | None = None) -> Imported:
     """Read an FLL, FIS or FCL file and print it as .fz."""
-    from fuzzc.check import check
-    from fuzzc.printer import to_text
+    from fuzzc.language.check import check
+    from fuzzc.language.printer import to_text
 
     fmt = format_of(path, fmt)
     if fmt not in FORMATS:

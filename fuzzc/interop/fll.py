@@ -300,7 +300,7 @@ class _Reader:
                 raise self.error(
                     "a Function term needs a formula", line, kind_column, len(fll_kind)
                 )
-            from fuzzc.expression import parse_formula
+            from fuzzc.language.formula import parse_formula
 
             parse_formula(rest, ir.Span(self.file, line.number, rest_column))
             return ir.Term(ident, kind, formula=rest, span=span)

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 import torch
+from fuzzc.agents.controller import RuleController, ShiftSplit, bind, run_rules, with_conditions
 from gymnasium import spaces
 
-from agents.controller import RuleController, ShiftSplit, bind, run_rules, with_conditions
 from fuzzc.api import parse_text
 from fuzzc.errors import FuzzcError
 
@@ -44,7 +44,7 @@ def test_conditional_constraint_applies_from_degree_one_half() -> None:
 
 
 def test_condition_degrees_come_from_the_compiler() -> None:
-    from fuzzc.compile import compile_system
+    from fuzzc.compiler.compile import compile_system
 
     system = parse_text(FORCE)
     module = compile_system(with_conditions(system))
@@ -167,7 +167,7 @@ def test_run_leaves_the_torch_thread_count_as_it_was() -> None:
 
 
 def test_apply_safety_clips_in_order_and_passes_gradients_where_unclipped() -> None:
-    from agents.controller import Limit, apply_safety
+    from fuzzc.agents.controller import Limit, apply_safety
 
     y = torch.tensor([[0.9, -2.0], [0.1, 0.5]], requires_grad=True)
     degrees = torch.tensor([[0.7], [0.2]])

@@ -1,4 +1,4 @@
-"""Hypothesis strategies for random *valid* fuzzy systems (IR that `fuzzc.check` accepts).
+"""Hypothesis strategies for random *valid* fuzzy systems (IR that `fuzzc.language.check` accepts).
 
 Shared by every round-trip test (printer, FLL/FIS/FCL interchange, serialisation, compiler):
 
@@ -263,7 +263,7 @@ def systems(
     exotic_names: bool = False,
     mamdani_only: bool = False,
 ) -> ir.FuzzySystem:
-    """A random FuzzySystem that `fuzzc.check.check` accepts without errors."""
+    """A random FuzzySystem that `fuzzc.language.check.check` accepts without errors."""
     n_inputs = draw(st.integers(1, max_inputs))
     n_outputs = draw(st.integers(1, max_outputs))
     variable_names = draw(_unique_names(n_inputs + n_outputs, exotic_names))

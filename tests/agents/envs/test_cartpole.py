@@ -7,8 +7,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
-
-from agents.envs.cartpole import DriftCartPoleEnv
+from fuzzc.agents.envs.cartpole import DriftCartPoleEnv
 
 
 def test_total_mass_and_polemass_length_follow_the_drift() -> None:

@@ -6,8 +6,7 @@ import math
 
 import numpy as np
 import pytest
-
-from agents.envs.cluster import ClusterAllocEnv, erlang_c
+from fuzzc.agents.envs.cluster import ClusterAllocEnv, erlang_c
 
 
 def erlang_c_direct(servers: int, offered: float) -> float:

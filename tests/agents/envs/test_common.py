@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from agents.envs.catalog import ACTIONS, FEATURES, METRICS
+from fuzzc.environments import ACTIONS, FEATURES, METRICS
 from tests.agents.envs.conftest import FAST_ENVS, rollout, traces_equal
 
 

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from agents.envs.features import feature_matrix
+from fuzzc.agents.envs.features import feature_matrix
 
 
 def test_single_environment_features_become_one_row_in_the_order_asked() -> None:

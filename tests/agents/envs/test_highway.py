@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents.envs.catalog import FEATURES
+from fuzzc.environments import FEATURES
 
 pytest.importorskip("highway_env")
 

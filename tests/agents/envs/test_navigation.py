@@ -5,8 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from agents.envs.navigation import DynamicNavEnv
+from fuzzc.agents.envs.navigation import DynamicNavEnv
 
 
 def steer_to_goal(info: dict) -> np.ndarray:

@@ -5,8 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-
-from agents.envs.pendulum import DriftPendulumEnv
+from fuzzc.agents.envs.pendulum import DriftPendulumEnv
 
 
 def test_matches_gymnasium_pendulum_without_shift() -> None:

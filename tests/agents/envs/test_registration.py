@@ -1,4 +1,5 @@
-"""Importing agents.envs registers every environment and stays cheap; the catalog is import-free."""
+"""Importing fuzzc.agents.envs registers every environment and stays cheap; the catalog is
+import-free."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from pathlib import Path
 
 import gymnasium as gym
 
-from agents.envs.catalog import ACTIONS, ENV_IDS, FEATURES, METRICS
+from fuzzc.environments import ACTIONS, ENV_IDS, FEATURES, METRICS
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -22,9 +23,10 @@ def test_every_catalogued_environment_is_registered() -> None:
 
 def test_importing_the_package_imports_no_environment() -> None:
     code = (
-        "import sys, agents.envs; "
-        "loaded = [m for m in sys.modules if m.startswith('agents.envs.') or m == 'highway_env']; "
-        "assert sorted(loaded) == ['agents.envs.catalog', 'agents.envs.shifts'], loaded"
+        "import sys, fuzzc.agents.envs; "
+        "loaded = [m for m in sys.modules "
+        "if m.startswith('fuzzc.agents.envs.') or m == 'highway_env']; "
+        "assert sorted(loaded) == ['fuzzc.agents.envs.shifts'], loaded"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
 
@@ -32,7 +34,7 @@ def test_importing_the_package_imports_no_environment() -> None:
 def test_catalog_imports_neither_gymnasium_nor_numpy() -> None:
     code = (
         "import importlib.util, sys; "
-        "spec = importlib.util.spec_from_file_location('catalog', 'agents/envs/catalog.py'); "
+        "spec = importlib.util.spec_from_file_location('catalog', 'fuzzc/environments.py'); "
         "module = importlib.util.module_from_spec(spec); spec.loader.exec_module(module); "
         "assert 'gymnasium' not in sys.modules and 'numpy' not in sys.modules; "
         "assert module.FEATURES['fuzzc/DriftPendulum-v0'][:2] == ('angle', 'angular_velocity')"

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from agents.envs.steering import LaneKeepEnv
+from fuzzc.agents.envs.steering import LaneKeepEnv
 
 
 def straight(env: LaneKeepEnv) -> None:

@@ -9,7 +9,7 @@ import torch
 from typer.testing import CliRunner
 
 from fuzzc.cli import app
-from fuzzc.compile import load_artifact
+from fuzzc.compiler.compile import load_artifact
 
 REFERENCE = Path(__file__).resolve().parents[3].parent / "shared" / "reference" / "fuzzylite"
 

@@ -1,0 +1,351 @@
+"""The compiler: an IR `FuzzySystem` becomes a `torch.nn.Module`.
+
+    module = compile_system(system, mode="exact")      # fuzzylite's semantics, float32/64
+    y = module(x)                                      # (N, n_inputs) -> (N, n_outputs)
+    y, trace = module(x, trace=True)
+
+Parameters are stored unconstrained and mapped so that every set stays valid while training:
+
+- ordered knots (triangle, trapezoid, rectangle, s/z/pi shapes, semi-ellipse, discrete x's) are
+  the leftmost knot plus cumulative softplus offsets, or, within finite bounds, a stick-breaking
+  softmax of the gaps between the lower bound, the knots and the upper bound;
+- widths and standard deviations (gaussian, two-sided gaussian, bell width, cosine, spike) pass
+  through softplus;
+- other locations (centres, inflections, ramp/arc/concave ends, constants) pass through a sigmoid
+  scaled to the bounds;
+- discrete y's through a sigmoid into [0, 1]; slopes and linear coefficients are free.
+
+Bounds are `Learn.bounds` where declared, otherwise the variable's universe, widened to take in
+the initial values. Knots that start equal (a shoulder `triangle(0, 0, 4)`) or on a bound start a
+small gap apart (1e-3 of the span) so the offset has a gradient. Fixed terms and weights are
+buffers holding their exact values, so a system with nothing to learn computes exactly what its
+IR says. Names read `inputs.<variable>.<term>.<param>`, `outputs.<variable>.<term>.<param>` and
+`rules.<block>.<index>.weight`; a name that is not a valid attribute gets a trailing `_`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from fuzzc import ir
+from fuzzc.allocation import no_gc
+from fuzzc.compiler import serialize
+from fuzzc.compiler.inference import ExactInference, Trace
+from fuzzc.compiler.membership import MONOTONIC
+from fuzzc.compiler.parameters import (
+    Namespace,
+    PackedParameters,
+    RuleWeights,
+    TermParameters,
+    TermSpec,
+    is_bounded,
+    safe_key,
+    term_spec,
+    unconstrained,
+)
+from fuzzc.compiler.smooth import SmoothInference
+from fuzzc.errors import FuzzcError
+from fuzzc.terms import TERM_KINDS
+
+MODES = ("exact", "smooth")
+LAYOUTS = ("named", "packed")
+ARTIFACT_FORMAT = "fuzzc-module"
+ARTIFACT_VERSION = 1
+
+# -------------------------------------------------------------------------------- the module
+
+
+class FuzzyModule(nn.Module):
+    """A compiled fuzzy system: `forward(x[N, n_inputs]) -> y[N, n_outputs]`.
+
+    `input_names`, `output_names` and `system` (the IR it came from) describe it; `to_ir()` gives
+    the IR with the current parameter values; `term_parameters()` the constrained values as
+    differentiable tensors (for regularisers). Outputs with lock-previous keep the last value of
+    each call in the `previous_outputs` buffer (fuzzylite's state across `process()` calls);
+    `reset()` forgets it.
+    """
+
+    def __init__(
+        self,
+        system: ir.FuzzySystem,
+        mode: str = "exact",
+        dtype: torch.dtype = torch.float32,
+        clamp: bool | None = None,
+        nan_policy: str = "default",
+        layout: str = "named",
+    ) -> None:
+        super().__init__()
+        if mode not in MODES:
+            raise FuzzcError(f"unknown mode {mode!r}", hint="use exact or smooth")
+        if layout not in LAYOUTS:
+            raise FuzzcError(f"unknown parameter layout {layout!r}", hint="use named or packed")
+        self.system = system
+        self.mode = mode
+        self.dtype = dtype
+        self.clamp = clamp
+        self.layout = layout
+        self.input_names = tuple(v.name for v in system.inputs)
+        self.output_names = tuple(v.name for v in system.outputs)
+        self.inputs = Namespace()
+        self.outputs = Namespace()
+        # By (variable, term name); with repeated names the last term wins, as in fuzzylite.
+        self._terms: dict[tuple[str, str], TermParameters] = {}
+        self._positions: dict[tuple[str, int], TermParameters] = {}
+        packs = self._packs(system, dtype) if layout == "packed" else {}
+        for group, variables in (("inputs", system.inputs), ("outputs", system.outputs)):
+            container = getattr(self, group)
+            for variable in variables:
+                holder = Namespace()
+                container.add_module(safe_key(variable.name), holder)
+                for index, term in enumerate(variable.terms):
+                    spec = term_spec(system, group, variable, term)
+                    packed = packs.get((variable.name, index))
+                    module = TermParameters(spec, term.params, term.height, dtype, packed)
+                    key = safe_key(term.name)
+                    while key in holder._modules:  # a repeated name keeps its own parameters
+                        key += "_"
+                    holder.add_module(key, module)
+                    self._terms[(variable.name, term.name)] = module
+                    self._positions[(variable.name, index)] = module
+        self.rules = RuleWeights(system, dtype)
+        self.register_buffer(
+            "previous_outputs",
+            torch.full((len(system.outputs),), math.nan, dtype=dtype),
+            persistent=False,
+        )
+        if mode == "exact":
+            self.engine: Any = ExactInference(system, clamp=clamp, nan_policy=nan_policy)
+        else:
+            self.engine = SmoothInference(system, clamp=True if clamp is None else clamp)
+
+    def _packs(
+        self, system: ir.FuzzySystem, dtype: torch.dtype
+    ) -> dict[tuple[str, int], tuple[PackedParameters, int]]:
+        """Learnable terms grouped by how their parameters map, one parameter per group."""
+        groups: dict[tuple, list[tuple[str, int, TermSpec, list[float]]]] = {}  # type: ignore[type-arg]
+        for group, variables in (("inputs", system.inputs), ("outputs", system.outputs)):
+            for variable in variables:
+                for index, term in enumerate(variable.terms):
+                    spec = term_spec(system, group, variable, term)
+                    if not spec.learnable or "fixed" in spec.roles:
+                        continue
+                    key = (
+                        group,
+                        spec.kind,
+                        len(spec.names),
+                        spec.roles,
+                        spec.chain,
+                        is_bounded(spec),
+                    )
+                    raw = unconstrained(spec, term.params)
+                    groups.setdefault(key, []).append((variable.name, index, spec, raw))
+        self.packed = Namespace()
+        packs: dict[tuple[str, int], tuple[PackedParameters, int]] = {}
+        for number, (key, members) in enumerate(groups.items()):
+            names = [(v, system.variable(v).terms[i].name) for v, i, _, _ in members]
+            holder = PackedParameters([raw for _, _, _, raw in members], names, dtype)
+            self.packed.add_module(f"{key[0]}_{key[1]}_{number}", holder)
+            for row, (variable, index, _, _) in enumerate(members):
+                packs[(variable, index)] = (holder, row)
+        return packs
+
+    # -- parameters ----------------------------------------------------------------------------
+    def term_parameters(self) -> dict[tuple[str, str], Tensor]:
+        """Constrained parameter values per (variable, term), differentiable."""
+        return {key: module.constrained() for key, module in self._terms.items()}
+
+    def rule_weights(self) -> Tensor:
+        """Constrained rule weights in system order, differentiable."""
+        return self.rules()
+
+    def _term_values(self) -> dict[tuple[str, str], tuple[list[Tensor], Tensor]]:
+        return {key: (module.values(), module.height) for key, module in self._terms.items()}
+
+    def reset(self) -> None:
+        """Forget the lock-previous state."""
+        self.previous_outputs.fill_(math.nan)
+
+    # -- evaluation ----------------------------------------------------------------------------
+    def forward(self, x: Tensor, trace: bool = False) -> Tensor | tuple[Tensor, Trace]:
+        if x.dim() != 2 or x.shape[1] != len(self.input_names):
+            raise FuzzcError(
+                f"expected inputs of shape (N, {len(self.input_names)}) for "
+                f"{', '.join(self.input_names)}, got {tuple(x.shape)}"
+            )
+        x = x.to(self.previous_outputs.dtype)
+        if self.mode == "exact":
+            y, tr, state = self.engine(x, self._term_values(), self.rules(), self.previous_outputs)
+            with torch.no_grad():
+                self.previous_outputs.copy_(state.detach())
+        else:
+            y, tr = self.engine(x, self, trace)
+        return (y, tr) if trace else y
+
+    # -- back to the IR ------------------------------------------------------------------------
+    def to_ir(self) -> ir.FuzzySystem:
+        """The system with the current (learned) parameter values, same structure as compiled."""
+        with torch.no_grad():
+            values = {k: [float(v) for v in m.constrained()] for k, m in self._positions.items()}
+            weights = [float(w) for w in self.rules()]
+
+        def variable(v):  # type: ignore[no-untyped-def]
+            terms = tuple(
+                _with_params(t, values[(v.name, i)])
+                if t.params and self._positions[(v.name, i)].spec.learnable
+                else t
+                for i, t in enumerate(v.terms)
+            )
+            return replace(v, terms=terms)
+
+        index = 0
+        blocks = []
+        for block in self.system.rule_blocks:
+            rules = []
+            for rule in block.rules:
+                w, learns = weights[index], bool(self.rules.learn[index])
+                index += 1
+                rules.append(replace(rule, weight=w) if learns and w != rule.weight else rule)
+            blocks.append(replace(block, rules=tuple(rules)))
+        return replace(
+            self.system,
+            inputs=tuple(variable(v) for v in self.system.inputs),
+            outputs=tuple(variable(v) for v in self.system.outputs),
+            rule_blocks=tuple(blocks),
+        )
+
+    def extra_repr(self) -> str:
+        return f"system={self.system.name!r}, mode={self.mode!r}"
+
+
+def _with_params(term: ir.Term, values: list[float]) -> ir.Term:
+    # Keep the IR's own floats where nothing changed, so to_ir() of a fixed system is identical.
+    if all(a == b for a, b in zip(term.params, values, strict=True)):
+        return term
+    return replace(term, params=tuple(values))
+
+
+def with_sampling(system: ir.FuzzySystem, samples: int) -> ir.FuzzySystem:
+    """The system with every integral defuzzifier sampling `samples` points, both ends included
+    (MATLAB evalfis's NumSamplePoints, 101 by default there)."""
+    if samples < 2:
+        raise FuzzcError(f"--samples: need at least 2 points, got {samples}")
+    outputs = []
+    for out in system.outputs:
+        d = out.defuzzifier
+        if d is not None and d.kind in ir.INTEGRAL_DEFUZZIFIERS:
+            out = replace(out, defuzzifier=replace(d, resolution=samples, sampling="linspace"))
+        outputs.append(out)
+    return replace(system, outputs=tuple(outputs))
+
+
+def compile_system(
+    system: ir.FuzzySystem,
+    mode: str = "exact",
+    dtype: torch.dtype = torch.float32,
+    clamp: bool | None = None,
+    *,
+    nan_policy: str = "default",
+    layout: str = "named",
+) -> FuzzyModule:
+    """Compile an IR system to a torch module.
+
+    mode: "exact" (fuzzylite's semantics) or "smooth" (fast and differentiable, for learning).
+    clamp: None follows each input's lock-range (exact) or clamps (smooth); True/False overrides.
+    nan_policy: "default" (NaN inputs give the declared default and a warning) or "propagate"
+    (fuzzylite's behaviour, used by conformance).
+    layout: "named" (one tensor per term parameter, `inputs.<variable>.<term>.<param>`) or
+    "packed" (one tensor per group of learnable terms that map alike, `packed.<group>`: much
+    less autograd bookkeeping when training many terms; to_ir and term_parameters work alike).
+    """
+    for variable in (*system.inputs, *system.outputs):
+        for term in variable.terms:
+            if term.kind not in TERM_KINDS:
+                raise FuzzcError(f"unknown term kind {term.kind!r}", term.span)
+    for output in system.outputs:
+        # A declared Tsukamoto defuzzifier inverts each consequent; say which term cannot be
+        # inverted here rather than failing inside the first forward pass.
+        d = output.defuzzifier
+        if d is not None and d.ts_type == "tsukamoto":
+            for term in output.terms:
+                if term.kind not in MONOTONIC:
+                    raise FuzzcError(
+                        f"Tsukamoto defuzzification of {output.name!r} needs monotonic terms; "
+                        f"{term.name!r} is a {term.kind}",
+                        term.span,
+                        hint="use ramp, sigmoid, s_shape, z_shape, concave ... or takagi_sugeno",
+                    )
+    with no_gc():
+        return FuzzyModule(
+            system, mode=mode, dtype=dtype, clamp=clamp, nan_policy=nan_policy, layout=layout
+        )
+
+
+# ------------------------------------------------------------------------------- artifacts
+
+
+def save_artifact(module: FuzzyModule, path: str | Path) -> None:
+    """Write IR (plain data) + state dict; loadable with torch.load(weights_only=True)."""
+    import io
+
+    from fuzzc.files import write_atomic
+
+    payload = {
+        "format": ARTIFACT_FORMAT,
+        "version": ARTIFACT_VERSION,
+        "system": serialize.system_to_data(module.system),
+        "mode": module.mode,
+        "dtype": str(module.dtype).removeprefix("torch."),
+        "clamp": module.clamp,
+        "layout": module.layout,
+        "state_dict": {k: v.detach().cpu() for k, v in module.state_dict().items()},
+    }
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    write_atomic(path, buffer.getvalue())
+
+
+def load_artifact(path: str | Path, map_location: str | torch.device | None = "cpu") -> FuzzyModule:
+    """Read a compiled artifact; refuse anything that would need pickled code."""
+    import pickle
+
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except FileNotFoundError:
+        raise FuzzcError(f"{path}: no such file") from None
+    except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, AttributeError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise FuzzcError(
+            f"{path}: not a fuzzc artifact, or it holds pickled code that is never loaded "
+            f"({first[:160]})"
+        ) from None
+    if not isinstance(payload, dict) or payload.get("format") != ARTIFACT_FORMAT:
+        raise FuzzcError(f"{path}: not a fuzzc artifact (no 'format: {ARTIFACT_FORMAT}')")
+    if payload.get("version") != ARTIFACT_VERSION:
+        raise FuzzcError(f"{path}: artifact version {payload.get('version')!r} is not supported")
+    system = serialize.system_from_data(payload["system"])
+    dtype = getattr(torch, str(payload.get("dtype", "float32")), torch.float32)
+    module = compile_system(
+        system,
+        payload.get("mode", "exact"),
+        dtype,
+        payload.get("clamp"),
+        layout=payload.get("layout", "named"),
+    )
+    try:
+        module.load_state_dict(payload["state_dict"])
+    except (RuntimeError, KeyError) as err:
+        raise FuzzcError(f"{path}: the state dict does not fit the system ({err})") from None
+    return module
+
+
+def count_parameters(module: FuzzyModule) -> tuple[int, int]:
+    """(learnable, fixed) scalar parameter counts, for summaries."""
+    learnable = sum(p.numel() for p in module.parameters())
+    fixed = sum(b.numel() for name, b in module.named_buffers() if name in module.state_dict())
+    return learnable, fixed

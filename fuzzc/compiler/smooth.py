@@ -1,0 +1,590 @@
+"""Smooth inference: the fast differentiable form of a fuzzy system, for learning.
+
+From the same IR as exact mode, but built for gradients and speed:
+
+- memberships of all terms of one kind are evaluated together (one call per kind), and kept as
+  log-memberships: analytically for gaussian, bell and sigmoid (so a narrow set never underflows
+  to zero), `log` elsewhere with exact zeros mapped to a large negative floor;
+- the conjunction is the product t-norm in log space: the firing strengths of all rules are ONE
+  matrix product of the (N, literals) log-memberships by a (literals x rules) incidence matrix;
+  hedges are powers there (`very` doubles, `somewhat` halves a log-membership; `not`, `extremely`
+  and `seldom` are computed from the membership, then logged);
+- rules whose antecedent holds OR or NOT(...) take a slower path, evaluated rule by rule with the
+  product t-norm and the probabilistic sum (a + b - ab), NOT as 1 - x;
+- each output is a weighted average normalised in log space (softmax over its rules):
+  Takagi-Sugeno consequents (constant, linear, function, and Tsukamoto inverses) weighted by
+  firing strength; Mamdani consequents by firing strength times the term's area, at the term's
+  centroid, which is the centroid of the product-implication, sum-aggregation fuzzy set;
+- inputs are clamped to their universes by default.
+
+What differs from exact mode: the declared conjunction, disjunction, implication, aggregation
+and activation method are not used (product / probabilistic sum / sum, all rules active); integral
+defuzzifiers are all treated as the centroid of the sum-product set; lock-previous is not
+applied; outputs cannot be read by antecedents (compile such chained systems in exact mode).
+A row where no rule fires (every rule has a membership that is exactly zero) or an input is NaN
+takes the output's default, as in exact mode.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+from fuzzc import ir
+from fuzzc.compiler import expression
+from fuzzc.compiler.inference import Trace, rule_labels, sample_points, term_of
+from fuzzc.compiler.membership import MONOTONIC, Context, membership, tsukamoto
+from fuzzc.compiler.norms import HEDGES
+from fuzzc.compiler.parameters import FREE, is_bounded, map_parameters
+from fuzzc.errors import FuzzcError
+
+# Log-membership of an exact zero. Finite so that 0 * floor stays 0 in the incidence product.
+LOG_ZERO = -1e30
+_FIRED = LOG_ZERO / 1e3  # a rule whose log firing is below this has a zero membership
+_CENTROID_POINTS = 1000
+
+
+def _safe_log(mu: Tensor) -> Tensor:
+    positive = mu > 0
+    return torch.where(positive, torch.log(torch.where(positive, mu, 1.0)), LOG_ZERO)
+
+
+def _log_membership(kind: str, x: Tensor, params: list[Tensor], height: Tensor) -> Tensor:
+    """log(membership), analytically where fuzzylite's formula allows it, without underflow."""
+    log_h = _safe_log(height)
+    if kind == "gaussian":
+        mean, sigma = params
+        return log_h - torch.square(x - mean) / (2.0 * sigma**2)
+    if kind == "bell":
+        center, width, slope = params
+        return log_h - torch.log1p(torch.pow(torch.abs((x - center) / width), 2.0 * slope))
+    if kind == "sigmoid":
+        inflection, slope = params
+        return log_h - nn.functional.softplus(-slope * (x - inflection))
+    return _safe_log(membership(kind, x, params, height))
+
+
+def _log1m(log_mu: Tensor) -> Tensor:
+    """log(1 - mu) from log(mu)."""
+    one_minus = -torch.expm1(log_mu)
+    return _safe_log(one_minus)
+
+
+@dataclass(frozen=True)
+class _Literal:
+    """`input is [hedges] term` as a column of the literal matrix."""
+
+    input: int
+    term: int  # index in the input's terms; -1 for `any`
+    hedges: tuple[str, ...]
+
+
+@dataclass
+class _KindGroup:
+    """Input terms of one kind whose parameters map alike, evaluated in one call."""
+
+    kind: str
+    keys: list[tuple[str, str]]
+    columns: list[int]  # column of each term in the base log-membership matrix
+    inputs: list[int]  # input index of each term
+
+
+class SmoothInference(nn.Module):
+    """The smooth form of a system (see the module docstring). Holds buffers, no parameters."""
+
+    def __init__(self, system: ir.FuzzySystem, clamp: bool = True) -> None:
+        super().__init__()
+        self.system = system
+        self.clamp = clamp
+        self.rules_labels = rule_labels(system)
+        input_index = {v.name: i for i, v in enumerate(system.inputs)}
+        outputs = {o.name for o in system.outputs}
+        self._build_inputs(system)
+        self._stacks: dict[tuple, _Stack] = {}  # type: ignore[type-arg]
+        self._picks: dict[str, Tensor] = {}
+        self.register_buffer(
+            "lower", torch.tensor([v.minimum for v in system.inputs]), persistent=False
+        )
+        self.register_buffer(
+            "upper", torch.tensor([v.maximum for v in system.inputs]), persistent=False
+        )
+        literals: dict[_Literal, int] = {}
+        self.fast: list[tuple[int, dict[int, int]]] = []  # (rule index, literal -> count)
+        self.slow: list[tuple[int, ir.Expression]] = []
+        self.active: list[int] = []
+        self.consequents: list[tuple[int, ir.Proposition]] = []
+        index = -1
+        for block in system.rule_blocks:
+            for rule in block.rules:
+                index += 1
+                if not (block.enabled and rule.enabled):
+                    continue
+                for p in ir.propositions(rule.antecedent):
+                    if p.variable in outputs:
+                        raise FuzzcError(
+                            f"smooth mode cannot read the output {p.variable!r} in an antecedent",
+                            p.span or rule.span,
+                            hint="compile chained systems with mode='exact'",
+                        )
+                self.active.append(index)
+                counts = self._conjunction(rule.antecedent, input_index, literals)
+                if counts is None:
+                    self.slow.append((index, rule.antecedent))
+                else:
+                    self.fast.append((index, counts))
+                for c in rule.consequents:
+                    self.consequents.append((index, c))
+        self.literals = list(literals)
+        self.n_rules = index + 1
+        # Plain literals read their base column directly; hedged ones (and `any`) get extra
+        # columns after the base ones, so the literal matrix is usually the base matrix itself.
+        self.extras = [lit for lit in self.literals if lit.hedges or lit.term < 0]
+        column_of = {
+            lit: self.base_columns[(lit.input, lit.term)]
+            for lit in self.literals
+            if not (lit.hedges or lit.term < 0)
+        }
+        column_of.update({lit: self.n_base + k for k, lit in enumerate(self.extras)})
+        incidence = torch.zeros(self.n_base + len(self.extras), len(self.fast))
+        for j, (_, counts) in enumerate(self.fast):
+            for literal, count in counts.items():
+                incidence[column_of[self.literals[literal]], j] += float(count)
+        self.register_buffer("incidence", incidence, persistent=False)
+        fast_order = [r for r, _ in self.fast]
+        self.fast_is_all = not self.slow and fast_order == list(range(self.n_rules))
+        self.outputs_rules: list[list[tuple[int, ir.Proposition]]] = []
+        self.term_lists: list[list[ir.Term]] = []
+        self.identity_rules: list[bool] = []
+        for j, out in enumerate(system.outputs):
+            rules = [(r, p) for r, p in self.consequents if p.variable == out.name]
+            self.outputs_rules.append(rules)
+            self.term_lists.append([term_of(out, p.term or "") for _, p in rules])
+            self.identity_rules.append(
+                len(rules) == self.n_rules and all(r == k for k, (r, _) in enumerate(rules))
+            )
+            picks = torch.tensor([r for r, _ in rules], dtype=torch.long)
+            self.register_buffer(f"output_rules_{j}", picks, persistent=False)
+        self.formulas = {
+            (v.name, t.name): expression.parse_formula(t.formula or "", t.span)
+            for v in (*system.inputs, *system.outputs)
+            for t in v.terms
+            if t.kind == "function"
+        }
+        for (variable, term), formula in self.formulas.items():
+            read = set(expression.variables(formula)) & outputs
+            if read:
+                raise FuzzcError(
+                    f"smooth mode cannot evaluate term {term!r} of {variable!r}: its formula "
+                    f"reads the output {sorted(read)[0]!r}",
+                    system.variable(variable).term(term).span,
+                    hint="compile chained systems with mode='exact'",
+                )
+
+    # -- structure -----------------------------------------------------------------------------
+    def _build_inputs(self, system: ir.FuzzySystem) -> None:
+        self.base_columns: dict[tuple[int, int], int] = {}
+        groups: dict[str, _KindGroup] = {}
+        column = 0
+        for i, variable in enumerate(system.inputs):
+            for t, term in enumerate(variable.terms):
+                self.base_columns[(i, t)] = column
+                if term.kind in ("discrete", "linear", "function"):
+                    kind = f"{term.kind}:{variable.name}:{term.name}"  # one term per call
+                else:
+                    kind = term.kind
+                group = groups.setdefault(kind, _KindGroup(term.kind, [], [], []))
+                group.keys.append((variable.name, term.name))
+                group.columns.append(column)
+                group.inputs.append(i)
+                column += 1
+        self.n_base = column
+        self.groups = list(groups.values())
+        order = [c for g in self.groups for c in g.columns]
+        inverse = torch.empty(len(order), dtype=torch.long)
+        inverse[torch.tensor(order, dtype=torch.long)] = torch.arange(len(order))
+        self.register_buffer("base_order", inverse, persistent=False)
+        self.base_in_order = order == list(range(len(order)))
+        for g, group in enumerate(self.groups):
+            self.register_buffer(
+                f"group_inputs_{g}", torch.tensor(group.inputs, dtype=torch.long), persistent=False
+            )
+
+    def _literal(self, p: ir.Proposition, input_index: dict[str, int]) -> _Literal:
+        i = input_index[p.variable]
+        if p.hedges and p.hedges[-1] == "any":
+            return _Literal(i, -1, p.hedges)
+        variable = self.system.inputs[i]
+        term = term_of(variable, p.term or "")
+        t = max(k for k, candidate in enumerate(variable.terms) if candidate is term)
+        return _Literal(i, t, p.hedges)
+
+    def _conjunction(
+        self, node: ir.Expression, input_index: dict[str, int], literals: dict[_Literal, int]
+    ) -> dict[int, int] | None:
+        """Literal counts of a pure conjunction, or None when OR / NOT need the slow path."""
+        if isinstance(node, ir.Proposition):
+            literal = self._literal(node, input_index)
+            column = literals.setdefault(literal, len(literals))
+            return {column: 1}
+        if isinstance(node, ir.And):
+            left = self._conjunction(node.left, input_index, literals)
+            right = self._conjunction(node.right, input_index, literals)
+            if left is None or right is None:
+                return None
+            for k, v in right.items():
+                left[k] = left.get(k, 0) + v
+            return left
+        return None
+
+    def _stack(self, key: tuple, modules: list) -> _Stack:  # type: ignore[type-arg]
+        stack = self._stacks.get(key)
+        if stack is None or any(a is not b for a, b in zip(stack.modules, modules, strict=True)):
+            stack = self._stacks[key] = _Stack(modules)
+        return stack
+
+    # -- evaluation ----------------------------------------------------------------------------
+    def forward(
+        self, x: Tensor, module: nn.Module, trace: bool = False
+    ) -> tuple[Tensor, Trace | None]:
+        system = self.system
+        terms = module._terms  # type: ignore[attr-defined]
+        if self.clamp:
+            x = torch.maximum(torch.minimum(x, self.upper.to(x.dtype)), self.lower.to(x.dtype))
+        base = self._base_log_memberships(x, terms)
+        literals = self._literal_matrix(base)
+        log_weights = module.rules.log_weights()  # type: ignore[attr-defined]
+        log_firing = self._log_firing(x, literals, base, terms, log_weights)
+        context = Context(x, {v.name: x[:, i] for i, v in enumerate(system.inputs)})
+        ys, fell_back = [], []
+        for j, out in enumerate(system.outputs):
+            y, none_fired = self._output(j, out, x, log_firing, terms, context)
+            ys.append(y)
+            fell_back.append(none_fired)
+        y = torch.stack(ys, dim=1) if ys else x[:, :0]
+        fell = torch.stack(fell_back, dim=1) if fell_back else torch.zeros_like(y, dtype=torch.bool)
+        y, fell = self._nan_inputs(x, y, fell)
+        if not trace:
+            return y, None
+        memberships = {}
+        for i, variable in enumerate(system.inputs):
+            cols = [self.base_columns[(i, t)] for t in range(len(variable.terms))]
+            memberships[variable.name] = torch.exp(base[:, cols]) if cols else x[:, :0]
+        return y, Trace(
+            memberships,
+            torch.exp(log_firing),
+            self.rules_labels,
+            fell,
+            tuple(o.name for o in system.outputs),
+        )
+
+    def _base_log_memberships(self, x: Tensor, terms) -> Tensor:  # type: ignore[no-untyped-def]
+        pieces = []
+        for g, group in enumerate(self.groups):
+            stack = self._stack(("in", g), [terms[k] for k in group.keys])
+            values = stack()
+            heights = _heights(stack.modules)
+            columns = x.index_select(1, getattr(self, f"group_inputs_{g}"))
+            params = list(values.unbind(dim=1))
+            if group.kind == "discrete":
+                mu = membership("discrete", columns, list(values[0].unbind()), heights[0])
+                pieces.append(_safe_log(mu))
+            elif group.kind in ("linear", "function"):
+                key = group.keys[0]
+                context = Context(x, {v.name: x[:, i] for i, v in enumerate(self.system.inputs)})
+                mu = membership(
+                    group.kind,
+                    columns[:, 0],
+                    list(values[0].unbind()),
+                    heights[0],
+                    self.formulas.get(key),
+                    context,
+                )
+                pieces.append(_safe_log(mu)[:, None])
+            else:
+                pieces.append(_log_membership(group.kind, columns, params, heights))
+        if not pieces:
+            return x.new_zeros(x.shape[0], 0)
+        base = torch.cat(pieces, dim=1) if len(pieces) > 1 else pieces[0]
+        return base if self.base_in_order else base.index_select(1, self.base_order)
+
+    def _literal_matrix(self, base: Tensor) -> Tensor:
+        if not self.extras:
+            return base
+        columns = []
+        for literal in self.extras:
+            if literal.term < 0:
+                value = base.new_zeros(base.shape[0])
+                if literal.hedges[:-1]:
+                    value = _safe_log(_apply(literal.hedges[:-1], torch.exp(value)))
+                columns.append(value)
+                continue
+            value = base[:, self.base_columns[(literal.input, literal.term)]]
+            columns.append(_log_hedges(literal.hedges, value))
+        return torch.cat([base, torch.stack(columns, dim=1)], dim=1)
+
+    def _log_firing(self, x, literals, base, terms, log_weights) -> Tensor:  # type: ignore[no-untyped-def]
+        n = x.shape[0]
+        if self.fast_is_all:  # every rule a conjunction, in order: one matrix product
+            firing = literals @ self.incidence.to(literals.dtype)
+            return firing if log_weights is None else firing + log_weights
+        pieces, order = [], []
+        if self.fast:
+            pieces.append(literals @ self.incidence.to(literals.dtype))
+            order.extend(r for r, _ in self.fast)
+        for r, antecedent in self.slow:
+            pieces.append(self._slow(antecedent, base)[:, None])
+            order.append(r)
+        full = torch.full((n, self.n_rules), LOG_ZERO, dtype=x.dtype, device=x.device)
+        if pieces:
+            index = torch.tensor(order, dtype=torch.long, device=x.device)
+            full = full.index_copy(1, index, torch.cat(pieces, dim=1))
+        return full if log_weights is None else full + log_weights
+
+    def _slow(self, node: ir.Expression, base: Tensor) -> Tensor:
+        if isinstance(node, ir.Proposition):
+            i = next(k for k, v in enumerate(self.system.inputs) if v.name == node.variable)
+            literal = self._literal(node, {node.variable: i})
+            if literal.term < 0:
+                return _safe_log(_apply(node.hedges, torch.zeros_like(base[:, 0])))
+            return _log_hedges(node.hedges, base[:, self.base_columns[(i, literal.term)]])
+        if isinstance(node, ir.Not):
+            return _log1m(self._slow(node.operand, base))
+        left, right = self._slow(node.left, base), self._slow(node.right, base)
+        if isinstance(node, ir.And):
+            return left + right
+        # probabilistic sum: 1 - (1 - a)(1 - b), in log space
+        return _log1m(_log1m(left) + _log1m(right))
+
+    def _output(self, j, out, x, log_firing, terms, context):  # type: ignore[no-untyped-def]
+        rules = self.outputs_rules[j]
+        if not rules or not out.enabled:
+            fallback = torch.full((x.shape[0],), out.default, dtype=x.dtype, device=x.device)
+            return fallback, torch.ones_like(fallback, dtype=torch.bool)
+        if self.identity_rules[j]:
+            logits = log_firing
+        else:
+            logits = log_firing.index_select(1, getattr(self, f"output_rules_{j}"))
+        for k, (_, p) in enumerate(rules):
+            if p.hedges:  # hedges on a conclusion act on its firing strength
+                logits = logits.clone()
+                logits[:, k] = _log_hedges(p.hedges, logits[:, k])
+        term_list = self.term_lists[j]
+        d = out.defuzzifier
+        integral = d is None or d.kind in ir.INTEGRAL_DEFUZZIFIERS
+        if integral:
+            centroids, log_areas = self._centroids(out, term_list, terms, x)
+            logits = logits + log_areas
+        # Normalise in log space: shift by the row maximum (a constant for the gradient, so it is
+        # detached), exponentiate, and divide the weighted sums by the sum of weights at the end.
+        top = logits.amax(dim=1, keepdim=True)
+        none_fired = top[:, 0] <= _FIRED
+        weights = torch.exp(logits - top.detach())
+        if integral:
+            y = (weights @ centroids) / weights.sum(dim=1)
+        else:
+            y = self._weighted(out, term_list, terms, context, logits, weights)
+            if d.kind == "weighted_sum":
+                y = y * torch.exp(top.detach()[:, 0])
+            else:
+                y = y / weights.sum(dim=1)
+        y = torch.where(none_fired | torch.isnan(y), out.default, y)
+        if out.lock_range:
+            y = torch.clamp(y, out.minimum, out.maximum)
+        return y, none_fired
+
+    def _centroids(self, out, term_list, terms, x):  # type: ignore[no-untyped-def]
+        d = out.defuzzifier or ir.Defuzzifier("centroid")
+        grid_spec = ir.Defuzzifier(d.kind, min(d.resolution, _CENTROID_POINTS), d.sampling)
+        grid = sample_points(grid_spec, out.minimum, out.maximum, x.dtype, x.device)
+        unique: dict[str, int] = {}
+        for term in term_list:
+            unique.setdefault(term.name, len(unique))
+        rows = []
+        for name in unique:
+            module = terms[(out.name, name)]
+            term = term_of(out, name)
+            rows.append(
+                membership(
+                    term.kind,
+                    grid,
+                    list(module.constrained().unbind()),
+                    module.height,
+                    self.formulas.get((out.name, name)),
+                    Context(x, {}),
+                )
+            )
+        # Negative memberships (formulas can give them) count as 0, as aggregation from 0 does.
+        mu = torch.stack(rows).clamp_min(0.0)  # (terms, points)
+        area = mu.sum(dim=1)
+        centroid = (mu * grid).sum(dim=1) / area
+        pick = torch.tensor([unique[t.name] for t in term_list], dtype=torch.long, device=x.device)
+        return centroid.index_select(0, pick), _safe_log(area).index_select(0, pick)
+
+    def _weighted(self, out, term_list, terms, context, logits, weights):  # type: ignore[no-untyped-def]
+        """Sum over rules of weight times consequent value (weights not yet normalised)."""
+        d = out.defuzzifier
+        ts_type = d.ts_type if d is not None else None
+        kinds = {t.kind for t in term_list}
+        if ts_type is None or ts_type == "automatic":
+            ts_type = "tsukamoto" if kinds <= MONOTONIC else "takagi_sugeno"
+        if kinds <= {"linear", "constant"} and ts_type == "takagi_sugeno":
+            # sum_r w_r (c_r . x + d_r) = ((w @ C) * x).sum(1) + w @ d: no (N, rules) matrix of
+            # consequent values is ever built.
+            if kinds == {"constant"}:  # zeroth order: the weighted constants
+                return weights @ self._constant_vector(out, term_list, terms)
+            coefficients = self._consequent_matrix(out, term_list, terms, context.inputs)
+            augmented = torch.cat([context.inputs, context.inputs.new_ones(len(weights), 1)], 1)
+            return ((weights @ coefficients) * augmented).sum(dim=1)
+        columns = []
+        for k, term in enumerate(term_list):
+            module = terms[(out.name, term.name)]
+            params = list(module.constrained().unbind())
+            w = torch.exp(logits[:, k])
+            if ts_type == "tsukamoto":
+                columns.append(tsukamoto(term.kind, w, params, module.height))
+            else:
+                formula = self.formulas.get((out.name, term.name))
+                columns.append(membership(term.kind, w, params, module.height, formula, context))
+        return (weights * torch.stack(columns, dim=1)).sum(dim=1)
+
+    def _constant_vector(self, out, term_list, terms) -> Tensor:  # type: ignore[no-untyped-def]
+        """(rules,): the constant of each rule's consequent."""
+        names = [t.name for t in term_list]
+        unique = list(dict.fromkeys(names))
+        values = self._stack(("const", out.name), [terms[(out.name, n)] for n in unique])()[:, 0]
+        if len(unique) == len(names):
+            return values
+        pick = self._picks.get(out.name)
+        if pick is None or pick.device != values.device:
+            index = [unique.index(n) for n in names]
+            pick = self._picks[out.name] = torch.tensor(index, device=values.device)
+        return values.index_select(0, pick)
+
+    def _consequent_matrix(self, out, term_list, terms, inputs) -> Tensor:  # type: ignore[no-untyped-def]
+        """(rules, inputs + 1): linear coefficients per rule; a constant is slopes 0."""
+        names = [t.name for t in term_list]
+        unique = list(dict.fromkeys(names))
+        if len(unique) == len(names) and all(t.kind == "linear" for t in term_list):
+            # one linear term per rule, in rule order: the stacked coefficients are the matrix
+            return self._stack(("out", out.name), [terms[(out.name, n)] for n in names])()
+        rows = {}
+        for name in unique:
+            row = terms[(out.name, name)].constrained()
+            if term_of(out, name).kind == "constant":
+                row = torch.cat([row.new_zeros(inputs.shape[1]), row])
+            rows[name] = row
+        return torch.stack([rows[n] for n in names])
+
+    def _nan_inputs(self, x: Tensor, y: Tensor, fell: Tensor) -> tuple[Tensor, Tensor]:
+        rows = torch.isnan(x).any(dim=1)
+        if not bool(rows.any()):
+            return y, fell
+        defaults = torch.tensor(
+            [o.default for o in self.system.outputs], dtype=y.dtype, device=y.device
+        )
+        warnings.warn(
+            f"{int(rows.sum())} input row(s) hold NaN: outputs set to the declared default there",
+            RuntimeWarning,
+            stacklevel=6,  # the caller of module(x), past torch's Module.__call__
+        )
+        return torch.where(rows[:, None], defaults, y), fell | rows[:, None]
+
+
+class _Stack:
+    """Constrained (n, k) values of n terms, mapped in one go when they share a mapping.
+
+    Built once per group of terms; what can be decided from the specs is decided here, so a
+    forward pass does one stack of the stored values and one vectorised mapping.
+    """
+
+    def __init__(self, modules: list) -> None:  # type: ignore[type-arg]
+        self.modules = modules
+        specs = {
+            (m.spec.kind, m.spec.roles, m.spec.chain, m.spec.learnable, is_bounded(m.spec))
+            for m in modules
+        }
+        self.shared = len(specs) == 1 and len(modules) > 1
+        spec = modules[0].spec
+        holders = [m._packed[0] if m._packed else None for m in modules]
+        first = holders[0]
+        self.packed = (
+            first[0]
+            if first is not None
+            and all(h is not None and h[0] is first[0] and h[1] == i for i, h in enumerate(holders))
+            and first[0].weight.shape[0] == len(modules)
+            else None
+        )
+        self.identity = not spec.learnable or (
+            not spec.chain and all(r == FREE for r in spec.roles)
+        )
+
+    def __call__(self) -> Tensor:
+        modules = self.modules
+        if len(modules) == 1:
+            return modules[0].constrained()[None]
+        if not self.shared:
+            return torch.stack([m.constrained() for m in modules])
+        if self.packed is not None:  # the rows of one packed parameter, in order: no stacking
+            raw = self.packed.weight
+        else:
+            raw = torch.stack([p for m in modules for p in m.parameters_in_order()])
+            raw = raw.view(len(modules), -1)
+        if self.identity:
+            return raw
+        lower, upper = _bounds(modules)
+        return map_parameters(modules[0].spec, raw, lower, upper)
+
+
+def _stack_constrained(modules: list) -> Tensor:  # type: ignore[type-arg]
+    return _Stack(modules)()
+
+
+# Stacked bounds of a group of terms: constant buffers, stacked once per device and dtype.
+_BOUNDS: dict[tuple[int, ...], tuple[Tensor, Tensor]] = {}
+
+
+def _heights(modules: list) -> Tensor:  # type: ignore[type-arg]
+    key = ("h", *(id(m.height) for m in modules))
+    cached = _BOUNDS.get(key)  # type: ignore[arg-type]
+    first = modules[0].height
+    if cached is None or cached[0].device != first.device or cached[0].dtype != first.dtype:
+        cached = (torch.stack([m.height for m in modules]), first)
+        _BOUNDS[key] = cached  # type: ignore[index]
+    return cached[0]
+
+
+def _bounds(modules: list) -> tuple[Tensor, Tensor]:  # type: ignore[type-arg]
+    key = tuple(id(m.lower) for m in modules)
+    cached = _BOUNDS.get(key)
+    first = modules[0].lower
+    if cached is None or cached[0].device != first.device or cached[0].dtype != first.dtype:
+        cached = (torch.stack([m.lower for m in modules]), torch.stack([m.upper for m in modules]))
+        if len(_BOUNDS) > 4096:  # many compiled modules over a long session: start afresh
+            _BOUNDS.clear()
+        _BOUNDS[key] = cached
+    return cached
+
+
+def _apply(hedges: tuple[str, ...], mu: Tensor) -> Tensor:
+    for hedge in reversed(hedges):
+        mu = HEDGES[hedge](mu)
+    return mu
+
+
+def _log_hedges(hedges: tuple[str, ...], log_mu: Tensor) -> Tensor:
+    """Hedges on a log-membership: powers stay in log space; the others go through mu."""
+    for hedge in reversed(hedges):
+        if hedge == "very":
+            log_mu = 2.0 * log_mu
+        elif hedge == "somewhat":
+            log_mu = 0.5 * log_mu
+        elif hedge == "not":
+            log_mu = _log1m(log_mu)
+        elif hedge == "any":
+            log_mu = torch.zeros_like(log_mu)
+        else:
+            log_mu = _safe_log(HEDGES[hedge](torch.exp(log_mu)))
+    return log_mu

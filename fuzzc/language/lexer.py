@@ -1,0 +1,195 @@
+"""A fast contextual lexer for the .fz grammar, plugged into Lark's LALR parser.
+
+Lark's own contextual lexer tries each terminal of the parser state in turn and matches the
+whitespace between tokens separately; on 10,000-rule files that was half the parse time. This
+lexer scans with one master regular expression and then asks the parser which terminal the word
+can be *here*: a word that spells a keyword is that keyword where the grammar accepts it and a
+name elsewhere (`term none constant(0)`, `then turn is none`), exactly as Lark's contextual
+lexer decides. The grammar file stays the single definition of the terminals: which terminals
+a word can be is found by matching it against their patterns.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator
+from copy import copy
+from typing import Any
+
+from lark.exceptions import UnexpectedCharacters, UnexpectedToken
+from lark.lexer import Lexer, LexerState, Token
+from lark.parsers.lalr_analysis import Shift
+
+from fuzzc.language.rule_scanner import scan_rule
+
+# Words that structure rules and blocks are never names unless backquoted: `if x is then`
+# would otherwise read `then` as a term and report a confusing error further on.
+RESERVED = frozenset({"if", "then", "and", "or", "with", "is", "end"})
+
+# What the master expression recognises; the grammar's terminals then classify WORD and SYMBOL.
+_MASTER = re.compile(
+    r"""
+    (?P<SPACE>[ \t\f\r\n\ufeff]+)
+  | (?P<COMMENT>\#[^\n]*)
+  | (?P<QUOTED_NAME>`(?:[^`\\\n]|\\.)*`)
+  | (?P<STRING>"(?:[^"\\\n]|\\.)*")
+  | (?P<SIGNED_SPECIAL>[+-](?i:inf(?:inity)?|nan)(?!\w))
+  | (?P<NUMBER>[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?)
+  | (?P<WORD>(?!\d)\w+(?:\.\w+)*)
+  | (?P<SYMBOL><=|>=|==|!=|[<>\[\](),:=])
+    """,
+    re.VERBOSE,
+)
+_FIXED_TYPES = {"QUOTED_NAME": "QUOTED_NAME", "STRING": "STRING", "NUMBER": "NUMBER"}
+
+
+def next_terminals(parser_state: Any) -> set[str]:
+    """The terminals that can really come next in `parser_state` (a Lark LALR ParserState).
+
+    The keys of the state's action table are not that set: LALR merges the states of every
+    place a construct occurs, so after a number in `triangle(0, 0.5` the table also lists what
+    may follow a number in a universe, an activation or a defuzzifier, and a wrong token may
+    even be reduced on before the error shows. Feeding each candidate to a copy of the parser
+    (without the transformer's callbacks) keeps those that get shifted, as Lark's
+    `InteractiveParser.accepts()` does; this works on the bare state the lexer has too. Only
+    error paths call it, so its cost (one trial parse step per candidate) does not matter.
+    """
+    conf = copy(parser_state.parse_conf)
+    conf.callbacks = {}  # no IR building (and no errors from it) on fake, empty tokens
+    return {
+        terminal
+        for terminal in conf.states[parser_state.position]
+        # Upper case: a terminal; the table also holds the nonterminals' goto entries.
+        if terminal.isupper() and _takes(parser_state, conf, terminal)
+    }
+
+
+def _takes(parser_state: Any, conf: Any, terminal: str) -> bool:
+    """Whether the parser in `parser_state` shifts `terminal` (after any reductions)."""
+    trial = parser_state.copy(deepcopy_values=False)
+    trial.parse_conf = conf
+    try:
+        trial.feed_token(Token(terminal, ""), terminal == "$END")
+    except UnexpectedToken:
+        return False
+    return True
+
+
+def _really_accepted(parser_state: Any, choices: list[str]) -> list[str]:
+    """Those of `choices` (terminals the state's table lists) that can really come next."""
+    conf = copy(parser_state.parse_conf)
+    conf.callbacks = {}
+    return [c for c in choices if _takes(parser_state, conf, c)]
+
+
+class FzLexer(Lexer):
+    """Lark custom lexer (interface 2: it sees the parser state)."""
+
+    __future_interface__ = 2
+
+    def __init__(self, lexer_conf: Any) -> None:
+        ignored = set(lexer_conf.ignore)
+        self._terminals = [
+            (
+                t.name,
+                re.compile(t.pattern.to_regexp(), re.IGNORECASE if "i" in t.pattern.flags else 0),
+            )
+            for t in lexer_conf.terminals
+            if t.name not in ignored and t.name not in ("COMMENT",)
+        ]
+        self._kinds: dict[str, tuple[str, ...]] = {}
+        # Set by the parser to collect comments (for `fuzzc fmt`); None ignores them.
+        self.comments: list[Token] | None = None
+        # Set by the parser: the file name for spans of fast-path rules, and the depth limit.
+        self.file = "<string>"
+        self.max_depth = 200
+        self.fast_rules = True
+
+    def _candidates(self, text: str) -> tuple[str, ...]:
+        """The terminals `text` could be, keywords before NAME."""
+        kinds = self._kinds.get(text)
+        if kinds is None:
+            matching = [name for name, regex in self._terminals if regex.fullmatch(text)]
+            matching.sort(key=lambda name: name in ("NAME", "QUOTED_NAME"))
+            kinds = self._kinds[text] = tuple(matching)
+        return kinds
+
+    def lex(self, lexer_state: LexerState, parser_state: Any) -> Iterator[Token]:
+        text_slice = lexer_state.text
+        text: str = text_slice.text
+        position, end = text_slice.start, text_slice.end
+        states = parser_state.parse_conf.parse_table.states
+        line, line_start = 1, 0
+        match_at = _MASTER.match
+        comments = self.comments
+        while position < end:
+            match = match_at(text, position)
+            if match is None:
+                raise UnexpectedCharacters(
+                    text,
+                    position,
+                    line,
+                    position - line_start + 1,
+                    allowed=next_terminals(parser_state),
+                    state=parser_state.position,
+                )
+            group = match.lastgroup
+            value = match.group()
+            start, position = position, match.end()
+            if group == "SPACE":
+                newlines = value.count("\n")
+                if newlines:
+                    line += newlines
+                    line_start = start + value.rindex("\n") + 1
+                continue
+            column = start - line_start + 1
+            if group == "COMMENT":
+                if comments is not None:
+                    comments.append(
+                        Token(
+                            "COMMENT",
+                            value,
+                            start,
+                            line,
+                            column,
+                            line,
+                            column + len(value),
+                            position,
+                        )
+                    )
+                continue
+            kind = _FIXED_TYPES.get(group)  # type: ignore[arg-type]
+            if (
+                group == "WORD"
+                and self.fast_rules
+                and value.lower() in ("if", "rule")
+                and "FAST_RULE" in states[parser_state.position]
+            ):
+                scanned = scan_rule(text, start, self.file, line, line_start, self.max_depth)
+                if scanned is not None:
+                    rule, position = scanned
+                    token = Token("FAST_RULE", value, start, line, column, line, column, position)
+                    token.value = rule  # the parser hands it to the `fast_rule` callback
+                    yield token
+                    continue
+            if kind is None:
+                candidates = self._candidates(value)
+                if not candidates:  # a symbol the grammar never uses (cannot happen today)
+                    raise UnexpectedCharacters(
+                        text,
+                        start,
+                        line,
+                        column,
+                        allowed=next_terminals(parser_state),
+                        state=parser_state.position,
+                    )
+                accepted = states[parser_state.position]
+                choices = [c for c in candidates if c in accepted]
+                if len(choices) > 1 and accepted[choices[0]][0] is not Shift:
+                    # A word that is a keyword or a name, and the table would reduce on the
+                    # keyword: LALR merges lookaheads across contexts, so that reduction may
+                    # lead nowhere (`learn >= 0  learn <= 1` in a safety block, with an output
+                    # named learn). Shifts are exact; only this rare case needs a trial.
+                    choices = _really_accepted(parser_state, choices) or choices
+                kind = choices[0] if choices else candidates[0]
+            yield Token(kind, value, start, line, column, line, column + len(value), position)

@@ -1,0 +1,180 @@
+"""A fast path for the common rule line: `[rule NAME:] if P (and|or) P ... then C and C [with W]`.
+
+Files with thousands of rules spend nearly all their parse time feeding LALR one token at a
+time (about 26 tokens per rule). The lexer offers each line that starts a rule to `scan_rule`
+first; when the whole line is such a plain rule (plain names, hedges, `any`, `and`/`or`, a
+weight, `learn`/`fixed`), it comes back as one ready-made `ir.Rule` with the same spans Lark's
+path gives, and the parser takes it as a single `FAST_RULE` token. Anything else (parentheses,
+`not`, keywords used as names, a rule over several lines, an error) returns None and goes through
+the grammar as usual, so errors and unusual rules are always handled by the one grammar.
+`tests/fuzzc/language/test_parser.py` checks that both paths give identical rules and spans.
+"""
+
+from __future__ import annotations
+
+import re
+
+from fuzzc import ir
+from fuzzc.language.printer import QUOTED_WORDS
+
+# Every word with a meaning in the grammar (the printer quotes the same words): the fast path
+# never takes one of them for a name; the grammar sometimes does, by context, on its own path.
+KEYWORDS = QUOTED_WORDS
+HEDGE_WORDS = ("very", "somewhat", "extremely", "seldom", "not")
+
+_NAME = r"(?!\d)\w+(?:\.\w+)*"
+_NUMBER = r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?"
+# One line: [rule NAME:] if CONDITIONS then CONCLUSIONS [with NUMBER] [learn|fixed] [# ...]
+_RULE_LINE = re.compile(
+    rf"""
+    (?:(?i:rule)[ \t]+(?P<name>{_NAME})[ \t]*:[ \t]*)?
+    (?i:if)[ \t]+(?P<conditions>[^\n#`"()]*?)
+    [ \t]+(?i:then)[ \t]+(?P<conclusions>[^\n#`"()]*?)
+    (?:[ \t]+(?i:with)[ \t]+(?P<weight>{_NUMBER}))?
+    (?:[ \t]+(?P<learn>(?i:learn|fixed)))?
+    [ \t]*(?=\#|\r?\n|$)
+    """,
+    re.VERBOSE,
+)
+_CONNECTIVES = re.compile(r"([ \t]+(?i:and|or)[ \t]+)")
+_AND = re.compile(r"([ \t]+(?i:and)[ \t]+)")
+# variable, hedges, term (or `any`)
+_PROPOSITION = re.compile(
+    rf"({_NAME})[ \t]+(?i:is)[ \t]+((?:(?i:very|somewhat|extremely|seldom|not)[ \t]+)*)({_NAME})"
+)
+# Proposition text -> (variable, term, hedges), or None when the grammar must judge it; a big
+# rule set repeats the same few propositions many times.
+_PIECES: dict[str, tuple[str, str | None, tuple[str, ...]] | None] = {}
+
+
+def _piece(text: str) -> tuple[str, str | None, tuple[str, ...]] | None:
+    if text in _PIECES:
+        return _PIECES[text]
+    result = None
+    match = _PROPOSITION.fullmatch(text)
+    if match is not None:
+        variable, hedge_text, term = match.groups()
+        hedges = tuple(h.lower() for h in hedge_text.split())
+        if variable.lower() not in KEYWORDS:
+            if term.lower() == "any":
+                result = (variable, None, (*hedges, "any"))
+            elif term.lower() not in KEYWORDS:
+                result = (variable, term, hedges)
+    if len(_PIECES) < 100_000:
+        _PIECES[text] = result
+    return result
+
+
+def _propositions(
+    text: str, splitter: re.Pattern[str], file: str, line: int, column: int
+) -> tuple[list[ir.Proposition], list[str]] | None:
+    """The propositions of `text` (starting at `column`) and the connectives between them."""
+    parts = splitter.split(text)
+    propositions: list[ir.Proposition] = []
+    for index in range(0, len(parts), 2):
+        piece = parts[index]
+        parsed = _piece(piece)
+        if parsed is None:
+            return None
+        span = _span(file, line, column, line, column + len(piece))
+        propositions.append(
+            _new(ir.Proposition, variable=parsed[0], term=parsed[1], hedges=parsed[2], span=span)
+        )
+        column += len(piece)
+        if index + 1 < len(parts):
+            column += len(parts[index + 1])
+    connectives = [parts[i].strip().lower() for i in range(1, len(parts), 2)]
+    return propositions, connectives
+
+
+def _new(cls: type, **fields: object) -> object:
+    """Build a frozen IR record without its __init__ (which sets each field through
+    object.__setattr__): a 10,000-rule file builds 200,000 of them, and this halves their cost.
+    Only for classes without __post_init__ (Span, Proposition, And, Or, Rule)."""
+    record = object.__new__(cls)
+    record.__dict__.update(fields)
+    return record
+
+
+def _span(file: str, line: int, column: int, end_line: int | None, end_column: int | None):
+    return _new(
+        ir.Span, file=file, line=line, column=column, end_line=end_line, end_column=end_column
+    )
+
+
+def _join(first: ir.Span | None, last: ir.Span | None) -> ir.Span | None:
+    if first is None or last is None:
+        return first or last
+    return _span(first.file, first.line, first.column, last.end_line, last.end_column)
+
+
+def scan_rule(
+    text: str, position: int, file: str, line: int, line_start: int, max_depth: int
+) -> tuple[ir.Rule, int] | None:
+    """(the rule starting at `position`, where it ends) if the line is a plain rule, else None."""
+    match = _RULE_LINE.match(text, position)
+    if match is None:
+        return None
+    name = match.group("name")
+    if name is not None and name.lower() in KEYWORDS:
+        return None
+
+    def column(group: str) -> int:
+        return match.start(group) - line_start + 1
+
+    conditions = _propositions(
+        match.group("conditions"), _CONNECTIVES, file, line, column("conditions")
+    )
+    conclusions = _propositions(match.group("conclusions"), _AND, file, line, column("conclusions"))
+    if conditions is None or conclusions is None:
+        return None
+    antecedent, depth = _expression(*conditions)
+    if depth > max_depth:
+        return None
+    consequents = conclusions[0]
+
+    last = consequents[-1].span
+    weight = 1.0
+    if match.group("weight") is not None:
+        weight = float(match.group("weight"))
+        last = ir.Span(
+            file, line, column("weight"), line, column("weight") + len(match.group("weight"))
+        )
+    learn = None
+    if match.group("learn") is not None:
+        word = match.group("learn")
+        learn = ir.Learn(enabled=word.lower() == "learn")
+        last = ir.Span(file, line, column("learn"), line, column("learn") + len(word))
+    first = ir.Span(file, line, position - line_start + 1)
+    rule = ir.Rule(
+        antecedent=antecedent,
+        consequents=tuple(consequents),
+        weight=weight,
+        name=name,
+        enabled=True,
+        learn_weight=learn,
+        span=_join(first, last),
+    )
+    return rule, match.end()
+
+
+def _expression(
+    propositions: list[ir.Proposition], connectives: list[str]
+) -> tuple[ir.Expression, int]:
+    """The tree the grammar builds: AND before OR, both left-associative; and its depth."""
+    terms: list[tuple[ir.Expression, int]] = []
+    node: ir.Expression = propositions[0]
+    depth = 1
+    for word, right in zip(connectives, propositions[1:], strict=True):
+        if word == "and":
+            node = _new(ir.And, left=node, right=right, span=_join(node.span, right.span))
+            depth += 1
+        else:
+            terms.append((node, depth))
+            node, depth = right, 1
+    terms.append((node, depth))
+    node, depth = terms[0]
+    for right, right_depth in terms[1:]:
+        node = _new(ir.Or, left=node, right=right, span=_join(node.span, right.span))
+        depth = max(depth, right_depth) + 1
+    return node, depth

@@ -1,0 +1,528 @@
+"""Fitting a fuzzy system to data: Adam on the composite objective, in smooth mode.
+
+    L = task MSE + beta * L_reg (membership complexity) + eta * L_interp (L1 on rule weights)
+
+Read `fit()` top to bottom: data split, module and optimizer, (resume), the epoch loop with
+early stopping and checkpoints, then the best parameters back as IR. Only the parameters the
+`.fz` file marks learnable train (the compiler freezes the others). Runs are seeded and
+deterministic: the split and the batch order come from one torch Generator whose state is
+checkpointed, and `threads=1` keeps floating-point reductions in one order, so a run resumed
+after a kill ends bit-identical to an unbroken one.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import math
+import signal
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from fuzzc.compiler.compile import compile_system
+from fuzzc.errors import FuzzcError
+from fuzzc.ir import FuzzySystem
+from fuzzc.learning import shapes
+from fuzzc.learning.checkpoint import (
+    LAST,
+    SAMPLE_ROWS,
+    Checkpoint,
+    load_checkpoint,
+    save_checkpoint,
+)
+from fuzzc.learning.export import learned_system
+from fuzzc.learning.losses import (
+    MAX_WIDTH,
+    MIN_WIDTH,
+    SetTable,
+    membership_complexity,
+    rule_sparsity,
+)
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Every setting of a fit, with its default (the CLI's flags mirror these)."""
+
+    epochs: int = 2000  # upper bound; early stopping usually ends sooner
+    lr: float = 0.01  # Adam step size
+    batch_size: int = 0  # 0: the whole training set in every step
+    beta: float = 0.01  # weight of L_reg, the membership-complexity hinges
+    eta: float = 0.001  # weight of L_interp, L1 on learnable rule weights
+    val_fraction: float = 0.2  # share of rows held out for early stopping (0: stop on train loss)
+    patience: int = 200  # epochs without a validation improvement before stopping
+    min_delta: float = 0.0  # an improvement smaller than this does not count
+    seed: int = 0
+    threads: int = 1  # torch threads; 1 keeps runs bit-reproducible
+    checkpoint_every: int = 10  # epochs between checkpoints (and one at the end)
+    min_width: float = MIN_WIDTH  # sets narrower than this fraction of the universe are penalised
+    max_width: float = MAX_WIDTH  # ... and wider than this one
+    dtype: str = "float32"
+
+    def __post_init__(self) -> None:
+        checks = {
+            "epochs": self.epochs >= 1,
+            "lr": self.lr > 0 and math.isfinite(self.lr),
+            "batch-size": self.batch_size >= 0,
+            "beta": self.beta >= 0,
+            "eta": self.eta >= 0,
+            "val-fraction": 0 <= self.val_fraction < 1,
+            "patience": self.patience >= 1,
+            "threads": self.threads >= 1,
+            "checkpoint-every": self.checkpoint_every >= 1,
+            "min-width": 0 <= self.min_width < self.max_width,
+            "dtype": self.dtype in ("float32", "float64"),
+        }
+        for flag, ok in checks.items():
+            if not ok:
+                value = getattr(self, flag.replace("-", "_"))
+                raise FuzzcError(f"--{flag}: invalid value {value!r}")
+
+    def resumable_with(self, other: FitConfig) -> bool:
+        """Whether a checkpoint written with `other` may continue under this config."""
+        mine, theirs = dataclasses.asdict(self), dataclasses.asdict(other)
+        for free in ("checkpoint_every",):  # how often we save does not change the result
+            mine.pop(free), theirs.pop(free)
+        return mine == theirs
+
+
+# ----------------------------------------------------------------------------------------- data
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """Rows of inputs (in `system.inputs` order) and targets, with the outputs they train."""
+
+    inputs: Tensor
+    targets: Tensor
+    outputs: tuple[str, ...]
+    digest: str
+
+    def __len__(self) -> int:
+        return self.inputs.shape[0]
+
+
+def read_table(path: str | Path) -> tuple[list[str], list[list[float]]]:
+    """A CSV file with a header row of column names and numbers below it."""
+    path = Path(path)
+    try:
+        with path.open(newline="", encoding="utf-8") as handle:
+            reader = csv.reader(handle)
+            header = [name.strip() for name in next(reader, [])]
+            rows = []
+            for row in reader:
+                if not row or all(not cell.strip() for cell in row):
+                    continue
+                if len(row) != len(header):
+                    raise FuzzcError(
+                        f"{path}:{reader.line_num}: {len(row)} values, "
+                        f"but the header names {len(header)} columns"
+                    )
+                try:
+                    rows.append([float(cell) for cell in row])
+                except ValueError as err:
+                    raise FuzzcError(f"{path}:{reader.line_num}: not a number: {err}") from None
+    except OSError as err:
+        raise FuzzcError(f"{path}: cannot read: {err.strerror}") from None
+    except UnicodeDecodeError:
+        raise FuzzcError(f"{path}: not a text file (invalid UTF-8)") from None
+    if not header:
+        raise FuzzcError(f"{path}: empty file; expected a header row of column names")
+    if not rows:
+        raise FuzzcError(f"{path}: no data rows below the header")
+    return header, rows
+
+
+def make_dataset(
+    system: FuzzySystem,
+    header: Sequence[str],
+    rows: Sequence[Sequence[float]],
+    targets: Sequence[str],
+    where: str = "data",
+) -> Dataset:
+    """Pick the input columns by name and the target columns given by `--target`.
+
+    A target is `COLUMN` (the output of that name, or the only output) or `OUTPUT=COLUMN`.
+    """
+    if not targets:
+        raise FuzzcError("--target: name at least one column to fit")
+    columns = {name: i for i, name in enumerate(header)}
+    output_names = [v.name for v in system.outputs]
+    outputs, target_columns = [], []
+    for target in targets:
+        output, _, column = target.partition("=")
+        if not column:
+            column = output
+            output = output if output in output_names or len(output_names) != 1 else output_names[0]
+        if output not in output_names:
+            raise FuzzcError(
+                f"--target {target}: the system has no output {output!r}",
+                hint=f"write OUTPUT=COLUMN; outputs: {', '.join(output_names)}",
+            )
+        if column not in columns:
+            raise FuzzcError(f"--target {target}: {where} has no column {column!r}")
+        if output in outputs:
+            raise FuzzcError(f"--target {target}: output {output!r} is targeted twice")
+        outputs.append(output)
+        target_columns.append(columns[column])
+    missing = [v.name for v in system.inputs if v.name not in columns]
+    if missing:
+        raise FuzzcError(
+            f"{where}: no column for input(s) {', '.join(missing)}",
+            hint=f"the header names: {', '.join(header)}",
+        )
+    table = torch.tensor(rows, dtype=torch.float64)
+    if not torch.isfinite(table).all():
+        raise FuzzcError(f"{where}: NaN or infinite values; fit needs finite numbers")
+    inputs = table[:, [columns[v.name] for v in system.inputs]]
+    target_values = table[:, target_columns]
+    digest = hashlib.sha256(inputs.numpy().tobytes() + target_values.numpy().tobytes()).hexdigest()
+    return Dataset(inputs, target_values, tuple(outputs), digest)
+
+
+def split(n: int, val_fraction: float, seed: int) -> tuple[Tensor, Tensor]:
+    """Row indices (train, validation), shuffled once with the run's seed."""
+    order = torch.randperm(n, generator=torch.Generator().manual_seed(seed))
+    n_val = min(max(round(n * val_fraction), 1 if val_fraction > 0 else 0), n - 1)
+    return order[n_val:], order[:n_val]
+
+
+# ------------------------------------------------------------------------- interpretable sets
+
+
+class SetGeometry:
+    """Centres and widths of every placed set, as two matrix products of the live parameters.
+
+    The formulas of `fuzzc.learning.shapes` are linear in a term's parameters for every kind but
+    `discrete` (left out), so their coefficients are read once, off unit vectors, and each step
+    costs one concatenation and two matrix-vector products instead of Python per set.
+    """
+
+    def __init__(self, module: Any, system: FuzzySystem) -> None:
+        values = module.term_parameters()
+        self.keys = [key for key, value in values.items() if value.numel()]
+        starts, size = {}, 0
+        for key in self.keys:  # where each term's parameters sit in the concatenated vector
+            starts[key], size = size, size + values[key].numel()
+        names, centre_rows, width_rows, centre_at_0, width_at_0 = [], [], [], [], []
+        lo, hi, learnable = [], [], []
+        for variable in (*system.inputs, *system.outputs):
+            for term in variable.terms:
+                n, start = len(term.params), starts.get((variable.name, term.name))
+                if start is None or n != values[(variable.name, term.name)].numel():
+                    continue
+                zero = [0.0] * n
+                c0, w0 = shapes.centre(term.kind, zero), shapes.width(term.kind, zero)
+                if c0 is None or term.kind == "discrete":
+                    continue
+                centre_row, width_row = torch.zeros(size), torch.zeros(size)
+                for i in range(n):
+                    unit = [1.0 if j == i else 0.0 for j in range(n)]
+                    centre_row[start + i] = shapes.centre(term.kind, unit) - c0
+                    if w0 is not None:
+                        width_row[start + i] = shapes.width(term.kind, unit) - w0
+                names.append((variable.name, term.name))
+                centre_rows.append(centre_row)
+                width_rows.append(width_row)
+                centre_at_0.append(c0)
+                width_at_0.append(math.nan if w0 is None else w0)
+                lo.append(variable.minimum)
+                hi.append(variable.maximum)
+                learnable.append(system.term_learn(variable, term).enabled)
+        self.names = tuple(names)
+        self.centre_matrix = torch.stack(centre_rows) if names else torch.zeros(0, size)
+        self.width_matrix = torch.stack(width_rows) if names else torch.zeros(0, size)
+        self.centre_at_0 = torch.tensor(centre_at_0)
+        self.width_at_0 = torch.tensor(width_at_0)
+        self.minimum, self.maximum = torch.tensor(lo), torch.tensor(hi)
+        self.learnable = torch.tensor(learnable, dtype=torch.bool)
+
+    def table(self, module: Any) -> SetTable:
+        values = module.term_parameters()
+        flat = torch.cat([values[key].reshape(-1) for key in self.keys])
+        dtype = flat.dtype
+        return SetTable(
+            names=self.names,
+            centre=self.centre_matrix.to(dtype) @ flat + self.centre_at_0.to(dtype),
+            width=self.width_matrix.to(dtype) @ flat + self.width_at_0.to(dtype),
+            minimum=self.minimum.to(dtype),
+            maximum=self.maximum.to(dtype),
+            learnable=self.learnable,
+        )
+
+
+def initial_order(system: FuzzySystem) -> dict[str, list[str]]:
+    """Each variable's placed sets left to right as the author wrote them (ties: declared order)."""
+    order = {}
+    for variable in (*system.inputs, *system.outputs):
+        placed = [
+            (centre, i, term.name)
+            for i, term in enumerate(variable.terms)
+            if (centre := shapes.centre(term.kind, term.params)) is not None
+        ]
+        if len(placed) > 1:
+            order[variable.name] = [name for _, _, name in sorted(placed)]
+    return order
+
+
+def learnable_weights(module: Any) -> list[Tensor]:
+    """The live weights of the rules whose weight learns (the target of L_interp)."""
+    weights = module.rule_weights()
+    mask = module.rules.learn
+    return [weights[mask]] if bool(mask.any()) else []
+
+
+# ------------------------------------------------------------------------------------ fitting
+
+
+@dataclass
+class FitResult:
+    module: Any  # the FuzzyModule with the best parameters loaded
+    learned: FuzzySystem
+    epochs: int  # epochs run in total (across resumes)
+    best_epoch: int
+    best_loss: float  # validation MSE at best_epoch (train MSE when there is no validation set)
+    stopped_early: bool
+    train_rmse: float
+    val_rmse: float | None
+    history: list[dict[str, float]] = field(default_factory=list)
+
+
+class FitInterrupted(FuzzcError):
+    """A fit stopped by SIGTERM or Ctrl-C after saving a checkpoint to resume from."""
+
+
+EpochCallback = Callable[[int, int, dict[str, float]], None]
+
+
+def fit(
+    system: FuzzySystem,
+    data: Dataset,
+    config: FitConfig = FitConfig(),
+    run_dir: str | Path | None = None,
+    resume: bool = False,
+    on_epoch: EpochCallback | None = None,
+    source: str = "",
+) -> FitResult:
+    """Train `system`'s learnable parameters on `data`; return the best parameters as IR.
+
+    With `run_dir`, checkpoints go to `run_dir/last.pt` (with `source`, the .fz text, so that
+    `fuzzc export-learned` can keep its comments); `resume` continues from there.
+    """
+    torch.set_num_threads(config.threads)
+    dtype = getattr(torch, config.dtype)
+    checkpoint_path = Path(run_dir) / LAST if run_dir is not None else None
+
+    # Data: one fixed split; the batch order comes from a generator that the checkpoint carries.
+    train_rows, val_rows = split(len(data), config.val_fraction, config.seed)
+    x_all, y_all = data.inputs.to(dtype), data.targets.to(dtype)
+    x_train, y_train = x_all[train_rows], y_all[train_rows]
+    x_val, y_val = x_all[val_rows], y_all[val_rows]
+    batch_size = config.batch_size or len(train_rows)
+
+    # Module, optimizer, regulariser set-up.
+    torch.manual_seed(config.seed)
+    module = compile_system(system, mode="smooth", dtype=dtype)
+    output_columns = [module.output_names.index(name) for name in data.outputs]
+    learnable = [p for p in module.parameters() if p.requires_grad]
+    if not learnable:
+        raise FuzzcError(
+            f"system {system.name!r} has nothing to learn",
+            hint="mark variables, terms or rule weights `learn` in the .fz file",
+        )
+    # foreach: one fused update over all the (many, small) parameter tensors of a fuzzy system.
+    optimizer = torch.optim.Adam(learnable, lr=config.lr, foreach=True)
+    order = initial_order(system)
+    geometry = SetGeometry(module, system)
+    batches = torch.Generator().manual_seed(config.seed + 1)
+
+    state = _fresh_state(module)
+    if resume:
+        state = _resume(checkpoint_path, system, config, data, module, optimizer, batches)
+
+    def task_loss(x: Tensor, y: Tensor) -> Tensor:
+        return torch.mean((module(x)[:, output_columns] - y) ** 2)
+
+    def save(finished: bool = False) -> None:
+        if checkpoint_path is None:
+            return
+        checkpoint = Checkpoint(
+            system=system,
+            config=dataclasses.asdict(config),
+            model_state=_copy(module.state_dict()),
+            optimizer_state=optimizer.state_dict(),
+            rng_state=batches.get_state(),
+            epoch=state["epoch"],
+            best_state=state["best_state"],
+            best_loss=state["best_loss"],
+            best_epoch=state["best_epoch"],
+            stale_epochs=state["stale"],
+            history=state["history"],
+            data_digest=data.digest,
+            finished=finished,
+            source=source,
+            sample=x_train[:SAMPLE_ROWS].to(torch.float64),
+        )
+        save_checkpoint(checkpoint, checkpoint_path)
+
+    with _stop_requests() as stop_requested:
+        while state["epoch"] < config.epochs and not state["finished"]:
+            module.train()
+            order_of_rows = torch.randperm(len(train_rows), generator=batches)
+            for start in range(0, len(train_rows), batch_size):
+                rows = order_of_rows[start : start + batch_size]
+                task = task_loss(x_train[rows], y_train[rows])
+                reg = interp = torch.zeros((), dtype=dtype)
+                if config.beta > 0:
+                    sets = geometry.table(module)
+                    reg = membership_complexity(sets, order, config.min_width, config.max_width)
+                if config.eta > 0:
+                    interp = rule_sparsity(learnable_weights(module))
+                loss = task + config.beta * reg + config.eta * interp
+                if not torch.isfinite(loss):
+                    raise FuzzcError(
+                        f"the loss became {loss.item()} in epoch {state['epoch'] + 1}",
+                        hint="try a smaller --lr, or check the data for extreme values",
+                    )
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+
+            # Early stopping on the validation MSE (the task alone: that is what we report).
+            module.eval()
+            with torch.no_grad():
+                train_mse = task_loss(x_train, y_train).item()
+                val_mse = task_loss(x_val, y_val).item() if len(val_rows) else train_mse
+            state["epoch"] += 1
+            stats = {
+                "epoch": float(state["epoch"]),
+                "train": train_mse,
+                "val": val_mse,
+                "reg": reg.item(),
+                "interp": interp.item(),
+            }
+            state["history"].append(stats)
+            if val_mse < state["best_loss"] - config.min_delta:
+                state.update(best_loss=val_mse, best_epoch=state["epoch"], stale=0)
+                state["best_state"] = _copy(module.state_dict())
+            else:
+                state["stale"] += 1
+            if state["stale"] >= config.patience:
+                state["finished"] = True
+            if on_epoch is not None:
+                on_epoch(state["epoch"], config.epochs, stats)
+
+            if state["epoch"] % config.checkpoint_every == 0 and not state["finished"]:
+                save()
+            if stop_requested() and not state["finished"]:
+                save()
+                where = f"; resume with --resume from {run_dir}" if run_dir is not None else ""
+                raise FitInterrupted(f"fit stopped after epoch {state['epoch']}{where}")
+
+    stopped_early = state["finished"] and state["epoch"] < config.epochs
+    state["finished"] = True
+    save(finished=True)
+    module.load_state_dict(state["best_state"])
+    module.eval()
+    with torch.no_grad():
+        train_rmse = math.sqrt(task_loss(x_train, y_train).item())
+        val_rmse = math.sqrt(task_loss(x_val, y_val).item()) if len(val_rows) else None
+    return FitResult(
+        module=module,
+        learned=learned_system(module),
+        epochs=state["epoch"],
+        best_epoch=state["best_epoch"],
+        best_loss=state["best_loss"],
+        stopped_early=stopped_early,
+        train_rmse=train_rmse,
+        val_rmse=val_rmse,
+        history=state["history"],
+    )
+
+
+def _fresh_state(module: Any) -> dict[str, Any]:
+    return {
+        "epoch": 0,
+        "best_state": _copy(module.state_dict()),
+        "best_loss": math.inf,
+        "best_epoch": 0,
+        "stale": 0,
+        "history": [],
+        "finished": False,
+    }
+
+
+def _resume(
+    path: Path | None,
+    system: FuzzySystem,
+    config: FitConfig,
+    data: Dataset,
+    module: Any,
+    optimizer: torch.optim.Optimizer,
+    batches: torch.Generator,
+) -> dict[str, Any]:
+    """Restore a fit from its last checkpoint, refusing one from a different run."""
+    if path is None:
+        raise FuzzcError("--resume needs a run directory to resume from")
+    if not path.exists():
+        raise FuzzcError(f"--resume: no checkpoint at {path}", hint="start without --resume")
+    checkpoint = load_checkpoint(path)
+    if checkpoint.system != system:
+        raise FuzzcError(f"--resume: {path} was trained from different rules")
+    if checkpoint.data_digest != data.digest:
+        raise FuzzcError(f"--resume: {path} was trained on different data")
+    try:
+        saved = FitConfig(**checkpoint.config)
+    except TypeError:
+        raise FuzzcError(f"--resume: {path} has settings this fuzzc does not know") from None
+    if not config.resumable_with(saved):
+        changed = [
+            k
+            for k, v in dataclasses.asdict(config).items()
+            if checkpoint.config.get(k) != v and k != "checkpoint_every"
+        ]
+        raise FuzzcError(
+            f"--resume: the settings differ from the checkpoint's ({', '.join(changed)})",
+            hint="resume with the same flags, or start a new run",
+        )
+    module.load_state_dict(checkpoint.model_state)
+    optimizer.load_state_dict(checkpoint.optimizer_state)
+    batches.set_state(checkpoint.rng_state)
+    return {
+        "epoch": checkpoint.epoch,
+        "best_state": checkpoint.best_state,
+        "best_loss": checkpoint.best_loss,
+        "best_epoch": checkpoint.best_epoch,
+        "stale": checkpoint.stale_epochs,
+        "history": checkpoint.history,
+        "finished": checkpoint.finished,
+    }
+
+
+def _copy(state: dict[str, Tensor]) -> dict[str, Tensor]:
+    return {k: v.detach().clone() for k, v in state.items()}
+
+
+@contextmanager
+def _stop_requests() -> Iterator[Callable[[], bool]]:
+    """Turn SIGTERM into a request to stop at the end of the epoch (after a checkpoint).
+
+    SIGKILL cannot be caught; the atomic checkpoints are what make that case safe.
+    """
+    requested = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield requested.is_set
+        return
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: requested.set())
+    try:
+        yield requested.is_set
+    finally:
+        signal.signal(signal.SIGTERM, previous)

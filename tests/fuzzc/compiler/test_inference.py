@@ -1,0 +1,555 @@
+"""Exact inference against pyfuzzylite 8.0.6: activation methods, hedges, chaining, state, NaN,
+MATLAB sampling, and hypothesis-generated random systems (the differential test)."""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from fuzzc import ir
+from fuzzc.compiler.compile import compile_system, with_sampling
+from fuzzc.compiler.inference import engine_type
+from fuzzc.interop import fll
+
+fl = pytest.importorskip("fuzzylite")
+
+REFERENCE = Path(__file__).resolve().parents[3].parent / "shared" / "reference" / "fuzzylite"
+
+
+def fuzzylite_outputs(system: ir.FuzzySystem, x: np.ndarray, row_by_row: bool) -> np.ndarray:
+    """pyfuzzylite's outputs for the system, built through our FLL writer."""
+    engine = fl.FllImporter().from_string(fll.write(system))
+    engine.restart()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if not row_by_row:
+            engine.input_values = x
+            engine.process()
+            # An output no input reaches (`any` and constants) stays a scalar: broadcast it.
+            columns = [np.broadcast_to(v.value, (len(x),)) for v in engine.output_variables]
+            return np.stack(columns, axis=1)
+        rows = []
+        for point in x:  # activation methods other than General only take scalars
+            for variable, value in zip(engine.input_variables, point, strict=True):
+                variable.value = value
+            engine.process()
+            rows.append([float(np.take(v.value, -1)) for v in engine.output_variables])
+        return np.array(rows)
+
+
+def ours(system: ir.FuzzySystem, x: np.ndarray) -> np.ndarray:
+    module = compile_system(system, "exact", torch.float64, nan_policy="propagate")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return module(torch.tensor(x, dtype=torch.float64)).detach().numpy()
+
+
+BASE = """\
+Engine: test
+InputVariable: a
+  range: 0 1
+  term: low Triangle 0 0 0.6
+  term: mid Gaussian 0.5 0.15
+  term: high Ramp 0.4 1
+InputVariable: b
+  range: 0 1
+  term: low ZShape 0 0.7
+  term: high SShape 0.3 1
+OutputVariable: y
+  range: 0 1
+  aggregation: {aggregation}
+  defuzzifier: {defuzzifier}
+  default: nan
+  term: small Triangle 0 0.25 0.5
+  term: medium Bell 0.5 0.2 2
+  term: large Trapezoid 0.5 0.75 1 1
+RuleBlock: rules
+  conjunction: {conjunction}
+  disjunction: {disjunction}
+  implication: {implication}
+  activation: {activation}
+  rule: if a is low and b is low then y is small
+  rule: if a is very mid or b is somewhat high then y is medium with 0.8
+  rule: if a is high and b is not low then y is large
+  rule: if a is extremely mid and b is seldom high then y is large with 0.6
+  rule: if a is any and b is high then y is medium with 0.3
+"""
+
+GRID = np.array([[a, b] for a in np.linspace(0, 1, 9) for b in np.linspace(0, 1, 7)])
+
+
+@pytest.mark.parametrize(
+    "activation",
+    [
+        "General",
+        "Proportional",
+        "Threshold >= 0.3",
+        "Threshold < 0.5",
+        "First 2 0.1",
+        "Last 2 0.1",
+        "Highest 2",
+        "Lowest 2",
+    ],
+)
+@pytest.mark.parametrize("defuzzifier", ["Centroid 300", "Bisector 300", "MeanOfMaximum 300"])
+def test_activation_methods_match_fuzzylite(activation: str, defuzzifier: str) -> None:
+    text = BASE.format(
+        aggregation="Maximum",
+        defuzzifier=defuzzifier,
+        conjunction="Minimum",
+        disjunction="Maximum",
+        implication="Minimum",
+        activation=activation,
+    )
+    system = fll.read(text)
+    expected = fuzzylite_outputs(system, GRID, row_by_row=activation != "General")
+    np.testing.assert_allclose(ours(system, GRID), expected, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("conjunction", "disjunction", "implication", "aggregation"),
+    [
+        ("AlgebraicProduct", "AlgebraicSum", "AlgebraicProduct", "AlgebraicSum"),
+        ("BoundedDifference", "BoundedSum", "EinsteinProduct", "BoundedSum"),
+        ("DrasticProduct", "DrasticSum", "HamacherProduct", "EinsteinSum"),
+        ("EinsteinProduct", "EinsteinSum", "NilpotentMinimum", "HamacherSum"),
+        ("HamacherProduct", "HamacherSum", "BoundedDifference", "NilpotentMaximum"),
+        ("NilpotentMinimum", "NilpotentMaximum", "DrasticProduct", "NormalizedSum"),
+        ("Minimum", "NormalizedSum", "Minimum", "UnboundedSum"),
+        ("Minimum", "UnboundedSum", "AlgebraicProduct", "DrasticSum"),
+    ],
+)
+def test_every_norm_matches_fuzzylite(conjunction, disjunction, implication, aggregation) -> None:
+    text = BASE.format(
+        aggregation=aggregation,
+        defuzzifier="Centroid 200",
+        conjunction=conjunction,
+        disjunction=disjunction,
+        implication=implication,
+        activation="General",
+    )
+    system = fll.read(text)
+    expected = fuzzylite_outputs(system, GRID, row_by_row=False)
+    np.testing.assert_allclose(ours(system, GRID), expected, rtol=1e-12, atol=1e-12)
+
+
+TSK = """\
+Engine: tsk
+InputVariable: a
+  range: 0 1
+  term: low Triangle 0 0 1
+  term: high Triangle 0 1 1
+OutputVariable: y
+  range: -1 2
+  aggregation: {aggregation}
+  defuzzifier: {defuzzifier}
+  default: 0.25
+  lock-range: true
+  term: flat Constant 0.1
+  term: slope Linear 2 -0.5
+  term: curve Function a * a + sin(x)
+OutputVariable: z
+  range: 0 1
+  aggregation: none
+  defuzzifier: WeightedAverage Tsukamoto
+  default: nan
+  term: up Ramp 0 1
+  term: down Sigmoid 0.5 -8
+  term: s SShape 0.2 0.8
+  term: c Concave 0.4 0.9
+RuleBlock: rules
+  conjunction: AlgebraicProduct
+  disjunction: Maximum
+  implication: none
+  activation: General
+  rule: if a is low then y is flat and z is up
+  rule: if a is high then y is slope and z is very down
+  rule: if a is somewhat high then y is curve and z is s with 0.5
+  rule: if a is extremely low then z is c
+"""
+
+
+@pytest.mark.parametrize(
+    "defuzzifier", ["WeightedAverage TakagiSugeno", "WeightedSum TakagiSugeno", "WeightedAverage"]
+)
+@pytest.mark.parametrize("aggregation", ["none", "Maximum", "AlgebraicSum"])
+def test_takagi_sugeno_and_tsukamoto_match_fuzzylite(defuzzifier: str, aggregation: str) -> None:
+    system = fll.read(TSK.format(defuzzifier=defuzzifier, aggregation=aggregation))
+    x = np.linspace(-0.2, 1.2, 29)[:, None]  # outside the range too: lock-range is false
+    got, expected = ours(system, x), fuzzylite_outputs(system, x, row_by_row=False)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(expected))
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+
+
+def test_consequent_hedges_carry_over_like_fuzzylite() -> None:
+    # fuzzylite applies a conclusion's hedge to the rule's degree itself, so `very` on y also
+    # reaches z: reproduce it.
+    text = TSK.format(defuzzifier="WeightedAverage TakagiSugeno", aggregation="none")
+    text = text.replace("then y is flat and z is up", "then y is very flat and z is up")
+    system = fll.read(text)
+    x = np.linspace(0, 1, 11)[:, None]
+    np.testing.assert_allclose(ours(system, x), fuzzylite_outputs(system, x, False), rtol=1e-12)
+
+
+def test_lock_previous_across_calls_matches_fuzzylite() -> None:
+    text = BASE.format(
+        aggregation="Maximum",
+        defuzzifier="Centroid 100",
+        conjunction="Minimum",
+        disjunction="Maximum",
+        implication="Minimum",
+        activation="Threshold > 0.9",  # most rows fire nothing: lock-previous fills them
+    ).replace("  default: nan\n", "  default: nan\n  lock-previous: true\n")
+    system = fll.read(text)
+    engine = fl.FllImporter().from_string(fll.write(system))
+    module = compile_system(system, "exact", torch.float64, nan_policy="propagate")
+    points = [[0.0, 0.0], [0.5, 0.5], [1.0, 1.0], [0.5, 0.5], [0.3, 0.9]]
+    for point in points:
+        for variable, value in zip(engine.input_variables, point, strict=True):
+            variable.value = value
+        engine.process()
+        got = module(torch.tensor([point], dtype=torch.float64))
+        assert got.item() == pytest.approx(
+            float(np.take(engine.output_variables[0].value, -1)), abs=1e-12
+        )
+    module.reset()
+    assert math.isnan(module.previous_outputs.item())
+
+
+def test_nan_inputs_give_the_default_and_a_warning() -> None:
+    system = fll.read(TSK.format(defuzzifier="WeightedAverage TakagiSugeno", aggregation="none"))
+    module = compile_system(system, "exact", torch.float64)
+    x = torch.tensor([[0.5], [math.nan]], dtype=torch.float64)
+    with pytest.warns(RuntimeWarning, match="1 input row"):
+        y, trace = module(x, trace=True)
+    assert y[1, 0].item() == 0.25  # the declared default
+    assert trace.fell_back[1].tolist() == [True, True]
+    assert trace.fell_back[0].tolist() == [False, False]
+    propagate = compile_system(system, "exact", torch.float64, nan_policy="propagate")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert math.isnan(propagate(x)[1, 1].item())
+
+
+def test_matlab_sampling_reproduces_evalfis_tipper() -> None:
+    if not REFERENCE.is_dir():
+        pytest.skip(f"reference data not found at {REFERENCE}")
+    tipper = fll.read((REFERENCE / "mamdani/matlab/tipper.fll").read_text())
+    x = torch.tensor([[1.0, 2.0], [7.0, 8.0]], dtype=torch.float64)
+    fuzzylite = compile_system(tipper, "exact", torch.float64)(x)
+    matlab = compile_system(with_sampling(tipper, 101), "exact", torch.float64)(x)
+    assert fuzzylite[:, 0].tolist() == pytest.approx([5.5539, 20.3445], abs=5e-5)
+    assert matlab[:, 0].tolist() == pytest.approx([5.5586, 20.3414], abs=5e-5)
+
+
+def test_clamp_overrides_lock_range() -> None:
+    system = fll.read(TSK.format(defuzzifier="WeightedAverage TakagiSugeno", aggregation="none"))
+    x = torch.tensor([[1.5]], dtype=torch.float64)
+    free = compile_system(system, "exact", torch.float64)(x)
+    clamped = compile_system(system, "exact", torch.float64, clamp=True)(x)
+    at_edge = compile_system(system, "exact", torch.float64)(torch.tensor([[1.0]]))
+    assert not torch.allclose(free, clamped, equal_nan=True)
+    assert torch.allclose(clamped, at_edge.double(), equal_nan=True)
+
+
+def test_trace_reports_memberships_and_firing() -> None:
+    system = fll.read(TSK.format(defuzzifier="WeightedAverage TakagiSugeno", aggregation="none"))
+    module = compile_system(system, "exact", torch.float64)
+    _, trace = module(torch.tensor([[0.25]], dtype=torch.float64), trace=True)
+    assert trace.memberships["a"].tolist() == [[0.75, 0.25]]
+    assert trace.rules == ("rules.0", "rules.1", "rules.2", "rules.3")
+    assert trace.firing[0, 0].item() == pytest.approx(0.75)
+    assert trace.firing[0, 2].item() == pytest.approx(0.5 * math.sqrt(0.25))
+
+
+def test_disabled_parts_are_skipped() -> None:
+    system = fll.read(TSK.format(defuzzifier="WeightedAverage TakagiSugeno", aggregation="none"))
+    block = system.rule_blocks[0]
+    off = replace(system, rule_blocks=(replace(block, enabled=False),))
+    y = compile_system(off, "exact", torch.float64)(torch.tensor([[0.5]], dtype=torch.float64))
+    assert y[0, 0].item() == 0.25 and math.isnan(y[0, 1].item())
+
+
+@pytest.mark.skipif(not REFERENCE.is_dir(), reason="reference data not found")
+def test_engine_type_matches_fuzzylite_on_the_reference() -> None:
+    for path in sorted(REFERENCE.rglob("*.fll")):
+        system = fll.read(path.read_text(), str(path))
+        expected = fl.FllImporter().from_file(str(path)).infer_type().name
+        assert engine_type(system) == expected, path.name
+
+
+# ------------------------------------------------------------------- the differential test
+
+SHAPED = {
+    "triangle": 3,
+    "trapezoid": 4,
+    "rectangle": 2,
+    "gaussian": 2,
+    "gaussian_product": 4,
+    "bell": 3,
+    "sigmoid": 2,
+    "sigmoid_difference": 4,
+    "sigmoid_product": 4,
+    "s_shape": 2,
+    "z_shape": 2,
+    "pi_shape": 4,
+    "ramp": 2,
+    "cosine": 2,
+    "concave": 2,
+    "spike": 2,
+    "binary": 2,
+    "arc": 2,
+    "semi_ellipse": 2,
+    "discrete": 6,
+}
+MONOTONIC = ("ramp", "sigmoid", "s_shape", "z_shape", "concave")
+KNOTS = ("triangle", "trapezoid", "rectangle", "s_shape", "z_shape", "pi_shape", "discrete")
+
+
+@st.composite
+def shaped_term(draw, name: str, kinds=tuple(SHAPED)):  # type: ignore[no-untyped-def]
+    kind = draw(st.sampled_from(kinds))
+    unit = st.floats(-0.2, 1.2, allow_nan=False).map(lambda v: round(v, 3))
+    width = st.floats(0.05, 0.6).map(lambda v: round(v, 3))
+    if kind in KNOTS:
+        n = SHAPED[kind] if kind != "discrete" else 3
+        knots = sorted(draw(st.lists(unit, min_size=n, max_size=n)))
+        if kind == "discrete":
+            ys = draw(st.lists(st.floats(0, 1).map(lambda v: round(v, 3)), min_size=3, max_size=3))
+            params = tuple(v for pair in zip(knots, ys, strict=True) for v in pair)
+        else:
+            params = tuple(knots)
+        if kind in ("s_shape", "z_shape") and params[0] == params[1]:
+            params = (params[0], params[0] + 0.1)
+    elif kind in ("gaussian", "cosine", "spike"):
+        params = (draw(unit), draw(width))
+    elif kind == "gaussian_product":
+        params = (draw(unit), draw(width), draw(unit), draw(width))
+    elif kind == "bell":
+        params = (draw(unit), draw(width), draw(st.sampled_from([0.5, 1.0, 2.0, 3.0])))
+    elif kind == "sigmoid":
+        params = (draw(unit), draw(st.sampled_from([-20.0, -5.0, 5.0, 12.0])))
+    elif kind in ("sigmoid_difference", "sigmoid_product"):
+        left, right = sorted((draw(unit), draw(unit)))
+        params = (
+            left,
+            draw(st.sampled_from([5.0, 15.0])),
+            draw(st.sampled_from([-15.0, 8.0])),
+            right,
+        )
+    elif kind == "binary":
+        params = (draw(unit), draw(st.sampled_from([math.inf, -math.inf])))
+    else:  # ramp, concave, arc, semi_ellipse: two distinct ends, either direction
+        a, b = draw(unit), draw(unit)
+        params = (a, b if b != a else a + 0.25)
+    height = draw(st.sampled_from([1.0, 1.0, 0.8]))
+    return ir.Term(name, kind, params, height=height)
+
+
+HEDGES = ("not", "very", "somewhat", "extremely", "seldom")
+
+
+@st.composite
+def antecedent(draw, inputs, depth: int = 0, hedges=HEDGES):  # type: ignore[no-untyped-def]
+    if depth >= 2 or draw(st.booleans()):
+        variable = draw(st.sampled_from(inputs))
+        hedges = tuple(draw(st.lists(st.sampled_from(hedges), max_size=2)))
+        if draw(st.integers(0, 9)) == 0:
+            return ir.Proposition(variable.name, None, (*hedges, "any"))
+        return ir.Proposition(variable.name, draw(st.sampled_from(variable.terms)).name, hedges)
+    cls = draw(st.sampled_from([ir.And, ir.Or]))
+    return cls(
+        draw(antecedent(inputs, depth + 1, hedges)), draw(antecedent(inputs, depth + 1, hedges))
+    )
+
+
+@st.composite
+def random_system(draw):  # type: ignore[no-untyped-def]
+    inputs = []
+    for i in range(draw(st.integers(1, 3))):
+        terms = [draw(shaped_term(f"t{j}")) for j in range(draw(st.integers(1, 3)))]
+        inputs.append(
+            ir.InputVariable(f"in{i}", 0.0, 1.0, tuple(terms), lock_range=draw(st.booleans()))
+        )
+    style = draw(st.sampled_from(["mamdani", "takagi_sugeno", "tsukamoto"]))
+    if style == "mamdani":
+        terms = [draw(shaped_term(f"o{j}")) for j in range(draw(st.integers(1, 3)))]
+        defuzzifier = ir.Defuzzifier(
+            draw(st.sampled_from(ir.INTEGRAL_DEFUZZIFIERS)), draw(st.integers(20, 200))
+        )
+    elif style == "takagi_sugeno":
+        terms = [ir.Term("c0", "constant", (draw(st.floats(-1, 2).map(lambda v: round(v, 3))),))]
+        coefficients = tuple(round(draw(st.floats(-2, 2)), 3) for _ in range(len(inputs) + 1))
+        terms.append(ir.Term("l0", "linear", coefficients))
+        defuzzifier = ir.Defuzzifier(
+            draw(st.sampled_from(ir.WEIGHTED_DEFUZZIFIERS)), ts_type="takagi_sugeno"
+        )
+    else:
+        terms = [draw(shaped_term(f"m{j}", MONOTONIC)) for j in range(draw(st.integers(1, 3)))]
+        terms = [replace(t, height=1.0) for t in terms]
+        defuzzifier = ir.Defuzzifier(
+            draw(st.sampled_from(ir.WEIGHTED_DEFUZZIFIERS)), ts_type="tsukamoto"
+        )
+    activation = draw(
+        st.sampled_from(
+            [ir.Activation("general")] * 3
+            + [
+                ir.Activation("proportional"),
+                ir.Activation("first", 2, threshold=0.1),
+                ir.Activation("last", 1, threshold=0.0),
+                ir.Activation("highest", 2),
+                ir.Activation("lowest", 2),
+                ir.Activation("threshold", comparison=">=", threshold=0.2),
+            ]
+        )
+    )
+    # Highest/lowest trigger rules in degree order in fuzzylite; only an order-free aggregation
+    # gives bit-identical sets, so pair them with the maximum.
+    # They also rank degrees: torch's sqrt may differ from numpy's by an ulp, which can reorder
+    # degrees that tie mathematically (`very somewhat x` against `x`), so no sqrt-based hedges.
+    hedges = HEDGES
+    if activation.kind in ("highest", "lowest"):
+        aggregation = "maximum"
+        hedges = ("not", "very", "extremely")
+    elif style == "mamdani":
+        aggregation = draw(
+            st.sampled_from(
+                ["maximum", "algebraic_sum", "bounded_sum", "einstein_sum", "normalized_sum"]
+            )
+        )
+    else:
+        aggregation = draw(st.sampled_from([None, "maximum", "algebraic_sum"]))
+    output = ir.OutputVariable(
+        "out",
+        -0.5,
+        1.5,
+        tuple(terms),
+        aggregation=aggregation,
+        defuzzifier=defuzzifier,
+        lock_range=draw(st.booleans()),
+    )
+    rules = []
+    for _ in range(draw(st.integers(1, 5))):
+        consequent = ir.Proposition("out", draw(st.sampled_from(terms)).name)
+        weight = draw(st.sampled_from([1.0, 1.0, 0.5, 0.75]))
+        rules.append(ir.Rule(draw(antecedent(inputs, hedges=hedges)), (consequent,), weight))
+    block = ir.RuleBlock(
+        "rules",
+        tuple(rules),
+        conjunction=draw(st.sampled_from(ir.TNORMS)),
+        disjunction=draw(st.sampled_from(ir.SNORMS)),
+        implication=draw(
+            st.sampled_from(
+                ["minimum", "algebraic_product", "bounded_difference", "einstein_product"]
+            )
+        ),
+        activation=activation,
+    )
+    return ir.FuzzySystem("random", tuple(inputs), (output,), (block,))
+
+
+# FUZZC_DIFF_EXAMPLES=2000 runs a longer hunt for disagreements.
+@settings(
+    max_examples=int(os.environ.get("FUZZC_DIFF_EXAMPLES", "120")),
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+@given(system=random_system(), seed=st.integers(0, 2**16))
+def test_random_systems_agree_with_fuzzylite(system: ir.FuzzySystem, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-0.2, 1.2, size=(12, len(system.inputs))).round(4)
+    x[0] = 0.5  # on knots and centres too
+    general = system.rule_blocks[0].activation.kind == "general"
+    expected = fuzzylite_outputs(system, x, row_by_row=not general)
+    got = ours(system, x)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(expected))
+    out = system.outputs[0]
+    d = out.defuzzifier
+    assert d is not None
+    # Maxima-based defuzzifiers compare memberships for equality: a 1-ulp difference between
+    # numpy's and torch's exp/pow may move the maximum by a sample.
+    cell = (out.maximum - out.minimum) / d.resolution if d.kind in ir.INTEGRAL_DEFUZZIFIERS else 0
+    slack = 2 * cell if d.kind not in ("centroid", "weighted_average", "weighted_sum") else 0.0
+    close = np.isclose(got, expected, rtol=1e-9, atol=1e-9 + slack, equal_nan=True)
+    assert close.all(), (fll.write(system), x[~close.all(axis=1)], got, expected)
+
+
+@pytest.mark.parametrize(
+    ("implication", "aggregation"),
+    [
+        ("Minimum", "Maximum"),
+        ("AlgebraicProduct", "Maximum"),
+        ("EinsteinProduct", "Maximum"),
+        ("Minimum", "EinsteinSum"),
+    ],
+)
+@pytest.mark.parametrize(
+    "defuzzifier", ["Centroid 500", "Bisector 500", "MeanOfMaximum 500", "LargestOfMaximum 500"]
+)
+def test_fast_aggregation_path_equals_the_differentiable_one(
+    implication: str, aggregation: str, defuzzifier: str
+) -> None:
+    # Under no_grad the integral runs in cache-sized row blocks, and max aggregation with min or
+    # product implication per term on its support only, in place; with gradients the plain
+    # rule-by-rule path over the whole batch runs. Both must give the same numbers. 2000 rows:
+    # several blocks and a partial last one.
+    text = BASE.format(
+        aggregation=aggregation,
+        defuzzifier=defuzzifier,
+        conjunction="Minimum",
+        disjunction="Maximum",
+        implication=implication,
+        activation="General",
+    )
+    system = replace(fll.read(text), learn=ir.Learn())
+    module = compile_system(system, "exact", torch.float64)
+    x = torch.cat(
+        [torch.tensor(GRID), torch.rand(2000, 2, generator=torch.Generator().manual_seed(0))]
+    )
+    with torch.no_grad():
+        fast = module(x)
+    dense = module(x)  # the differentiable path: the learnable parameters require gradients
+    assert dense.requires_grad or not defuzzifier.startswith("Centroid")  # maxima: piecewise
+    torch.testing.assert_close(fast, dense.detach(), rtol=1e-13, atol=1e-13, equal_nan=True)
+
+
+@pytest.mark.parametrize("implication", ["Minimum", "AlgebraicProduct"])
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_centroid_over_disjoint_supports_equals_the_grid_sum(
+    implication: str, dtype: torch.dtype
+) -> None:
+    # Output terms whose supports share no grid column: under no_grad the centroid is summed per
+    # term from sorted memberships (binary search), never building the grid; the differentiable
+    # path sums the grid. Degrees on knots (0, 1, equal to a membership) included.
+    text = BASE.replace(
+        "  term: small Triangle 0 0.25 0.5\n  term: medium Bell 0.5 0.2 2\n"
+        "  term: large Trapezoid 0.5 0.75 1 1\n",
+        "  term: small Triangle 0 0.15 0.3\n  term: medium Triangle 0.3 0.45 0.6\n"
+        "  term: large Trapezoid 0.6 0.8 1 1\n",
+    ).format(
+        aggregation="Maximum",
+        defuzzifier="Centroid 200",
+        conjunction="Minimum",
+        disjunction="Maximum",
+        implication=implication,
+        activation="General",
+    )
+    system = replace(fll.read(text), learn=ir.Learn())
+    module = compile_system(system, "exact", dtype)
+    generator = torch.Generator().manual_seed(1)
+    x = torch.cat([torch.tensor(GRID), torch.rand(3000, 2, generator=generator)]).to(dtype)
+    with torch.no_grad():
+        fast = module(x)
+    dense = module(x)
+    assert dense.requires_grad
+    tolerance = 1e-12 if dtype == torch.float64 else 1e-5
+    torch.testing.assert_close(fast, dense.detach(), rtol=tolerance, atol=tolerance, equal_nan=True)

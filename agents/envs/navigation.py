@@ -4,7 +4,8 @@ The vehicle is a unicycle with limited acceleration and turn rate in a walled 10
 arena (time step 0.1 s, 30 s per episode). Observation: the goal's position in the vehicle's
 frame, speed, turn rate and `n_rays` range readings (obstacles and walls, up to `sensor_range`).
 An episode ends with success (within `goal_radius` of the goal), a collision (touching an
-active obstacle) or the time limit.
+active obstacle) or the time limit. Reward per step: the vehicle's progress towards where the
+goal is now (metres), -0.01, +10 on success and -10 on a collision.
 
 Shifts: the drift makes the goal wander at up to 0.3 m/s (times `drift_scale`), bouncing off the
 walls; an abrupt event moves the goal to a new random place, switches one obstacle off and
@@ -146,6 +147,7 @@ class DynamicNavEnv(ShiftingEnv):
         if not (low <= x <= high and low <= y <= high):  # a wall stops the vehicle
             x, y = min(max(x, low), high), min(max(y, low), high)
             self.speed = 0.0
+        previous = self.position
         self.position = (x, y)
 
         self.clock.tick()
@@ -162,7 +164,10 @@ class DynamicNavEnv(ShiftingEnv):
         distance = self._goal_distance()
         success = distance < self.goal_radius
         collision = self._nearest_gap < 0.0
-        reward = (self._distance - distance) - 0.01 + (10.0 if success else 0.0)
+        # Progress is the vehicle's own move towards where the goal is now: a goal that drifts or
+        # jumps neither rewards nor penalises an agent that did not move.
+        before = math.hypot(self.goal[0] - previous[0], self.goal[1] - previous[1])
+        reward = (before - distance) - 0.01 + (10.0 if success else 0.0)
         reward -= 10.0 if collision else 0.0
         self._distance = distance
         self._return += reward
@@ -194,6 +199,8 @@ class DynamicNavEnv(ShiftingEnv):
     def _abrupt_event(self) -> None:
         rng = self.np_random
         self.goal = self._free_point(away_from=(self.position,), clearance=3.0)
+        if self.n_obstacles == 0:  # only the goal can jump
+            return
         on = np.flatnonzero(self.active)
         if on.size:
             self.active[rng.choice(on)] = False

@@ -31,9 +31,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import torch
-from fuzzc.agents.envs.features import feature_matrix
 
 from fuzzc import ir
+from fuzzc.agents.envs.features import feature_matrix
 from fuzzc.environments import ACTIONS, FEATURES
 from fuzzc.errors import FuzzcError, suggest
 
@@ -185,8 +185,9 @@ class RuleController:
 
         binding = bind(system, env_id)
         if action_space is None:
-            import fuzzc.agents.envs  # noqa: F401  (registers fuzzc/)
             import gymnasium as gym
+
+            import fuzzc.agents.envs  # noqa: F401  (registers fuzzc/)
 
             env = gym.make(env_id)
             action_space = env.action_space
@@ -337,8 +338,9 @@ def run_rules(
     With a shift, each episode also reports its mean reward per step before the shift began
     (the first step with a drift level above 0 or an abrupt event) and from then on.
     """
-    import fuzzc.agents.envs  # noqa: F401  (registers fuzzc/)
     import gymnasium as gym
+
+    import fuzzc.agents.envs  # noqa: F401  (registers fuzzc/)
     from fuzzc.agents.envs.shifts import SHIFT_KINDS
 
     if shift not in SHIFT_KINDS:

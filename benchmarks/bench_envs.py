@@ -14,10 +14,11 @@ import argparse
 import statistics
 import time
 
-import fuzzc.agents.envs  # noqa: F401  (registers fuzzc/)
 import gymnasium as gym
 from rich.console import Console
 from rich.table import Table
+
+import fuzzc.agents.envs  # noqa: F401  (registers fuzzc/)
 
 BASELINE = "CartPole-v1"
 FAST = (

@@ -8,9 +8,9 @@ metrics in `info["metrics"]` on its last step, so no TimeLimit wrapper is regist
 
 from __future__ import annotations
 
-from fuzzc.agents.envs.shifts import SHIFT_KINDS, ShiftSchedule
 from gymnasium.envs.registration import register, registry
 
+from fuzzc.agents.envs.shifts import SHIFT_KINDS, ShiftSchedule
 from fuzzc.environments import ACTIONS, ENV_IDS, FEATURES, METRICS
 
 _ENTRY_POINTS: dict[str, tuple[str, dict[str, object]]] = {

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import gymnasium as gym
-from fuzzc.agents.envs.shifts import ShiftClock, ShiftSchedule, ShiftSpec, resolve_schedule
 
+from fuzzc.agents.envs.shifts import ShiftClock, ShiftSchedule, ShiftSpec, resolve_schedule
 from fuzzc.environments import FEATURES
 
 

@@ -18,6 +18,8 @@ import math
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
+
 from fuzzc.agents.envs.base import ShiftingEnv
 from fuzzc.agents.envs.drawing import Canvas
 from fuzzc.agents.envs.shifts import (
@@ -25,7 +27,6 @@ from fuzzc.agents.envs.shifts import (
     ShiftSchedule,
     ShiftSpec,
 )
-from gymnasium import spaces
 
 DEFAULT_SHIFT = ShiftSchedule(drift_start=100, drift_steps=300, abrupt_steps=(250,))
 

@@ -25,10 +25,11 @@ import math
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
+
 from fuzzc.agents.envs.base import ShiftingEnv
 from fuzzc.agents.envs.drawing import Canvas
 from fuzzc.agents.envs.shifts import ShiftSchedule, ShiftSpec
-from gymnasium import spaces
 
 ENV_ID = "fuzzc/ClusterAlloc-v0"
 DEFAULT_SHIFT = ShiftSchedule(drift_start=48, drift_steps=240, abrupt_steps=(150,))

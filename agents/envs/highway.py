@@ -18,9 +18,10 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
+
 from fuzzc.agents.envs.base import ShiftingEnv
 from fuzzc.agents.envs.shifts import ShiftSchedule, ShiftSpec
-from gymnasium import spaces
 
 ENV_ID = "fuzzc/Highway-v0"
 DEFAULT_SHIFT = ShiftSchedule(drift_start=5, drift_steps=20, abrupt_steps=(15,))

@@ -19,10 +19,11 @@ import math
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
+
 from fuzzc.agents.envs.base import ShiftingEnv
 from fuzzc.agents.envs.drawing import Canvas
 from fuzzc.agents.envs.shifts import ShiftSchedule, ShiftSpec
-from gymnasium import spaces
 
 ENV_ID = "fuzzc/DynamicNav-v0"
 DEFAULT_SHIFT = ShiftSchedule(drift_start=10, drift_steps=50, abrupt_steps=(40,))

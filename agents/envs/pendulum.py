@@ -17,6 +17,8 @@ import math
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
+
 from fuzzc.agents.envs.base import ShiftingEnv
 from fuzzc.agents.envs.drawing import Canvas
 from fuzzc.agents.envs.shifts import (
@@ -24,7 +26,6 @@ from fuzzc.agents.envs.shifts import (
     ShiftSchedule,
     ShiftSpec,
 )
-from gymnasium import spaces
 
 ENV_ID = "fuzzc/DriftPendulum-v0"
 DEFAULT_SHIFT = ShiftSchedule(drift_start=20, drift_steps=150, abrupt_steps=(120,))

@@ -24,6 +24,8 @@ import math
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
+
 from fuzzc.agents.envs.base import ShiftingEnv
 from fuzzc.agents.envs.drawing import Canvas
 from fuzzc.agents.envs.shifts import (
@@ -31,7 +33,6 @@ from fuzzc.agents.envs.shifts import (
     ShiftSchedule,
     ShiftSpec,
 )
-from gymnasium import spaces
 
 ENV_ID = "fuzzc/LaneKeep-v0"
 DEFAULT_SHIFT = ShiftSchedule(drift_start=50, drift_steps=250, abrupt_steps=(200,))

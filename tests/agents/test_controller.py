@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 import torch
-from fuzzc.agents.controller import RuleController, ShiftSplit, bind, run_rules, with_conditions
 from gymnasium import spaces
 
+from fuzzc.agents.controller import RuleController, ShiftSplit, bind, run_rules, with_conditions
 from fuzzc.api import parse_text
 from fuzzc.errors import FuzzcError
 

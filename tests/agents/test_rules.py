@@ -6,8 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from fuzzc.agents.controller import run_rules
 
+from fuzzc.agents.controller import run_rules
 from fuzzc.api import parse_text
 
 RULES = Path(__file__).resolve().parents[2] / "rules"
@@ -75,6 +75,7 @@ def test_rule_files_pass_the_checker_without_warnings(name: str) -> None:
 def test_highway_rules_bring_a_turned_car_back_to_its_lane() -> None:
     pytest.importorskip("highway_env")
     import gymnasium as gym
+
     from fuzzc.agents.controller import RuleController
 
     env = gym.make("fuzzc/Highway-v0")

@@ -68,7 +68,9 @@ def imports(module: str, path: Path, known: dict[str, Path]) -> set[str]:
                 anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
                 base = ".".join([*anchor, base] if base else anchor)
             # `from fuzzc.language import parser` imports the submodule parser.
-            names = [f"{base}.{a.name}" if f"{base}.{a.name}" in known else base for a in node.names]
+            names = [
+                f"{base}.{a.name}" if f"{base}.{a.name}" in known else base for a in node.names
+            ]
         else:
             continue
         for name in names:
@@ -134,7 +136,9 @@ def test_the_checker_catches_an_upward_import(tmp_path: Path) -> None:
     assert stage("fuzzc.compiler.compile") not in ALLOWED[stage("fuzzc.language.check")]
 
 
-@pytest.mark.skipif(sys.version_info < (3, 11), reason="tomllib is in the standard library from 3.11")
+@pytest.mark.skipif(
+    sys.version_info < (3, 11), reason="tomllib is in the standard library from 3.11"
+)
 def test_every_package_is_installed() -> None:
     import tomllib
 

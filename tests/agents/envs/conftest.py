@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
-import fuzzc.agents.envs  # noqa: F401  (registers the fuzzc/ environments)
 import gymnasium as gym
 import numpy as np
+
+import fuzzc.agents.envs  # noqa: F401  (registers the fuzzc/ environments)
 
 FAST_ENVS = (
     "fuzzc/DynamicNav-v0",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
+
 from fuzzc.agents.envs.shifts import RecoveryTracker, ShiftClock, ShiftSchedule, resolve_schedule
 
 DEFAULT = ShiftSchedule(drift_start=10, drift_steps=20, abrupt_steps=(15,))

@@ -7,6 +7,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+
 from fuzzc.agents.envs.cartpole import DriftCartPoleEnv
 
 
@@ -85,3 +86,75 @@ def test_failure_and_time_limit() -> None:
             break
     assert terminated and info["metrics"]["failure"] == 1.0
     assert 1 < info["metrics"]["length"] < 100
+
+
+# ------------------------------------------------- reward, termination and metrics, pinned
+# Reward 1 per step the pole stays up, 0 on the step that ends the episode (|theta| > 12 degrees
+# = 0.20944 rad or |x| > 2.4 m). Euler steps of 0.02 s move x and theta with the old velocities.
+
+
+@pytest.mark.parametrize("continuous", [False, True])
+def test_balanced_pole_earns_one_per_step_until_the_time_limit(continuous: bool) -> None:
+    # Upright and at rest with no net force (continuous: 0 N) nothing moves: sin(0) = 0 and the
+    # friction's sign(x_dot) is 0. The discrete pushes alternate, so the pole stays near upright.
+    env = DriftCartPoleEnv(continuous=continuous, max_steps=2)
+    env.reset(seed=0)
+    env.state = (0.0, 0.0, 0.0, 0.0)
+    actions = [np.zeros(1, np.float32)] * 2 if continuous else [1, 0]
+    outcomes = []
+    for action in actions:
+        _, reward, terminated, truncated, info = env.step(action)
+        outcomes.append((reward, terminated, truncated))
+    assert outcomes == [(1.0, False, False), (1.0, False, True)]
+    metrics = info["metrics"]
+    assert math.isnan(metrics.pop("recovery_steps"))  # no push, nothing to recover from
+    assert metrics == {"return": 2.0, "failure": 0.0, "length": 2.0}
+
+
+def test_one_force_step_from_rest_by_hand() -> None:
+    # F = 0.5 x 10 N; total mass 1.1 kg, m l = 0.05: temp = F / 1.1 = 4.5454...;
+    # theta'' = -temp / (0.5 (4/3 - 0.1/1.1)) = -7.31707...; x'' = temp - 0.05 theta'' / 1.1
+    # = 4.87804...; after 0.02 s: x_dot = 0.0975609..., theta_dot = -0.146341... (x, theta 0).
+    env = DriftCartPoleEnv(continuous=True)
+    env.reset(seed=0)
+    env.state = (0.0, 0.0, 0.0, 0.0)
+    _, reward, terminated, _, info = env.step(np.array([0.5], np.float32))
+    temp = 5.0 / 1.1
+    theta_acc = -temp / (0.5 * (4.0 / 3.0 - 0.1 / 1.1))
+    x_acc = temp - 0.05 * theta_acc / 1.1
+    assert reward == 1.0 and not terminated
+    assert env.state == pytest.approx((0.0, 0.02 * x_acc, 0.0, 0.02 * theta_acc), rel=1e-12)
+    assert info["features"]["angular_velocity"] == pytest.approx(-0.1463414634, rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    "state",
+    [
+        (0.0, 0.0, 0.2, 1.0),  # theta 0.2 + 0.02 x 1 = 0.22 > 0.20944
+        (0.0, 0.0, -0.2, -1.0),  # the other side
+        (2.39, 1.0, 0.0, 0.0),  # x 2.39 + 0.02 x 1 = 2.41 > 2.4
+    ],
+)
+def test_leaving_the_limits_ends_the_episode_with_no_reward(state: tuple) -> None:
+    env = DriftCartPoleEnv(max_steps=500)
+    env.reset(seed=0)
+    env.state = state
+    _, reward, terminated, truncated, info = env.step(1)
+    assert (reward, terminated, truncated) == (0.0, True, False)
+    metrics = info["metrics"]
+    assert math.isnan(metrics.pop("recovery_steps"))
+    assert metrics == {"return": 0.0, "failure": 1.0, "length": 1.0}
+
+
+def test_a_falling_pole_returns_one_less_than_its_length() -> None:
+    env = DriftCartPoleEnv()
+    env.reset(seed=0)
+    rewards = []
+    for _ in range(100):
+        _, reward, terminated, _, info = env.step(1)
+        rewards.append(reward)
+        if terminated:
+            break
+    n = len(rewards)
+    assert rewards == [1.0] * (n - 1) + [0.0]
+    assert info["metrics"]["return"] == n - 1 and info["metrics"]["length"] == n

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from fuzzc.agents.envs.cluster import ClusterAllocEnv, erlang_c
 
 
@@ -80,3 +81,76 @@ def test_spike_raises_demand_on_the_abrupt_step() -> None:
         rates.append(info["arrival_rate"])
     assert info["shift_event"] == "demand_spike"
     assert rates[4] > 1.7 * rates[3]
+
+
+# ------------------------------------------------- reward, termination and metrics, pinned
+# Noise off, so the arrival rate at step k is 240 (1 - 0.6 cos(2 pi k / 288)) requests/s: 96 at
+# midnight (reset), where the operator's start is ceil(96 / (8 x 0.7)) = 18 servers.
+# Reward = -(SLA violated + 0.5 servers / 64 + 0.05 |change| / 8 + 2 shed).
+
+
+def arrival(step: int) -> float:
+    return 240.0 * (1.0 - 0.6 * math.cos(2.0 * math.pi * step / 288))
+
+
+def test_scripted_day_start_rewards_energy_and_shedding() -> None:
+    env = ClusterAllocEnv(noise=0.0, max_steps=3)
+    env.reset(seed=0)
+    assert env.servers == 18 and env.arrival_rate == pytest.approx(96.0)
+    rewards, latencies = [], []
+    for scale, shed in ((0.0, 0.0), (1.0, 0.5), (-1.0, 0.0)):
+        _, reward, terminated, truncated, info = env.step(np.array([scale, shed], np.float32))
+        rewards.append(reward)
+        latencies.append(info["features"]["latency"])
+        assert not terminated and not info["sla_violated"]
+    assert truncated
+    # 18 servers: -0.5 x 18/64 = -0.140625. +8 servers and half shed: -(0.5 x 26/64 + 0.05 x 8/8
+    # + 2 x 0.5) = -1.253125. -8 servers: -(0.5 x 18/64 + 0.05) = -0.190625.
+    assert rewards == [-0.140625, -1.253125, -0.190625]
+    # Step 1: 18 servers at 8/s each serve a(1); mean latency = 1/8 s + Erlang C's wait.
+    a1 = arrival(1)
+    wait = erlang_c_direct(18, a1 / 8.0) / (18 * 8.0 - a1)
+    assert latencies[0] == pytest.approx(1000.0 * (0.125 + wait), rel=1e-9)
+    # Energy: (18 + 26 + 18) servers x 0.2 kW x 5 min + 8 switched on x 0.01 kWh = 1.11333 kWh.
+    # Shed: half of step 2's requests out of the three steps' requests.
+    rates = [arrival(k) for k in (1, 2, 3)]
+    assert info["metrics"] == pytest.approx(
+        {
+            "return": -1.584375,
+            "sla_violation_rate": 0.0,
+            "avg_latency_ms": sum(latencies) / 3,
+            "energy_cost": 62 * 0.2 / 12 + 0.08,
+            "shed_rate": 0.5 * rates[1] / sum(rates),
+            "length": 3.0,
+        },
+        rel=1e-12,
+    )
+
+
+def test_scaling_down_below_demand_violates_the_sla_every_step() -> None:
+    # 18 -> 10 -> 2 -> 2 servers. Step 1: capacity 80/s < a(1) = 96.03/s, so a backlog of
+    # 16.03 x 300 = 4809 requests takes over 60 s to drain: latency capped at 60,000 ms, and it
+    # only grows after. Rewards: -(1 + 0.5 x 10/64 + 0.05) = -1.128125, -(1 + 0.5 x 2/64 + 0.05)
+    # = -1.065625, -(1 + 0.5 x 2/64) = -1.015625.
+    env = ClusterAllocEnv(noise=0.0, max_steps=3)
+    env.reset(seed=0)
+    rewards = []
+    for _ in range(3):
+        _, reward, _, truncated, info = env.step(np.array([-1.0, 0.0], np.float32))
+        rewards.append(reward)
+        assert info["sla_violated"]
+    assert rewards == [-1.128125, -1.065625, -1.015625]
+    assert env.backlog == pytest.approx(
+        300 * sum(arrival(k) - c for k, c in ((1, 80), (2, 16), (3, 16)))
+    )
+    assert truncated and info["metrics"] == pytest.approx(
+        {
+            "return": -3.209375,
+            "sla_violation_rate": 1.0,
+            "avg_latency_ms": 60_000.0,
+            "energy_cost": 14 * 0.2 / 12,
+            "shed_rate": 0.0,
+            "length": 3.0,
+        },
+        rel=1e-12,
+    )

@@ -61,3 +61,52 @@ def test_highway_drift_slows_the_other_vehicles() -> None:
     slowed = [v.target_speed / nominal[id(v)] for v in wrapper._others() if id(v) in nominal]
     assert slowed and all(abs(ratio - 0.7) < 1e-9 for ratio in slowed)
     env.close()
+
+
+def test_highway_reward_metrics_and_features_on_scripted_steps() -> None:
+    """What the wrapper computes: highway-env's reward passed through, the episode's metrics and
+    the features read off the ego vehicle and the vehicle ahead, worked out by hand."""
+    env = gym.make("fuzzc/Highway-v0", config={"duration": 3})
+    wrapper = env.unwrapped
+    env.reset(seed=0)
+    ego = wrapper.sim.vehicle
+    # Seed 0 puts the ego in the rightmost of 3 lanes at 25 m/s, and a zero action holds the speed.
+    # highway-env's reward: 0.1 x lane 2/2 + 0.4 x (25 - 20) / (30 - 20) = 0.3, mapped from
+    # [collision -1, 0.4 + 0.1] to [0, 1]: (0.3 + 1) / 1.5 = 0.8667, times on_road 1.
+    assert ego.lane_index[2] == 2 and ego.speed == 25.0
+    rewards, speeds = [], []
+    for _ in range(3):
+        _, reward, terminated, truncated, info = env.step(np.zeros(2, np.float32))
+        rewards.append(reward)
+        speeds.append(info["features"]["speed"])
+    assert rewards == pytest.approx([1.3 / 1.5] * 3, rel=1e-12)
+    assert speeds == [25.0] * 3 and not terminated and truncated  # duration 3 s at 1 step/s
+    assert info["metrics"] == pytest.approx(
+        {"return": 3 * 1.3 / 1.5, "crash": 0.0, "mean_speed": 25.0, "length": 3.0}, rel=1e-12
+    )
+
+    # The vehicle ahead, put 20 m ahead (centre to centre) at 20 m/s: bumper to bumper 20 - 5 =
+    # 15 m, closing at 5 m/s.
+    env.reset(seed=0)
+    ego, front = wrapper.sim.vehicle, wrapper._front_vehicle()
+    front.position = ego.position + np.array([20.0, 0.0])
+    front.speed = 20.0
+    features = wrapper._info("")["features"]
+    assert features["front_gap"] == pytest.approx(15.0)
+    assert features["relative_speed"] == pytest.approx(-5.0)
+
+    # ... and stopped 8 m ahead: the ego (25 m/s) runs into it within the step, which ends the
+    # episode as a crash; highway-env's reward then counts the collision (-1).
+    front.position = ego.position + np.array([8.0, 0.0])
+    front.speed = front.target_speed = 0.0
+    action = np.zeros(2, np.float32)
+    _, reward, terminated, _, info = env.step(action)
+    assert terminated and info["crashed"]
+    parts = wrapper.sim._rewards(action)
+    assert parts["collision_reward"] == 1.0
+    raw = -1.0 * 1.0 + 0.1 * parts["right_lane_reward"] + 0.4 * parts["high_speed_reward"]
+    assert reward == pytest.approx((raw + 1.0) / 1.5 * parts["on_road_reward"], rel=1e-12)
+    assert info["metrics"] == pytest.approx(
+        {"return": reward, "crash": 1.0, "mean_speed": ego.speed, "length": 1.0}, rel=1e-12
+    )
+    env.close()

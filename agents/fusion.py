@@ -1,0 +1,706 @@
+"""Fusing a learned actor with compiled fuzzy rules, as the distribution of the executed action.
+
+A `.fz` file's rule blocks play roles for an agent (docs/language.md). This module turns them into
+one differentiable layer, `FuzzyLayer`, that a learner (PPO, SAC) calls once per batch:
+
+    layer = FuzzyLayer.build(system, "fuzzc/DynamicNav-v0", env.action_space)
+    advice = layer.advise(features)                       # one fuzzy forward for the batch
+    dist = layer.fuse_gaussian(mean, log_std, advice)    # or fuse_logits(logits, advice)
+    sample = dist.sample()                                # the actor's own sample, and
+    log_prob = dist.log_prob(sample)                      # its log-probability (for PPO's ratio)
+    executed, shield = layer.shield(sample, advice)       # what the environment receives
+
+The order is fixed: advisory fusion, then gating, then sampling, then supervisory overrides, then
+the `safety` section. The first two define the distribution the actor samples from, so gradients
+reach both the actor's parameters (theta) and the fuzzy parameters (psi) through its log-prob or
+its reparameterised sample. The last two act after sampling and are treated as part of the
+environment: the learner stores the actor's own sample and log-prob, and `shield` reports the
+executed action and every intervention (which rule block or constraint, on which action, by how
+much), which `fuzzc explain` and the intervention penalty read. Where the mean is changed after
+sampling, PPO's ratio would be computed for an action the policy never proposed; storing the
+pre-shield sample keeps it right.
+
+Advisory fusion (the fuzzy output F, the actor's mean mu, weight lambda):
+- additive: mean `mu + lambda * F`;
+- multiplicative: mean `mu * (1 + lambda * F)`, and the spread scaled by `|1 + lambda * F|`;
+- mixture: `alpha = sigmoid(G(phi))`, a learned gate on the features, mean
+  `alpha * mu + (1 - alpha) * F`; G starts at `mixture_prior` (alpha = 0.05 everywhere), so step
+  0 is 95% the rules (a gate that started at exactly 0 would pass the actor no gradient);
+- selector: a learned per-state choice between the actor's action and the rules' action (a
+  two-component mixture; see `SelectorDistribution`).
+Dimensions no advisory output drives keep the actor's own mean. Discrete actions: a rounded output
+such as cart-pole's `push` (action k where F rounds to k) biases the logits by
+`-sharpness * (F - k)^2`, so with zero actor logits the most likely action is the rules' action.
+
+Gating: a `role gating` block's outputs are a safe action; its gate on an action dimension is the
+largest firing degree of the block's rules that conclude on it, and the mean moves that far
+towards the safe action. Supervisory: where a `role supervisory` block's rules concluding on an
+action fire at or above `supervisory_threshold` (0.5: "more true than false"), its output replaces
+the sampled action. Safety: every constraint of the `safety` section clips the executed action;
+conditions are evaluated on the sets as declared (never on learned ones), so learning cannot move
+a hard limit.
+
+What learns: only what the file marks `learn`, with one exception. Outputs that a gating or
+supervisory block concludes on keep their consequents as written, and so do those blocks' rule
+weights: the safe actions of the expert are not tuned by reward (their firing still follows the
+shared, possibly learned input sets, exactly as the exported file will read).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+from torch.distributions import Categorical, Distribution, Independent, Normal, constraints
+
+from fuzzc import ir
+from fuzzc.agents.controller import Binding, bind, with_conditions
+from fuzzc.errors import FuzzcError
+
+ADVISORY_FUSIONS = ("additive", "multiplicative", "mixture", "selector")
+WEIGHT_SCHEDULES = ("fixed", "linear", "learned")
+SELECTOR_ESTIMATORS = ("gumbel", "reinforce")
+ROLE_ORDER = ("advisory", "gating", "supervisory")
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    """How the rules and the actor are fused; every field has the default `fuzzc train` uses."""
+
+    fusion: str | None = None  # advisory fusion; None: the file's (`role advisory additive`)
+    weight: float = 1.0  # lambda at the start of training
+    weight_schedule: str = "fixed"  # fixed | linear (to weight_final) | learned (softplus)
+    weight_final: float = 0.0  # lambda at the end of a linear schedule
+    sharpness: float = 4.0  # discrete actions: logit bias -sharpness * (F - k)^2
+    selector_estimator: str = "gumbel"  # gumbel (pathwise, default) | reinforce (score function)
+    selector_temperature: float = 1.0  # Gumbel-softmax temperature
+    mixture_prior: float = 0.05  # the mixture gate alpha (the actor's share) at step 0
+    selector_prior: float = 0.95  # probability of the rules' action at step 0
+    fuzzy_std: float = 0.05  # spread of the rules' component in the selector mixture
+    supervisory_threshold: float = 0.5  # firing degree from which a supervisory rule overrides
+    mode: str = "exact"  # how the rules are compiled: exact (fuzzylite's semantics) or smooth
+
+    def __post_init__(self) -> None:
+        if self.fusion is not None and self.fusion not in ADVISORY_FUSIONS:
+            raise FuzzcError(
+                f"unknown --fusion {self.fusion!r}", hint=f"use {', '.join(ADVISORY_FUSIONS)}"
+            )
+        if self.weight_schedule not in WEIGHT_SCHEDULES:
+            raise FuzzcError(
+                f"unknown weight schedule {self.weight_schedule!r}",
+                hint=f"use {', '.join(WEIGHT_SCHEDULES)}",
+            )
+        if self.selector_estimator not in SELECTOR_ESTIMATORS:
+            raise FuzzcError(
+                f"unknown selector estimator {self.selector_estimator!r}",
+                hint=f"use {', '.join(SELECTOR_ESTIMATORS)}",
+            )
+        for name in ("selector_prior", "mixture_prior"):
+            if not 0.0 < getattr(self, name) < 1.0:
+                raise FuzzcError(f"{name} must lie strictly between 0 and 1")
+        if self.weight_schedule == "learned" and not self.weight > 0:
+            raise FuzzcError("a learned fusion weight must start above 0")
+
+
+# ------------------------------------------------------------------------- roles as outputs
+
+
+@dataclass(frozen=True)
+class RoleOutput:
+    """One column of the layer's fuzzy module: an output as one role's blocks conclude it."""
+
+    role: str
+    output: str  # the variable's name in the file
+    column: int  # column in the module's output
+    action: int  # the action dimension it drives
+    rules: tuple[int, ...]  # indices (system order) of the rules that conclude on it
+
+
+def _copy_name(output: str, role: str) -> str:
+    # Not a valid .fz identifier, so it cannot clash with a variable of the file.
+    return f"{output}@{role}"
+
+
+def role_system(system: ir.FuzzySystem) -> tuple[ir.FuzzySystem, list[tuple[str, str]]]:
+    """The system with each output copied once per role that concludes on it.
+
+    Each block's conclusions are renamed to its role's copy, so one forward pass gives every
+    role's own value of every output, while the input sets (and so the firing of every rule)
+    stay shared. Returns the new system and, per new output, (role, original output name).
+    Blocks without a role are advisory. Copies of outputs that a gating or supervisory block
+    concludes on, and the rule weights of those blocks, are fixed (see the module docstring).
+    """
+    used: dict[tuple[str, str], None] = {}
+    for block in system.rule_blocks:
+        role = block.role or "advisory"
+        for rule in block.rules:
+            for conclusion in rule.consequents:
+                used[(role, conclusion.variable)] = None
+    guarded = {name for role, name in used if role != "advisory"}
+    fixed = ir.Learn(enabled=False)
+    copies: list[ir.OutputVariable] = []
+    layout: list[tuple[str, str]] = []
+    for role in ROLE_ORDER:
+        for variable in system.outputs:
+            if (role, variable.name) not in used:
+                continue
+            copy = replace(variable, name=_copy_name(variable.name, role))
+            if variable.name in guarded:
+                copy = replace(
+                    copy,
+                    learn=fixed,
+                    terms=tuple(replace(t, learn=fixed) for t in variable.terms),
+                )
+            copies.append(copy)
+            layout.append((role, variable.name))
+    blocks = []
+    for block in system.rule_blocks:
+        role = block.role or "advisory"
+        rules = []
+        for rule in block.rules:
+            consequents = tuple(
+                replace(c, variable=_copy_name(c.variable, role)) for c in rule.consequents
+            )
+            rule = replace(rule, consequents=consequents)
+            if role != "advisory":
+                rule = replace(rule, learn_weight=fixed)
+            rules.append(rule)
+        blocks.append(replace(block, rules=tuple(rules)))
+    return replace(system, outputs=tuple(copies), rule_blocks=tuple(blocks)), layout
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """One safety constraint as a clip of action dimension `action` into [lo, hi]."""
+
+    label: str  # its name, or `safety N` (1-based, in file order)
+    action: int
+    lo: float
+    hi: float
+    condition: int | None  # column of its condition's degree in the shield module; None: always
+
+
+# --------------------------------------------------------------------------------- the advice
+
+
+@dataclass
+class Advice:
+    """What the rules say for a batch of states; every tensor is (N, action dimensions)."""
+
+    advisory: Tensor  # the advisory outputs F (0 where no advisory output drives the dimension)
+    advised: Tensor  # bool: an advisory output drives the dimension
+    gate: Tensor  # gating degree in [0, 1] (0 where no gating block concludes)
+    safe: Tensor  # the gating blocks' safe action
+    override: Tensor  # bool: a supervisory rule fires at or above the threshold
+    supervisory: Tensor  # the supervisory blocks' action
+    conditions: Tensor  # (N, conditional constraints): their conditions' degrees
+    alpha: Tensor | None = None  # mixture gate, or the selector's probability of the actor
+    features: Tensor | None = None
+
+
+@dataclass
+class Shield:
+    """The executed actions of a batch and what the supervisory and safety layers did."""
+
+    executed: Tensor
+    overridden: Tensor  # (N, A) bool: a supervisory block replaced the sample
+    clipped: Tensor  # (N, A) bool: a safety constraint changed the action
+    interventions: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def intervened(self) -> Tensor:
+        """(N,) bool: the row's executed action differs from the actor's sample."""
+        return (self.overridden | self.clipped).any(dim=1)
+
+
+# ------------------------------------------------------------------------- the fuzzy layer
+
+
+class FuzzyLayer(nn.Module):
+    """A compiled rule file bound to an environment's features and actions, with its roles."""
+
+    def __init__(
+        self,
+        system: ir.FuzzySystem,
+        binding: Binding,
+        action_space: Any,
+        config: FusionConfig | None = None,
+    ) -> None:
+        from fuzzc.compiler.compile import compile_system
+
+        super().__init__()
+        self.config = config = config or FusionConfig()
+        self.system = system
+        self.binding = binding
+        self.discrete = hasattr(action_space, "n")
+        if self.discrete:
+            self.action_dim = 1
+            self.n_actions = int(action_space.n)
+            self.action_start = int(getattr(action_space, "start", 0))
+            low = torch.tensor([0.0])
+            high = torch.tensor([float(self.n_actions - 1)])
+        else:
+            if len(action_space.shape) != 1:
+                raise FuzzcError(
+                    f"fusion needs a flat Box action space, not shape {action_space.shape}"
+                )
+            self.action_dim = int(action_space.shape[0])
+            self.n_actions = 0
+            self.action_start = 0
+            low = torch.as_tensor(action_space.low, dtype=torch.float32)
+            high = torch.as_tensor(action_space.high, dtype=torch.float32)
+        self.register_buffer("low", low, persistent=False)
+        self.register_buffer("high", high, persistent=False)
+
+        fusions = {b.fusion for b in system.rule_blocks if (b.role or "advisory") == "advisory"}
+        declared = next((f for f in fusions if f), "additive")
+        self.fusion = config.fusion or declared
+        if config.fusion is None and len(fusions - {None}) > 1:
+            raise FuzzcError(
+                f"the advisory blocks of {system.name!r} declare different fusions "
+                f"({', '.join(sorted(f for f in fusions if f))})",
+                system.span,
+                hint="declare one, or choose with --fusion",
+            )
+        if self.discrete and self.fusion == "multiplicative":
+            raise FuzzcError(
+                "multiplicative fusion needs continuous actions",
+                hint="use additive, mixture or selector for a Discrete action space",
+            )
+
+        expanded, layout = role_system(system)
+        self.module = compile_system(expanded, mode=config.mode)
+        rules_of = _rules_concluding(expanded)
+        index = {v.name: i for i, v in enumerate(system.outputs)}
+        self.columns: list[RoleOutput] = []
+        for column, (role, name) in enumerate(layout):
+            action = binding.actions[index[name]]
+            if action is None:
+                continue  # an output that drives no action advises nothing here
+            rules = tuple(rules_of.get(_copy_name(name, role), ()))
+            self.columns.append(RoleOutput(role, name, column, action, rules))
+        self._role_columns = {
+            role: [c for c in self.columns if c.role == role] for role in ROLE_ORDER
+        }
+        self.has_gating = bool(self._role_columns["gating"])
+        self.needs_trace = self.has_gating or bool(self._role_columns["supervisory"])
+
+        # Safety conditions on the declared sets, in a module that never learns (compiled with
+        # nothing learnable, so not even the small gap a learnable set's knots start with).
+        bare = _frozen(replace(system, rule_blocks=()))
+        self.constraints = _constraints(system, binding)
+        shield = compile_system(with_conditions(bare), mode="exact")
+        for parameter in shield.parameters():
+            parameter.requires_grad_(False)
+        self._shield = [shield]  # a list: not a submodule, so never in parameters()/state_dict()
+        self._n_outputs = len(system.outputs)
+
+        n_features = len(system.inputs)
+        if self.fusion == "mixture":
+            self.gate = nn.Linear(n_features, self.action_dim)
+            nn.init.zeros_(self.gate.weight)
+            prior = config.mixture_prior
+            nn.init.constant_(self.gate.bias, math.log(prior) - math.log1p(-prior))
+        if self.fusion == "selector":
+            self.selector = nn.Linear(n_features, 1)
+            nn.init.zeros_(self.selector.weight)
+            prior = config.selector_prior
+            nn.init.constant_(self.selector.bias, math.log(1 - prior) - math.log(prior))
+        if config.weight_schedule == "learned":
+            start = config.weight
+            self.raw_weight = nn.Parameter(torch.tensor(start + math.log(-math.expm1(-start))))
+        self.progress = 0.0  # share of training done, for a linear weight schedule
+
+    @classmethod
+    def build(
+        cls,
+        system: ir.FuzzySystem,
+        env_id: str,
+        action_space: Any,
+        config: FusionConfig | None = None,
+    ) -> FuzzyLayer:
+        return cls(system, bind(system, env_id), action_space, config)
+
+    # ---------------------------------------------------------------------- parameters
+    def fuzzy_parameters(self) -> list[nn.Parameter]:
+        """psi: the rule file's learnable parameters and the fusion's own (gate, weight)."""
+        return [p for p in self.parameters() if p.requires_grad]
+
+    def weight(self) -> Tensor:
+        """lambda now (a tensor, learnable under the `learned` schedule)."""
+        config = self.config
+        if config.weight_schedule == "learned":
+            return nn.functional.softplus(self.raw_weight)
+        value = config.weight
+        if config.weight_schedule == "linear":
+            t = min(max(self.progress, 0.0), 1.0)
+            value = config.weight + t * (config.weight_final - config.weight)
+        return torch.tensor(value, dtype=torch.float32, device=self.low.device)
+
+    def set_progress(self, fraction: float) -> None:
+        self.progress = float(fraction)
+
+    # ---------------------------------------------------------------------- the advice
+    def advise(self, features: Tensor) -> Advice:
+        """One batched fuzzy forward: every role's value for every action dimension."""
+        x = features.to(torch.float32)
+        n, a = x.shape[0], self.action_dim
+        if self.needs_trace:
+            y, trace = self.module(x, trace=True)
+            firing = trace.firing.to(torch.float32)
+        else:
+            y, firing = self.module(x), None
+        y = y.to(torch.float32)
+        zeros = x.new_zeros((n, a))
+        flags = torch.zeros((n, a), dtype=torch.bool, device=x.device)
+
+        def gather(role: str) -> tuple[Tensor, Tensor, Tensor]:
+            values, degree, present = zeros.clone(), zeros.clone(), flags.clone()
+            for c in self._role_columns[role]:
+                value = y[:, c.column]
+                # An output whose rules did not fire takes its default; NaN (no default) says
+                # nothing, so that dimension is left to the actor.
+                known = ~torch.isnan(value)
+                values[:, c.action] = torch.where(known, value, zeros[:, 0])
+                present[:, c.action] = known
+                if firing is not None and c.rules:
+                    d = firing[:, list(c.rules)].amax(dim=1).clamp(0.0, 1.0)
+                    degree[:, c.action] = torch.where(known, d, zeros[:, 0])
+            return values, degree, present
+
+        advisory, _, advised = gather("advisory")
+        safe, gate, _ = gather("gating")
+        supervisory, fire, _ = gather("supervisory")
+        override = fire >= self.config.supervisory_threshold
+        shield = self._shield[0]
+        conditions = zeros[:, :0]
+        if any(c.condition is not None for c in self.constraints):
+            with torch.no_grad():
+                conditions = shield(x.to(shield.dtype))[:, self._n_outputs :].to(torch.float32)
+        alpha = None
+        if self.fusion == "mixture":
+            alpha = torch.sigmoid(self.gate(x))
+        elif self.fusion == "selector":
+            alpha = torch.sigmoid(self.selector(x))  # probability of the actor's action
+        return Advice(advisory, advised, gate, safe, override, supervisory, conditions, alpha, x)
+
+    # ------------------------------------------------------------ fused distributions
+    def fused_mean(self, mean: Tensor, advice: Advice) -> tuple[Tensor, Tensor]:
+        """(mean, spread factor) after advisory fusion and gating, before sampling."""
+        lam = self.weight()
+        f, advised = advice.advisory, advice.advised
+        scale = torch.ones_like(mean)
+        if self.fusion == "additive":
+            mean = torch.where(advised, mean + lam * f, mean)
+        elif self.fusion == "multiplicative":
+            factor = 1 + lam * f
+            mean = torch.where(advised, mean * factor, mean)
+            # A factor near 0 would make the policy deterministic (log-prob -> +inf).
+            scale = torch.where(advised, factor.abs().clamp_min(1e-3), scale)
+        elif self.fusion == "mixture":
+            assert advice.alpha is not None
+            mixed = advice.alpha * mean + (1 - advice.alpha) * f
+            mean = torch.where(advised, mixed, mean)
+        if self.has_gating:
+            mean = mean + advice.gate * (advice.safe - mean)
+        return mean, scale
+
+    def fuse_gaussian(self, mean: Tensor, log_std: Tensor, advice: Advice) -> Distribution:
+        """The distribution (over the action vector) the actor samples from."""
+        std = log_std.exp().expand_as(mean)
+        if self.fusion == "selector":
+            return self._selector(mean, std, advice)
+        fused, scale = self.fused_mean(mean, advice)
+        return Independent(Normal(fused, std * scale), 1)
+
+    def fuse_logits(self, logits: Tensor, advice: Advice) -> Distribution:
+        """Discrete actions: the fuzzy output biases the actor's logits (see module docstring)."""
+        k = torch.arange(self.n_actions, dtype=logits.dtype, device=logits.device)
+        lam = self.weight()
+
+        def bias(value: Tensor) -> Tensor:
+            return -self.config.sharpness * (value[:, :1] - k) ** 2
+
+        advised = advice.advised[:, :1]
+        if self.fusion == "additive":
+            logits = torch.where(advised, logits + lam * bias(advice.advisory), logits)
+        elif self.fusion in ("mixture", "selector"):
+            # Mix probabilities: alpha of the actor's, the rest of the rules' sharp preference.
+            assert advice.alpha is not None
+            alpha = advice.alpha[:, :1].clamp(1e-6, 1.0)
+            actor = torch.log_softmax(logits, dim=-1) + alpha.log()
+            rules = torch.log_softmax(lam * bias(advice.advisory), dim=-1) + torch.log1p(-alpha)
+            mixed = torch.logsumexp(torch.stack([actor, rules]), dim=0)
+            logits = torch.where(advised, mixed, logits)
+        if self.has_gating:
+            g = advice.gate[:, :1]
+            logits = (1 - g) * logits + g * bias(advice.safe)
+        return Categorical(logits=logits)
+
+    def _selector(self, mean: Tensor, std: Tensor, advice: Advice) -> Distribution:
+        assert advice.alpha is not None
+        fuzzy = torch.where(advice.advised, advice.advisory, mean)
+        fuzzy_mean, _ = self.fused_mean(fuzzy, replace(advice, advisory=fuzzy))
+        actor_mean = mean + advice.gate * (advice.safe - mean) if self.has_gating else mean
+        # Dimensions the rules do not advise keep the actor's spread in both components.
+        fuzzy_std = torch.where(advice.advised, torch.full_like(std, self.config.fuzzy_std), std)
+        return SelectorDistribution(
+            advice.alpha[:, 0],
+            actor_mean,
+            std,
+            fuzzy_mean,
+            fuzzy_std,
+            temperature=self.config.selector_temperature,
+            estimator=self.config.selector_estimator,
+        )
+
+    def deterministic(self, dist: Distribution) -> Tensor:
+        """The action an evaluation takes: the mean (Gaussian), the mode (logits, selector)."""
+        if isinstance(dist, Categorical):
+            return dist.probs.argmax(dim=-1, keepdim=True).to(torch.float32)
+        if isinstance(dist, SelectorDistribution):
+            return dist.mode
+        return dist.mean
+
+    # --------------------------------------------------------------------------- shield
+    @torch.no_grad()
+    def shield(self, action: Tensor, advice: Advice) -> Shield:
+        """Supervisory overrides, then the safety section, then the action space's bounds.
+
+        `action` is (N, A) (for Discrete, the index as a float column). Returns the executed
+        actions with a record of every intervention.
+        """
+        a = action.detach().to(torch.float32).clone()
+        if self.discrete:
+            a = a.reshape(-1, 1)
+        proposed = a.clone()
+        override = advice.override
+        supervisory = advice.supervisory
+        if self.discrete:
+            supervisory = supervisory.round()
+        a = torch.where(override, supervisory, a)
+        before_safety = a.clone()
+        changed_by: list[tuple[Constraint, Tensor]] = []
+        for constraint in self.constraints:
+            column = a[:, constraint.action].clone()
+            clipped = column.clamp(constraint.lo, constraint.hi)
+            if self.discrete:
+                clipped = _discrete_clip(column, constraint.lo, constraint.hi)
+            if constraint.condition is not None:
+                holds = advice.conditions[:, constraint.condition] >= 0.5
+                clipped = torch.where(holds, clipped, column)
+            a[:, constraint.action] = clipped
+            changed_by.append((constraint, clipped != column))
+        a = torch.maximum(torch.minimum(a, self.high), self.low)
+        if self.discrete:
+            a = a.round()
+        clipped = a != before_safety
+        record = self._interventions(proposed, before_safety, a, override, changed_by)
+        return Shield(a, override & (before_safety != proposed), clipped, record)
+
+    def _interventions(
+        self,
+        proposed: Tensor,
+        supervised: Tensor,
+        executed: Tensor,
+        override: Tensor,
+        changed_by: list[tuple[Constraint, Tensor]],
+    ) -> list[dict[str, Any]]:
+        rows = (override | (executed != proposed)).any(dim=1).nonzero().flatten().tolist()
+        if not rows:
+            return []
+        blocks = [b.name for b in self.system.rule_blocks if b.role == "supervisory"]
+        record = []
+        for row in rows:
+            for dim in range(self.action_dim):
+                if bool(override[row, dim]) and supervised[row, dim] != proposed[row, dim]:
+                    record.append(
+                        {
+                            "row": row,
+                            "action": dim,
+                            "by": "supervisory " + ", ".join(blocks),
+                            "change": float(supervised[row, dim] - proposed[row, dim]),
+                        }
+                    )
+                if executed[row, dim] != supervised[row, dim]:
+                    labels = [c.label for c, m in changed_by if c.action == dim and bool(m[row])]
+                    record.append(
+                        {
+                            "row": row,
+                            "action": dim,
+                            "by": ", ".join(labels) or "action space",
+                            "change": float(executed[row, dim] - supervised[row, dim]),
+                        }
+                    )
+        return record
+
+    def to_env(self, executed: Tensor) -> Any:
+        """Executed actions in the action space's own type (numpy) for `env.step`."""
+        if self.discrete:
+            return executed[:, 0].to(torch.int64).numpy() + self.action_start
+        return executed.numpy()
+
+
+def _discrete_clip(index: Tensor, lo: float, hi: float) -> Tensor:
+    # The nearest indices inside [lo, hi]: an index constraint keeps whole actions.
+    lo = math.ceil(lo) if math.isfinite(lo) else lo
+    hi = math.floor(hi) if math.isfinite(hi) else hi
+    return index.clamp(lo, hi)
+
+
+def _frozen(system: ir.FuzzySystem) -> ir.FuzzySystem:
+    fixed = ir.Learn(enabled=False)
+
+    def variable(v):  # type: ignore[no-untyped-def]
+        return replace(v, learn=fixed, terms=tuple(replace(t, learn=fixed) for t in v.terms))
+
+    return replace(
+        system,
+        learn=fixed,
+        inputs=tuple(variable(v) for v in system.inputs),
+        outputs=tuple(variable(v) for v in system.outputs),
+    )
+
+
+def _rules_concluding(system: ir.FuzzySystem) -> dict[str, list[int]]:
+    """output name -> indices (system order, as in `Trace.firing`) of the rules concluding it."""
+    found: dict[str, list[int]] = {}
+    index = 0
+    for block in system.rule_blocks:
+        for rule in block.rules:
+            for conclusion in rule.consequents:
+                found.setdefault(conclusion.variable, []).append(index)
+            index += 1
+    return found
+
+
+def _constraints(system: ir.FuzzySystem, binding: Binding) -> list[Constraint]:
+    outputs = [v.name for v in system.outputs]
+    found: list[Constraint] = []
+    conditional = 0
+    for number, constraint in enumerate(system.safety, start=1):
+        if constraint.output not in outputs:
+            raise FuzzcError(
+                f"safety constraint on {constraint.output!r}, which is not an output",
+                constraint.span,
+            )
+        action = binding.actions[outputs.index(constraint.output)]
+        condition = None
+        if constraint.condition is not None:
+            condition, conditional = conditional, conditional + 1
+        if action is None:
+            continue  # limits an output that drives no action: nothing to clip
+        lo, hi = constraint.bounds
+        if constraint.op == "<=":
+            lo = -math.inf
+        elif constraint.op == ">=":
+            hi = math.inf
+        label = constraint.name or f"safety {number}"
+        found.append(Constraint(label, action, lo, hi, condition))
+    return found
+
+
+# ------------------------------------------------------------------------------ the selector
+
+
+class SelectorDistribution(Distribution):
+    """A per-state choice between the actor's Gaussian and the rules' narrow Gaussian.
+
+    The density is the mixture `p * N(actor_mean, actor_std) + (1 - p) * N(fuzzy_mean,
+    fuzzy_std)` over the action vector, with p = the selector's probability of the actor, so
+    `log_prob` is exact and PPO's ratio is right. `rsample` picks the component with a
+    straight-through Gumbel-softmax, so a pathwise gradient (SAC's, through the critic) reaches
+    the selector: that is the default estimator, being of lower variance and the only one SAC's
+    reparameterised actor loss can use. `estimator="reinforce"` detaches the choice instead and
+    leaves the selector to the score-function gradient of `log_prob` (unbiased, noisier), which is
+    what PPO's likelihood-ratio objective uses in either case.
+    """
+
+    arg_constraints: dict[str, Any] = {}
+    support = constraints.real_vector
+    has_rsample = True
+
+    def __init__(
+        self,
+        p_actor: Tensor,
+        actor_mean: Tensor,
+        actor_std: Tensor,
+        fuzzy_mean: Tensor,
+        fuzzy_std: Tensor,
+        temperature: float = 1.0,
+        estimator: str = "gumbel",
+    ) -> None:
+        self.p_actor = p_actor.clamp(1e-6, 1 - 1e-6)
+        self.actor = Independent(Normal(actor_mean, actor_std), 1)
+        self.fuzzy = Independent(Normal(fuzzy_mean, fuzzy_std), 1)
+        self.temperature = temperature
+        self.estimator = estimator
+        super().__init__(actor_mean.shape[:-1], actor_mean.shape[-1:], validate_args=False)
+
+    def log_prob(self, value: Tensor) -> Tensor:
+        return torch.logaddexp(
+            self.p_actor.log() + self.actor.log_prob(value),
+            torch.log1p(-self.p_actor) + self.fuzzy.log_prob(value),
+        )
+
+    def _choice(self, shape: torch.Size) -> Tensor:
+        logits = torch.stack([self.p_actor.log(), torch.log1p(-self.p_actor)], dim=-1)
+        logits = logits.expand(*shape, *logits.shape)
+        if self.estimator == "reinforce":
+            pick = torch.distributions.Categorical(logits=logits.detach()).sample()
+            return nn.functional.one_hot(pick, 2).to(logits.dtype)
+        return nn.functional.gumbel_softmax(logits, tau=self.temperature, hard=True)
+
+    def rsample(self, sample_shape: torch.Size = torch.Size()) -> Tensor:  # noqa: B008
+        z = self._choice(sample_shape)
+        a = self.actor.rsample(sample_shape)
+        f = self.fuzzy.rsample(sample_shape)
+        return z[..., :1] * a + z[..., 1:] * f
+
+    def sample(self, sample_shape: torch.Size = torch.Size()) -> Tensor:  # noqa: B008
+        with torch.no_grad():
+            return self.rsample(sample_shape)
+
+    def entropy(self) -> Tensor:
+        # No closed form for a mixture: a one-sample estimate, differentiable through rsample.
+        return -self.log_prob(self.rsample())
+
+    @property
+    def mode(self) -> Tensor:
+        """The more probable component's mean (what an evaluation executes)."""
+        pick = (self.p_actor >= 0.5).unsqueeze(-1)
+        return torch.where(pick, self.actor.mean, self.fuzzy.mean)
+
+    @property
+    def mean(self) -> Tensor:
+        p = self.p_actor.unsqueeze(-1)
+        return p * self.actor.mean + (1 - p) * self.fuzzy.mean
+
+
+def rule_actions(layer: FuzzyLayer, features: Tensor) -> Tensor:
+    """The executed action of the rules alone (a zero actor): what step 0 of training does."""
+    with torch.no_grad():
+        advice = layer.advise(features)
+        n = features.shape[0]
+        if layer.discrete:
+            dist = layer.fuse_logits(features.new_zeros((n, layer.n_actions)), advice)
+        else:
+            zeros = features.new_zeros((n, layer.action_dim))
+            dist = layer.fuse_gaussian(zeros, zeros, advice)
+        return layer.shield(layer.deterministic(dist), advice).executed
+
+
+__all__: Sequence[str] = (
+    "ADVISORY_FUSIONS",
+    "Advice",
+    "FusionConfig",
+    "FuzzyLayer",
+    "SelectorDistribution",
+    "Shield",
+    "role_system",
+    "rule_actions",
+)

@@ -681,6 +681,81 @@ class SelectorDistribution(Distribution):
         return p * self.actor.mean + (1 - p) * self.fuzzy.mean
 
 
+# ------------------------------------------------------------- learning psi, and the way out
+
+
+class FuzzyRegulariser:
+    """`beta * L_reg + eta * L_interp` on the layer's rules, exactly as `fuzzc fit` computes them.
+
+    L_reg keeps the learned sets readable (width, order among neighbours, inside the universe);
+    L_interp is L1 sparsity on the rule weights that learn. Both are zero while the sets are as
+    the author wrote them, so the regulariser only speaks once learning moves them.
+    """
+
+    def __init__(self, layer: FuzzyLayer, beta: float = 0.01, eta: float = 0.001) -> None:
+        from fuzzc.learning.fit import SetGeometry, initial_order
+
+        self.layer, self.beta, self.eta = layer, beta, eta
+        system = layer.module.system
+        self.order = initial_order(system)
+        self.geometry = SetGeometry(layer.module, system)
+
+    def __call__(self) -> Tensor:
+        from fuzzc.learning.fit import learnable_weights
+        from fuzzc.learning.losses import membership_complexity, rule_sparsity
+
+        module = self.layer.module
+        total = torch.zeros(())
+        if self.beta:
+            total = total + self.beta * membership_complexity(
+                self.geometry.table(module), self.order
+            ).to(torch.float32)
+        if self.eta:
+            total = total + self.eta * rule_sparsity(learnable_weights(module)).to(torch.float32)
+        return total
+
+
+def learned_system(layer: FuzzyLayer) -> ir.FuzzySystem:
+    """The rule file with the learned parameters: the role copies folded back into its outputs.
+
+    Inputs are shared by every role, so they come over as learned. An output takes the terms of
+    its advisory copy (outputs that gating or supervisory blocks conclude on never learn, so all
+    their copies are the original). Rule weights come from the block they belong to.
+    """
+    expanded = layer.module.to_ir()
+    copies = {v.name: v for v in expanded.outputs}
+    outputs = []
+    for variable in layer.system.outputs:
+        learned = next(
+            (
+                copies[_copy_name(variable.name, role)]
+                for role in ROLE_ORDER
+                if _copy_name(variable.name, role) in copies
+            ),
+            None,
+        )
+        if learned is not None:  # the learned numbers, the file's own `learn` marks
+            terms = tuple(
+                replace(term, params=new.params, height=new.height)
+                for term, new in zip(variable.terms, learned.terms, strict=True)
+            )
+            variable = replace(variable, terms=terms)
+        outputs.append(variable)
+    blocks = []
+    for original, block in zip(layer.system.rule_blocks, expanded.rule_blocks, strict=True):
+        rules = tuple(
+            replace(rule, weight=new.weight)
+            for rule, new in zip(original.rules, block.rules, strict=True)
+        )
+        blocks.append(replace(original, rules=rules))
+    return replace(
+        layer.system,
+        inputs=expanded.inputs,
+        outputs=tuple(outputs),
+        rule_blocks=tuple(blocks),
+    )
+
+
 def rule_actions(layer: FuzzyLayer, features: Tensor) -> Tensor:
     """The executed action of the rules alone (a zero actor): what step 0 of training does."""
     with torch.no_grad():
@@ -699,6 +774,8 @@ __all__: Sequence[str] = (
     "Advice",
     "FusionConfig",
     "FuzzyLayer",
+    "FuzzyRegulariser",
+    "learned_system",
     "SelectorDistribution",
     "Shield",
     "role_system",

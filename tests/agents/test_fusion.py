@@ -18,10 +18,12 @@ from fuzzc.agents.fusion import (
     ADVISORY_FUSIONS,
     FusionConfig,
     FuzzyLayer,
+    FuzzyRegulariser,
     SelectorDistribution,
+    learned_system,
     rule_actions,
 )
-from fuzzc.api import load_system, parse_text
+from fuzzc.api import load_system, parse_text, to_text
 from fuzzc.errors import FuzzcError
 
 RULES = Path(__file__).resolve().parents[2] / "rules"
@@ -185,7 +187,8 @@ def test_additive_log_prob_is_the_shifted_gaussian() -> None:
     value = torch.tensor([[0.9, 0.4]])
     # v: b = 0 fires no advisory rule, its default 0 is advice: mean 0.1 + 0.5 * 0.
     expected = torch.distributions.Normal(torch.tensor([0.7, 0.1]), log_std.exp())
-    assert float(dist.log_prob(value)) == pytest.approx(float(expected.log_prob(value).sum()))
+    got = float(dist.log_prob(value).detach())
+    assert got == pytest.approx(float(expected.log_prob(value).sum()))
 
 
 def test_multiplicative_scales_mean_and_spread() -> None:
@@ -239,7 +242,7 @@ def test_selector_estimators(estimator: str) -> None:
     grad = layer.selector.bias.grad
     # Gumbel-softmax: a pathwise gradient reaches the selector; REINFORCE leaves it to log_prob.
     assert (grad is not None and float(grad.abs().sum()) > 0) == (estimator == "gumbel")
-    p = float(torch.sigmoid(layer.selector.bias))
+    p = float(torch.sigmoid(layer.selector.bias).detach())
     assert p == pytest.approx(0.05)  # the rules' action at step 0 with probability 0.95
 
 
@@ -358,3 +361,41 @@ def test_no_discrete_action_breaks_a_hard_limit(seed: int, position: float, logi
     # `position is right` = s_shape(0, 1.5) >= 0.5 from the midpoint 0.75 on (clamped above 2.4).
     if position >= 0.75 + 1e-6:
         assert executed.item() == 0.0
+
+
+# ---------------------------------------------------------------- regulariser and export
+
+
+def test_untrained_layer_exports_the_file_as_written() -> None:
+    system = load_system(RULES / "nav.fz")
+    layer = FuzzyLayer.build(
+        system, "fuzzc/DynamicNav-v0", gym.make("fuzzc/DynamicNav-v0").action_space
+    )
+    assert learned_system(layer) == system
+
+
+def test_learned_inputs_and_advisory_consequents_come_back_out() -> None:
+    text = ROLES.replace("system roles learn", "system roles").replace(
+        "rules advise role advisory additive\n    if a is neg then u is up",
+        "rules advise role advisory additive\n    if a is neg then u is up with 0.8 learn",
+    )
+    text = text.replace("term pos triangle(-0.5, 1, 1)", "term pos triangle(-0.5, 1, 1) learn")
+    system = parse_text(text)
+    layer = FuzzyLayer(system, BINDING, SPACE, FusionConfig())
+    regulariser = FuzzyRegulariser(layer, beta=1.0, eta=1.0)
+    # Untouched sets cost nothing; the one learnable weight (0.8) costs eta * 0.8.
+    assert float(regulariser().detach()) == pytest.approx(0.8, abs=1e-6)
+    with torch.no_grad():
+        for parameter in layer.module.parameters():
+            parameter.add_(0.3)
+    learned = learned_system(layer)
+    pos = learned.inputs[0].terms[1]
+    assert pos.params != system.inputs[0].terms[1].params
+    assert learned.rule_blocks[0].rules[0].weight != 0.8
+    assert learned.inputs[1] == system.inputs[1] and learned.outputs == system.outputs
+    # The exported file reads back to a module that acts as the trained layer does.
+    again = FuzzyLayer(parse_text(to_text(learned)), BINDING, SPACE, FusionConfig())
+    x = random_features(system, 50, seed=6)
+    torch.testing.assert_close(
+        again.advise(x).advisory, layer.advise(x).advisory.detach(), rtol=0, atol=1e-5
+    )

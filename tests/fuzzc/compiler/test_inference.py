@@ -553,3 +553,89 @@ def test_centroid_over_disjoint_supports_equals_the_grid_sum(
     assert dense.requires_grad
     tolerance = 1e-12 if dtype == torch.float64 else 1e-5
     torch.testing.assert_close(fast, dense.detach(), rtol=tolerance, atol=tolerance, equal_nan=True)
+
+
+def differentiable(
+    system: ir.FuzzySystem, mode: str, x: np.ndarray
+) -> tuple[np.ndarray, ir.FuzzySystem]:
+    """Outputs of the training path (every parameter learnable, gradients on), and the system
+    the module computes: learnable knots keep a minimum gap and weights stay inside (0, 1), so
+    `to_ir()` (not `system`) is what fuzzylite must evaluate to agree."""
+    module = compile_system(replace(system, learn=ir.Learn()), mode, torch.float64)
+    assert torch.is_grad_enabled() and any(p.requires_grad for p in module.parameters())
+    y = module(torch.tensor(x, dtype=torch.float64))
+    assert y.requires_grad  # so the grid integral ran, not the no-gradient fast path
+    return y.detach().numpy(), module.to_ir()
+
+
+@pytest.mark.parametrize(
+    ("implication", "aggregation"),
+    [
+        ("Minimum", "Maximum"),
+        ("AlgebraicProduct", "AlgebraicSum"),
+        ("EinsteinProduct", "BoundedSum"),
+        ("Minimum", "NormalizedSum"),
+    ],
+)
+@pytest.mark.parametrize("defuzzifier", ["Centroid 300", "Centroid 57"])
+def test_differentiable_integral_matches_fuzzylite(
+    implication: str, aggregation: str, defuzzifier: str
+) -> None:
+    # The conformance tests above run without learnable parameters, so the no-gradient path;
+    # training runs the differentiable grid integral: it must match fuzzylite as well, not only
+    # the fast path.
+    text = BASE.format(
+        aggregation=aggregation,
+        defuzzifier=defuzzifier,
+        conjunction="Minimum",
+        disjunction="Maximum",
+        implication=implication,
+        activation="General",
+    )
+    got, learned = differentiable(fll.read(text), "exact", GRID)
+    expected = fuzzylite_outputs(learned, GRID, row_by_row=False)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(expected))
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+
+
+SUM_PRODUCT = """\
+Engine: sum_product
+InputVariable: a
+  range: 0 1
+  term: low Triangle 0 0 0.6
+  term: mid Gaussian 0.5 0.15
+  term: high Ramp 0.4 1
+InputVariable: b
+  range: 0 1
+  term: low ZShape 0 0.7
+  term: high SShape 0.3 1
+OutputVariable: y
+  range: -0.5 1.5
+  aggregation: UnboundedSum
+  defuzzifier: Centroid {resolution}
+  default: nan
+  term: small Triangle -0.5 0.25 0.5
+  term: medium Bell 0.5 0.2 2
+  term: large Trapezoid 0.5 0.75 1.3 1.5
+RuleBlock: rules
+  conjunction: AlgebraicProduct
+  implication: AlgebraicProduct
+  activation: General
+  rule: if a is low and b is low then y is small
+  rule: if a is very mid and b is somewhat high then y is medium with 0.8
+  rule: if a is high and b is high then y is large
+  rule: if a is extremely mid and b is low then y is large with 0.6
+"""
+
+
+@pytest.mark.parametrize("resolution", [1000, 200, 33])
+def test_smooth_centroid_matches_fuzzylite_on_a_sum_product_system(resolution: int) -> None:
+    # Smooth mode's Mamdani output is a softmax over rules at each term's centroid, weighted by
+    # the term's area: on the same grid that is exactly fuzzylite's centroid of the
+    # product-implication, sum-aggregation set. (Smooth mode samples at most 1000 points.)
+    system = fll.read(SUM_PRODUCT.format(resolution=resolution))
+    x = np.concatenate([GRID, np.random.default_rng(0).uniform(0, 1, size=(50, 2))])
+    got, learned = differentiable(system, "smooth", x)
+    expected = fuzzylite_outputs(learned, x, row_by_row=False)
+    assert np.isfinite(expected).all()
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)

@@ -34,18 +34,29 @@ def _module(fmt: str):  # type: ignore[no-untyped-def]
     return importlib.import_module(FORMATS[fmt])
 
 
-def read_text(text: str, fmt: str, file: str = "<string>") -> FuzzySystem:
-    return _module(fmt).read(text, file)
+def read_text(
+    text: str, fmt: str, file: str = "<string>", *, block: str | None = None
+) -> FuzzySystem:
+    """`text` in format `fmt` as IR; `block` names the FCL function block to read."""
+    if block is None:
+        return _module(fmt).read(text, file)
+    if fmt != "fcl":
+        raise FuzzcError(
+            f"{file}: a block name applies to FCL files (several FUNCTION_BLOCKs), not .{fmt}"
+        )
+    return _module(fmt).read(text, file, block=block)
 
 
 def write_text(system: FuzzySystem, fmt: str) -> str:
     return _module(fmt).write(system)
 
 
-def load(path: str | Path, fmt: str | None = None) -> FuzzySystem:
-    """Any supported file (.fz, .fll, .fis, .fcl) as IR."""
+def load(path: str | Path, fmt: str | None = None, *, block: str | None = None) -> FuzzySystem:
+    """Any supported file (.fz, .fll, .fis, .fcl) as IR; `block` picks an FCL function block."""
     fmt = format_of(path, fmt)
     if fmt == "fz":
+        if block is not None:
+            raise FuzzcError(f"{path}: a block name applies to FCL files, not .fz")
         from fuzzc.language.source import load_system
 
         return load_system(path)
@@ -53,4 +64,4 @@ def load(path: str | Path, fmt: str | None = None) -> FuzzySystem:
         text = Path(path).read_text(encoding="utf-8", errors="replace")
     except OSError as err:
         raise FuzzcError(f"{path}: cannot read: {err.strerror}") from None
-    return read_text(text, fmt, str(path))
+    return read_text(text, fmt, str(path), block=block)

@@ -89,6 +89,35 @@ SNORM_TO_FCL = {
 }
 DEFUZZIFIER_TO_FCL = {v: k for k, v in DEFUZZIFIERS.items() if k != "COGF"}
 
+# jFuzzyLogic sets OR with AND (and AND with OR) "to fulfill DeMorgan's law" (RuleBlock.fclTree):
+# a block that names one of them gets the other's dual. Its own names pair as it pairs them
+# (HAMACHER with EINSTEIN); an s-norm without a dual t-norm leaves AND at the default, MIN.
+DUAL_OF_AND = {
+    "MIN": "maximum",
+    "PROD": "algebraic_sum",
+    "BDIF": "bounded_sum",
+    "DPROD": "drastic_sum",
+    "EPROD": "einstein_sum",
+    "HPROD": "hamacher_sum",
+    "NMIN": "nilpotent_maximum",
+    "DMIN": "drastic_sum",
+    "NIPMIN": "nilpotent_maximum",
+    "HAMACHER": "einstein_sum",
+}
+DUAL_OF_OR = {
+    "MAX": "minimum",
+    "ASUM": "algebraic_product",
+    "BSUM": "bounded_difference",
+    "DSUM": "drastic_product",
+    "ESUM": "einstein_product",
+    "HSUM": "hamacher_product",
+    "NMAX": "nilpotent_minimum",
+    "PROBOR": "algebraic_product",
+    "DMAX": "drastic_product",
+    "NIPMAX": "nilpotent_minimum",
+    "EINSTEIN": "hamacher_product",
+}
+
 # jFuzzyLogic's shapes: (fuzzc kind, index of each fuzzc parameter in the FCL list)
 JFUZZYLOGIC_TERMS: dict[str, tuple[str, tuple[int, ...]]] = {
     "trian": ("triangle", (0, 1, 2)),
@@ -98,8 +127,11 @@ JFUZZYLOGIC_TERMS: dict[str, tuple[str, tuple[int, ...]]] = {
     "gbell": ("bell", (2, 0, 1)),  # a (width), b (slope), mean
     "sigm": ("sigmoid", (1, 0)),  # gain, centre
     "dsigm": ("sigmoid_difference", (1, 0, 2, 3)),  # gain1, centre1, gain2, centre2
-    "cosine": ("cosine", (1, 0)),  # net_max (width), offset (centre)
+    # net_max (half the width), offset (centre): jFuzzyLogic's cosine spans offset -+ net_max
+    "cosine": ("cosine", (1, 0)),
 }
+# jFuzzyLogic parameters that fuzzc's kind scales: (kind, fuzzc parameter index) -> factor
+JFUZZYLOGIC_SCALES = {("cosine", 1): 2.0}
 HEDGES = frozenset(h for h in ir.HEDGES if h not in ("not", "any"))
 
 _TOKEN = re.compile(
@@ -221,8 +253,43 @@ class _Parser:
         return "the end of the file" if self.token.kind == "end" else repr(self.token.text)
 
     # -- structure ----------------------------------------------------------------------------
-    def read(self) -> ir.FuzzySystem:
+    def read(self, block: str | None = None) -> ir.FuzzySystem:
+        """The file's one FUNCTION_BLOCK, or the one named `block` of several."""
+        found: list[tuple[str, ir.Span, ir.FuzzySystem]] = []
+        while True:
+            found.append(self.function_block())
+            if self.token.kind == "end":
+                break
+            if not self.at("FUNCTION_BLOCK"):
+                raise self.error(
+                    f"unexpected {self.describe()} after END_FUNCTION_BLOCK",
+                    self.token.span,
+                    "an FCL file ends with END_FUNCTION_BLOCK, or holds further FUNCTION_BLOCKs",
+                )
+        names = [name for name, _, _ in found]
+        if block is None:
+            if len(found) == 1:
+                return found[0][2]
+            listed = ", ".join(repr(n) if n else "(unnamed)" for n in names)
+            raise self.error(
+                f"this file holds {len(found)} function blocks ({listed}); choose one",
+                found[1][1],
+                "name it with --block NAME (the API's block= argument)",
+            )
+        matches = [entry for entry in found if entry[0] == block]
+        if not matches:
+            raise self.error(
+                f"no function block named {block!r} in this file",
+                found[0][1],
+                suggest(block, names) or "its blocks: " + ", ".join(repr(n) for n in names),
+            )
+        if len(matches) > 1:
+            raise self.error(f"two function blocks are named {block!r}", matches[1][1])
+        return matches[0][2]
+
+    def function_block(self) -> tuple[str, ir.Span, ir.FuzzySystem]:
         start = self.expect_word("FUNCTION_BLOCK")
+        self.inputs, self.outputs = {}, {}
         name = ""
         if self.token.kind == "word" and self.token.upper not in BLOCK_KEYWORDS:
             name = self.next().text
@@ -243,7 +310,7 @@ class _Parser:
                     self.token.span,
                 )
         self.next()
-        return self.build(name or name_from_file(self.file), blocks, start.span)
+        return name, start.span, self.build(name or name_from_file(self.file), blocks, start.span)
 
     def declarations(self) -> None:
         section = self.next()
@@ -258,7 +325,11 @@ class _Parser:
             self.optional_semicolon()
             if name.text in self.inputs or name.text in self.outputs:
                 raise self.error(f"variable {name.text!r} is declared twice", name.span)
-            table[name.text] = {"span": name.span, "terms": [], "term_spans": {}}
+            entry: dict = {"span": name.span, "terms": [], "term_spans": {}}
+            table[name.text] = entry
+            if self.at("RANGE"):  # jFuzzyLogic: `inVar : REAL; RANGE := (0 .. 10);`
+                self.universe_range(entry)
+                self.optional_semicolon()
         self.next()
 
     def variable(self, table: dict[str, dict], kind: str) -> tuple[str, dict]:
@@ -326,14 +397,7 @@ class _Parser:
             entry["term_spans"][term.name] = term.span
             entry["terms"].append(term)
         elif self.at("RANGE"):
-            self.next()
-            self.expect_symbol(":=")
-            self.expect_symbol("(")
-            lo = self.number()
-            self.expect_symbol("..")
-            hi = self.number()
-            self.expect_symbol(")")
-            entry["range"] = (lo, hi)
+            self.universe_range(entry)
         elif self.at("LOCK"):
             self.next()
             self.expect_symbol(":")
@@ -351,6 +415,25 @@ class _Parser:
             return False
         self.optional_semicolon()
         return True
+
+    def universe_range(self, entry: dict) -> None:
+        keyword = self.next()
+        self.expect_symbol(":=")
+        self.expect_symbol("(")
+        lo = self.number()
+        self.expect_symbol("..")
+        hi = self.number()
+        self.expect_symbol(")")
+        if "range" in entry and entry["range"] != (lo, hi):
+            first = entry["range_span"]
+            raise self.error(
+                f"a second RANGE ({fmt_number(lo)} .. {fmt_number(hi)}) for this variable",
+                keyword.span,
+                f"the first, at {first.line}:{first.column}, says "
+                f"({fmt_number(entry['range'][0])} .. {fmt_number(entry['range'][1])})",
+            )
+        entry["range"] = (lo, hi)
+        entry["range_span"] = keyword.span
 
     def method(self, names: dict[str, str], what: str) -> str | None:
         token = self.name(f"a {what}")
@@ -405,7 +488,10 @@ class _Parser:
                 raise self.error(
                     f"{word} takes {len(order)} parameters, found {len(params)}", kind_token.span
                 )
-            return ir.Term(name, kind, tuple(params[i] for i in order), span=span)
+            values = tuple(
+                params[i] * JFUZZYLOGIC_SCALES.get((kind, k), 1.0) for k, i in enumerate(order)
+            )
+            return ir.Term(name, kind, values, span=span)
         if word == "singletons":
             raise self.error(
                 "jFuzzyLogic's 'singletons' terms are not supported",
@@ -460,9 +546,13 @@ class _Parser:
                 continue
             self.expect_symbol(":")
             if keyword.upper == "AND":
+                word = self.token.upper
                 settings["conjunction"] = self.method(TNORMS, "AND method (t-norm)")
+                settings["paired_disjunction"] = DUAL_OF_AND.get(word, "maximum")
             elif keyword.upper == "OR":
+                word = self.token.upper
                 settings["disjunction"] = self.method(SNORMS, "OR method (s-norm)")
+                settings["paired_conjunction"] = DUAL_OF_OR.get(word, "minimum")
             elif keyword.upper == "ACT":
                 settings["implication"] = self.method(TNORMS, "ACT method (t-norm)")
             elif keyword.upper == "ACCU":
@@ -479,11 +569,18 @@ class _Parser:
                     entry = self.outputs.get(consequent.variable)
                     if entry is not None:
                         entry.setdefault("accu", accu)
+        # Neither AND nor OR: jFuzzyLogic's MIN and MAX. `AND : NONE;` pairs with no OR.
+        conjunction = settings.get("conjunction", settings.get("paired_conjunction", "minimum"))
+        disjunction = settings.get("disjunction", settings.get("paired_disjunction", "maximum"))
+        if "conjunction" in settings and settings["conjunction"] is None:
+            disjunction = settings.get("disjunction")
+        if "disjunction" in settings and settings["disjunction"] is None:
+            conjunction = settings.get("conjunction")
         return ir.RuleBlock(
             name=name,
             rules=tuple(rules),
-            conjunction=settings.get("conjunction"),
-            disjunction=settings.get("disjunction"),
+            conjunction=conjunction,
+            disjunction=disjunction,
             implication=settings.get("implication"),
             enabled=settings.get("enabled", True),
             span=start.span,
@@ -497,7 +594,8 @@ class _Parser:
         antecedent = self.disjunction()
         self.expect_word("THEN")
         consequents = [self.proposition()]
-        while self.at("AND"):
+        # fuzzylite joins conclusions with AND, jFuzzyLogic (and the standard) with commas
+        while self.at("AND") or self.at_symbol(","):
             self.next()
             consequents.append(self.proposition())
         weight = 1.0
@@ -597,23 +695,60 @@ class _Parser:
     def universe(self, name: str, entry: dict) -> tuple[float, float]:
         if "range" in entry:
             return entry["range"]
-        # The standard leaves RANGE optional: take the span of the terms' points and knots.
-        values = [p for t in entry["terms"] for p in _knots(t)]
-        if not values:
+        # The standard leaves RANGE optional: jFuzzyLogic takes the union of what each term
+        # covers (Variable.estimateUniverse), and so does this reader.
+        if not entry["terms"]:
             raise self.error(
                 f"variable {name!r} has no RANGE and no terms to infer it from",
                 entry["span"],
                 "add RANGE := (min .. max);",
             )
-        return min(values), max(values)
+        extents = []
+        for term in entry["terms"]:
+            extent = term_extent(term)
+            if extent is None:
+                raise self.error(
+                    f"variable {name!r} has no RANGE, and its {term.kind} term {term.name!r} "
+                    "has no extent to infer one from",
+                    term.span or entry["span"],
+                    f"add RANGE := (min .. max); to {name!r}",
+                )
+            extents.append(extent)
+        return min(lo for lo, _ in extents), max(hi for _, hi in extents)
 
 
-def _knots(term: ir.Term) -> list[float]:
-    if term.kind == "discrete":
-        return list(term.params[0::2])
-    if term.kind in ("triangle", "trapezoid", "constant", "rectangle"):
-        return list(term.params)
-    return []
+def term_extent(term: ir.Term) -> tuple[float, float] | None:
+    """Where a term lives, as jFuzzyLogic's `estimateUniverse` of each shape says; None for
+    shapes with no such extent (functions, linear terms, ramps to infinity)."""
+    p = term.params
+    kind = term.kind
+    if kind == "discrete":
+        xs = p[0::2]
+        return (min(xs), max(xs)) if xs else None
+    if kind in ("triangle", "trapezoid", "constant", "rectangle", "pi_shape", "s_shape",
+                "z_shape", "ramp"):  # fmt: skip
+        values = p
+    elif kind == "gaussian":  # mean -+ 4 sigma
+        values = (p[0] - 4 * p[1], p[0] + 4 * p[1])
+    elif kind == "gaussian_product":
+        values = (p[0] - 4 * p[1], p[2] + 4 * p[3])
+    elif kind == "bell":  # where the bell falls to 0.001
+        delta = 999 ** (1 / (2 * p[2])) * p[1] if p[2] else math.inf
+        values = (p[0] - delta, p[0] + delta)
+    elif kind == "sigmoid":  # inflection -+ 9 / |slope|
+        reach = 9 / abs(p[1]) if p[1] else math.inf
+        values = (p[0] - reach, p[0] + reach)
+    elif kind in ("sigmoid_difference", "sigmoid_product"):
+        left = 9 / abs(p[1]) if p[1] else math.inf
+        right = 9 / abs(p[2]) if p[2] else math.inf
+        values = (p[0] - left, p[0] + left, p[3] - right, p[3] + right)
+    elif kind == "cosine":
+        values = (p[0] - p[1] / 2, p[0] + p[1] / 2)
+    else:
+        return None
+    if not values or not all(math.isfinite(v) for v in values):
+        return None
+    return min(values), max(values)
 
 
 def points_term(name: str, xs: list[float], ys: list[float], span: ir.Span | None) -> ir.Term:
@@ -633,9 +768,10 @@ def points_term(name: str, xs: list[float], ys: list[float], span: ir.Span | Non
     return ir.Term(name, "discrete", params, span=span)
 
 
-def read(text: str, file: str = "<string>") -> ir.FuzzySystem:
-    """A .fcl file as IR."""
-    return _Parser(text, file).read()
+def read(text: str, file: str = "<string>", block: str | None = None) -> ir.FuzzySystem:
+    """A .fcl file as IR: its one FUNCTION_BLOCK, or the one named `block` when it has several
+    (jFuzzyLogic allows that); anything after the last END_FUNCTION_BLOCK is an error."""
+    return _Parser(text, file).read(block)
 
 
 # ------------------------------------------------------------------------------------ writer
@@ -776,14 +912,16 @@ class _Writer:
             raise refuse(FCL, f"the role of rule block {block.name!r}", block.span)
         name = self.identifier(block.name, "rule block", block.span) if block.name else ""
         lines = [f"RULEBLOCK {name}".rstrip()]
+        # AND and OR both, NONE included: a reader pairs a missing one with the other's dual
+        # (jFuzzyLogic's De Morgan rule), and gives MIN and MAX when both are missing.
         for keyword, attribute, names in (
             ("AND", "conjunction", TNORM_TO_FCL),
             ("OR", "disjunction", SNORM_TO_FCL),
-            ("ACT", "implication", TNORM_TO_FCL),
         ):
             value = getattr(block, attribute)
-            if value is not None:
-                lines.append(f"  {keyword} : {names[value]};")
+            lines.append(f"  {keyword} : {'NONE' if value is None else names[value]};")
+        if block.implication is not None:
+            lines.append(f"  ACT : {TNORM_TO_FCL[block.implication]};")
         if not block.enabled:
             lines.append("  ENABLED : FALSE;")
         for k, rule in enumerate(block.rules, start=1):

@@ -72,10 +72,11 @@ def test_reads_the_standard_form() -> None:
     assert tip.defuzzifier == ir.Defuzzifier("centroid")
     assert tip.default == 0
     (block,) = system.rule_blocks
+    # `AND : MIN;` alone: OR is its De Morgan dual, as jFuzzyLogic sets it
     assert (block.name, block.conjunction, block.disjunction, block.implication) == (
         "No1",
         "minimum",
-        None,
+        "maximum",
         "minimum",
     )
     first, _, third = block.rules
@@ -153,7 +154,7 @@ def test_reads_the_fuzzylite_dialect() -> None:
         ("sigm 5 3", "sigmoid", (3, 5)),  # gain, centre
         ("dsigm 5 2 3 7", "sigmoid_difference", (2, 5, 3, 7)),
         ("gauss2 1 0.5 2 0.25", "gaussian_product", (1, 0.5, 2, 0.25)),
-        ("cosine 4 5", "cosine", (5, 4)),  # net_max (width), offset (centre)
+        ("cosine 4 5", "cosine", (5, 8)),  # net_max (half the width), offset (centre)
         ("Cosine 5 4", "cosine", (5, 4)),  # fuzzylite: centre, width
         ("TRIAN 1 4 6", "triangle", (1, 4, 6)),  # keywords and jFuzzyLogic names in any case
         ("(1, 0) (2, 1) (3, 1) (4, 0)", "trapezoid", (1, 2, 3, 4)),

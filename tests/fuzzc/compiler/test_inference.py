@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from fuzzc import ir
@@ -457,6 +457,119 @@ def random_system(draw):  # type: ignore[no-untyped-def]
     return ir.FuzzySystem("random", tuple(inputs), (output,), (block,))
 
 
+# Tsukamoto inverses whose slope is unbounded where the degree reaches the term's height:
+# sigmoid's log(h / y - 1) is -inf or +inf there, s- and z-shape's sqrt((h - y) / 2h) moves by
+# 1e-8 for a 1-ulp change of y.
+SINGULAR_AT_HEIGHT = ("sigmoid", "s_shape", "z_shape")
+
+
+def tsukamoto_singular_rows(system: ir.FuzzySystem, x: np.ndarray) -> np.ndarray:
+    """Rows where a Tsukamoto term's aggregated degree is within 1e-9 of its height.
+
+    There the output hangs on the last bit of the degree, and numpy's exp (which pyfuzzylite
+    uses) is not correctly rounded: e.g. exp(-0.032490974729241874) is 0.9680311865354413 in
+    numpy, 0.9680311865354412 (correctly rounded) in torch and libm, so the algebraic sum
+    1 + s - 1 * s is 0.9999999999999999 in fuzzylite and exactly 1 here; the inverse
+    0 + log(1 / y - 1) / 20 of sigmoid(0, -20) is then -1.80218 in fuzzylite and -inf here.
+    """
+    singular = np.zeros(len(x), dtype=bool)
+    out = system.outputs[0]
+    if out.defuzzifier is None or out.defuzzifier.ts_type != "tsukamoto":
+        return singular
+    module = compile_system(system, "exact", torch.float64, nan_policy="propagate")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _, trace = module(torch.tensor(x, dtype=torch.float64), trace=True)
+    firing = trace.firing.detach().numpy()
+    for term in out.terms:
+        if term.kind not in SINGULAR_AT_HEIGHT:
+            continue
+        columns = [
+            i
+            for i, (_, rule) in enumerate(system.rules())
+            if any(c.variable == out.name and c.term == term.name for c in rule.consequents)
+        ]
+        degrees = firing[:, columns]
+        if out.aggregation is None:  # every activation on its own
+            near = np.abs(degrees - term.height) <= 1e-9 * term.height
+            singular |= near.any(axis=1)
+            continue
+        if out.aggregation == "maximum":
+            aggregated = degrees.max(axis=1, initial=0.0)
+        else:  # algebraic sum
+            aggregated = 1.0 - np.prod(1.0 - degrees, axis=1)
+        singular |= np.abs(aggregated - term.height) <= 1e-9 * term.height
+    return singular
+
+
+def _any() -> ir.Proposition:
+    return ir.Proposition("in0", None, ("any",))
+
+
+# Found by the randomised run (see tsukamoto_singular_rows): at in0 = 0.0018 the algebraic sum of
+# the degrees 1 and spike(0.0018) is 1 exactly here and 1 - 2^-53 in pyfuzzylite.
+SIGMOID_AT_FULL_DEGREE = ir.FuzzySystem(
+    "random",
+    (
+        ir.InputVariable(
+            "in0",
+            0.0,
+            1.0,
+            (
+                ir.Term("t0", "rectangle", (0.0, 0.0)),
+                ir.Term("t1", "spike", (0.0, 0.554)),
+                ir.Term("t2", "rectangle", (0.0, 0.0)),
+            ),
+            lock_range=False,
+        ),
+    ),
+    (
+        ir.OutputVariable(
+            "out",
+            -0.5,
+            1.5,
+            (ir.Term("m0", "sigmoid", (0.0, -20.0)),),
+            aggregation="algebraic_sum",
+            defuzzifier=ir.Defuzzifier("weighted_average", ts_type="tsukamoto"),
+            lock_range=False,
+        ),
+    ),
+    (
+        ir.RuleBlock(
+            "rules",
+            (
+                ir.Rule(_any(), (ir.Proposition("out", "m0"),)),
+                ir.Rule(
+                    ir.And(ir.And(_any(), _any()), ir.And(_any(), ir.Proposition("in0", "t1"))),
+                    (ir.Proposition("out", "m0"),),
+                ),
+            ),
+            conjunction="minimum",
+            disjunction="maximum",
+            implication="minimum",
+            activation=ir.Activation("general"),
+        ),
+    ),
+)
+
+
+def test_a_degree_at_a_sigmoids_height_is_singular_not_a_disagreement() -> None:
+    x = np.array([[0.0018], [0.5694], [0.5]])
+    got, expected = (
+        ours(SIGMOID_AT_FULL_DEGREE, x),
+        fuzzylite_outputs(SIGMOID_AT_FULL_DEGREE, x, False),
+    )
+    # Exactly: degree 1 + s - s = 1 on every row, so the inverse is -inf. Both engines round
+    # 1 + s - s to 1 - 2^-53 on some rows (-1.80218); numpy's exp adds 0.0018 to them.
+    assert got[:, 0].tolist() == [-math.inf, pytest.approx(-1.8021826694558576), -math.inf]
+    assert expected[:, 0].tolist() == [
+        pytest.approx(-1.8021826694558576),
+        pytest.approx(-1.8021826694558576),
+        -math.inf,
+    ]
+    assert tsukamoto_singular_rows(SIGMOID_AT_FULL_DEGREE, x).tolist() == [True, True, True]
+
+
 # FUZZC_DIFF_EXAMPLES=2000 runs a longer hunt for disagreements.
 @settings(
     max_examples=int(os.environ.get("FUZZC_DIFF_EXAMPLES", "120")),
@@ -464,6 +577,7 @@ def random_system(draw):  # type: ignore[no-untyped-def]
     suppress_health_check=[HealthCheck.too_slow],
 )
 @given(system=random_system(), seed=st.integers(0, 2**16))
+@example(system=SIGMOID_AT_FULL_DEGREE, seed=1)
 def test_random_systems_agree_with_fuzzylite(system: ir.FuzzySystem, seed: int) -> None:
     rng = np.random.default_rng(seed)
     x = rng.uniform(-0.2, 1.2, size=(12, len(system.inputs))).round(4)
@@ -471,6 +585,9 @@ def test_random_systems_agree_with_fuzzylite(system: ir.FuzzySystem, seed: int) 
     general = system.rule_blocks[0].activation.kind == "general"
     expected = fuzzylite_outputs(system, x, row_by_row=not general)
     got = ours(system, x)
+    # Rows that hang on the last bit of a degree compare nothing but the two engines' rounding.
+    regular = ~tsukamoto_singular_rows(system, x)
+    x, got, expected = x[regular], got[regular], expected[regular]
     np.testing.assert_array_equal(np.isnan(got), np.isnan(expected))
     out = system.outputs[0]
     d = out.defuzzifier

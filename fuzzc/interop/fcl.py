@@ -40,6 +40,7 @@ from fuzzc.interop.common import (
     refuse,
     unique_names,
 )
+from fuzzc.language.formula import parse_formula, shadowed_names
 from fuzzc.terms import FLL_NAMES, TERM_KINDS
 
 FCL = "FCL"
@@ -849,6 +850,17 @@ class _Writer:
         if term.kind == "function":
             if not term.formula or ";" in term.formula:
                 raise refuse(FCL, f"the formula of term {term.name!r}", term.span)
+            try:
+                shadowed = shadowed_names(parse_formula(term.formula))
+            except FuzzcError:
+                shadowed = []  # the checker reports formulas that do not parse
+            if shadowed:
+                raise refuse(
+                    FCL,
+                    f"the formula of {term.name!r}, which reads the variable {shadowed[0]!r}",
+                    term.span,
+                    f"fuzzylite reads that name as its function {shadowed[0]}()",
+                )
             return f"Function {term.formula}"
         if term.kind == "discrete":
             pairs = [

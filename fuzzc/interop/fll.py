@@ -772,9 +772,27 @@ def _refuse(message: str, span: ir.Span | None) -> FuzzcError:
     return FuzzcError(f"FLL cannot express {message}", span)
 
 
+def _refuse_shadowed(term: ir.Term) -> None:
+    """fuzzylite reads a name of its formula functions as that function, even where fuzzc reads
+    a variable (`0.5 * ge + 1`): such a formula would mean something else there."""
+    from fuzzc.language.formula import parse_formula, shadowed_names
+
+    try:
+        shadowed = shadowed_names(parse_formula(term.formula or ""))
+    except FuzzcError:
+        return  # the checker reports formulas that do not parse
+    if shadowed:
+        raise _refuse(
+            f"the formula of {term.name!r}, which reads the variable {shadowed[0]!r}: fuzzylite "
+            f"reads that name as its function {shadowed[0]}()",
+            term.span,
+        )
+
+
 def _term_line(system: ir.FuzzySystem, term: ir.Term) -> str:
     spec = TERM_KINDS[term.kind]
     if term.kind == "function":
+        _refuse_shadowed(term)
         return f"  term: {term.name} Function {term.formula}"
     values = list(term.params)
     if term.kind == "linear" and len(values) != len(system.inputs) + 1:

@@ -319,6 +319,12 @@ def _check_formula(system: ir.FuzzySystem, label: str, term: ir.Term, report: _R
                 term.span,
                 hint=suggest(name, known),
             )
+    if "pi" in known and formula.calls(node, "pi"):
+        report.warning(
+            f"{label}: the formula's `pi` is the constant 3.14159..., not the variable 'pi'",
+            term.span,
+            hint="rename the variable to read it in a formula",
+        )
 
 
 def _check_output(v: ir.OutputVariable, report: _Report) -> None:

@@ -5,8 +5,10 @@ The language is fuzzylite's (pyfuzzylite 8 `Function`): numbers, variables by na
 ceil cos cosh exp abs fabs floor log log10 round sin sinh sqrt tan tanh log1p acosh asinh atanh
 pow atan2 fmod pi` (47 elements). Precedence and associativity are fuzzylite's, applied with the
 same shunting-yard algorithm, so every formula fuzzylite accepts means the same here. Two small
-extensions where fuzzylite only fails: numbers in scientific notation (`1e-3`) and a `-`/`+` in
-operand position (`-x`, `2 * -x`) read as unary minus/plus.
+extensions where fuzzylite only fails: numbers in scientific notation (`1e-3`), a `-`/`+` in
+operand position (`-x`, `2 * -x`) read as unary minus/plus, and a function name that no `(`
+follows read as a variable (`0.5 * ge + 1` reads an input named `ge`; `ge(a, b)` is the
+function). `pi` stays the constant with or without `()`, as in fuzzylite.
 
 Nothing is ever handed to Python's `eval`: formulas become a tree of `Constant`, `Variable` and
 `Call` nodes; `fuzzc.compiler.expression` evaluates them with torch operations so gradients
@@ -132,6 +134,19 @@ Node = Constant | Variable | Call
 ARGUMENT = "x"
 
 
+def shadowed_names(node: Node) -> list[str]:
+    """Variables the formula reads whose names are also functions (`ge`): fuzzylite would read
+    them as the function, so writers for fuzzylite refuse them."""
+    return [n for n in variables(node) if n in ELEMENTS]
+
+
+def calls(node: Node, name: str) -> bool:
+    """Whether the formula calls the function (or operator) `name` anywhere."""
+    if isinstance(node, Call):
+        return node.name == name or any(calls(arg, name) for arg in node.args)
+    return False
+
+
 def variables(node: Node) -> Iterator[str]:
     """The system variables a formula reads, left to right (with repeats); never `x`."""
     if isinstance(node, Variable):
@@ -232,8 +247,12 @@ def parse_formula(text: str, span: Span | None = None) -> Node:
             expect_operand = False
         elif token.kind == "name" and text_ not in ("and", "or"):
             element = ELEMENTS.get(text_)
-            if element is not None and element.is_function:
-                following = tokens[index + 1].text if index + 1 < len(tokens) else ""
+            following = tokens[index + 1].text if index + 1 < len(tokens) else ""
+            if (
+                element is not None
+                and element.is_function
+                and (following == "(" or element.arity == 0)
+            ):
                 if element.arity == 0 and following != "(":
                     output.append((Call(text_, ()), token))
                     expect_operand = False
@@ -241,6 +260,8 @@ def parse_formula(text: str, span: Span | None = None) -> Node:
                 stack.append(token)
                 expect_operand = True
                 continue
+            # A function name without its '(' is a variable of that name (an input called
+            # `ge`): fuzzylite can only fail there, taking it for the function.
             if index + 1 < len(tokens) and tokens[index + 1].text == "(":
                 raise FuzzcError(
                     f"unknown function {text_!r}",

@@ -86,7 +86,8 @@ def format_number(value: float) -> str:
     if math.isinf(value):
         return "inf" if value > 0 else "-inf"
     if value.is_integer() and abs(value) < 1e15:
-        return str(int(value))
+        # int() drops the sign of -0.0, which reads back as +0.0
+        return str(int(value)) if value or math.copysign(1.0, value) > 0 else "-0"
     return repr(value)
 
 

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
 
 from fuzzc import ir
 from fuzzc.language.parser import parse, parse_with_comments
@@ -210,3 +212,31 @@ def test_an_imported_unnamed_block_prints_as_rules_and_parses_back() -> None:
     system = parse(text)
     assert system == load(FLL_DIMMER) and system.rule_blocks[0].name == ""
     assert to_text(system) == text
+
+
+_EVERY_FLOAT = st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=True)
+
+
+def _same_float(a: float, b: float) -> bool:
+    return (math.isnan(a) and math.isnan(b)) or (
+        a == b and math.copysign(1, a) == math.copysign(1, b)
+    )
+
+
+@given(_EVERY_FLOAT)
+@example(5e-324)  # the smallest subnormal: the learned weight hypothesis found
+@example(2.2250738585e-313)
+@example(-0.0)
+@example(1e15)
+@example(123456789012345678.0)
+@example(-1.7976931348623157e308)
+def test_every_float_prints_as_text_that_reads_back_to_it(value: float) -> None:
+    text = format_number(value)
+    system = parse(
+        f"system s\ninput x [0, 1]\n    term a constant({text})\nend\n"
+        f"rules\n    if x is a then x is a with {text}\nend\n"
+    )
+    (term,) = system.input("x").terms
+    assert _same_float(term.params[0], value), text
+    ((_, rule),) = list(system.rules())
+    assert _same_float(rule.weight, value), text

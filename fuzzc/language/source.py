@@ -7,12 +7,29 @@ from pathlib import Path
 from fuzzc.errors import CheckFailed, Diagnostic, FuzzcError
 from fuzzc.ir import FuzzySystem
 
+# Rule files and the interchange files beside them are kilobytes (10,000 rules are 0.5 MB):
+# anything larger is refused while reading, before it is all in memory (`/dev/zero` never ends).
+MAX_SOURCE_BYTES = 64 * 1024 * 1024
+
+
+def read_bytes(path: str | Path, limit: int = MAX_SOURCE_BYTES) -> bytes:
+    """The file's bytes, refusing (with a FuzzcError) any file longer than `limit`."""
+    try:
+        with open(path, "rb") as handle:
+            data = handle.read(limit + 1)
+    except OSError as err:
+        raise FuzzcError(f"{path}: cannot read: {err.strerror or err}") from None
+    if len(data) > limit:
+        raise FuzzcError(
+            f"{path}: too large to be a rule file (more than {limit // 2**20} MiB)",
+            hint="rule files are text of a few kilobytes; is this the right file?",
+        )
+    return data
+
 
 def read_source(path: str | Path) -> str:
-    try:
-        data = Path(path).read_bytes()
-    except OSError as err:
-        raise FuzzcError(f"{path}: cannot read: {err.strerror}") from None
+    """A .fz file's text: at most MAX_SOURCE_BYTES, UTF-8 (a byte-order mark is allowed)."""
+    data = read_bytes(path)
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as err:

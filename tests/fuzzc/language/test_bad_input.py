@@ -276,3 +276,27 @@ def test_only_located_fuzzc_errors_escape(text: str) -> None:
     except FuzzcError as err:
         assert err.span is not None and err.span.file == "fuzz.fz"
         assert err.render()  # rendering the excerpt must not fail either
+
+
+def test_an_endless_file_is_refused_after_a_bounded_read(tmp_path: Path) -> None:
+    # `fuzzc check /dev/zero` used to read without end; the limit applies while reading
+    from fuzzc.language import source
+
+    with pytest.raises(FuzzcError, match="too large to be a rule file"):
+        source.read_bytes("/dev/zero", limit=1 << 20)
+    big = tmp_path / "big.fz"
+    big.write_bytes(b"#" * (2 << 20))
+    with pytest.raises(FuzzcError, match=r"big.fz: too large to be a rule file \(more than 1 MiB"):
+        source.read_bytes(big, limit=1 << 20)
+    assert source.read_bytes(big, limit=2 << 20) == b"#" * (2 << 20)
+
+
+def test_check_of_dev_zero_stops_with_one_line(monkeypatch: pytest.MonkeyPatch) -> None:
+    from fuzzc.language import source
+
+    monkeypatch.setattr(source, "MAX_SOURCE_BYTES", 1 << 20)
+    monkeypatch.setattr(source.read_bytes, "__defaults__", (1 << 20,))
+    result = CliRunner().invoke(app, ["check", "/dev/zero"])
+    assert result.exit_code != 0
+    assert "too large to be a rule file" in result.output
+    assert "Traceback" not in result.output

@@ -314,6 +314,9 @@ class FuzzyLayer(nn.Module):
             start = config.weight
             self.raw_weight = nn.Parameter(torch.tensor(start + math.log(-math.expm1(-start))))
         self.progress = 0.0  # share of training done, for a linear weight schedule
+        # What may learn, decided once: a trainer may hold these still for a while (critic
+        # warm-up) by switching requires_grad off and on again.
+        self._learnable = [p for p in self.parameters() if p.requires_grad]
 
     @classmethod
     def build(
@@ -328,7 +331,7 @@ class FuzzyLayer(nn.Module):
     # ---------------------------------------------------------------------- parameters
     def fuzzy_parameters(self) -> list[nn.Parameter]:
         """psi: the rule file's learnable parameters and the fusion's own (gate, weight)."""
-        return [p for p in self.parameters() if p.requires_grad]
+        return list(self._learnable)
 
     def weight(self) -> Tensor:
         """lambda now (a tensor, learnable under the `learned` schedule)."""
@@ -722,7 +725,7 @@ def learned_system(layer: FuzzyLayer) -> ir.FuzzySystem:
     its advisory copy (outputs that gating or supervisory blocks conclude on never learn, so all
     their copies are the original). Rule weights come from the block they belong to.
     """
-    expanded = layer.module.to_ir()
+    expanded = _shortest(layer.module.to_ir(), layer.module.dtype)
     copies = {v.name: v for v in expanded.outputs}
     outputs = []
     for variable in layer.system.outputs:
@@ -753,6 +756,35 @@ def learned_system(layer: FuzzyLayer) -> ir.FuzzySystem:
         inputs=expanded.inputs,
         outputs=tuple(outputs),
         rule_blocks=tuple(blocks),
+    )
+
+
+def _shortest(system: ir.FuzzySystem, dtype: torch.dtype) -> ir.FuzzySystem:
+    """Learned float32 values as the shortest decimals that read back to the same float32.
+
+    `-0.6960995` rather than `-0.6960995197296143`: the same number to a float32 module, and a
+    file a person can read.
+    """
+    if dtype != torch.float32:
+        return system
+    import numpy as np
+
+    def short(value: float) -> float:
+        return float(str(np.float32(value))) if math.isfinite(value) else value
+
+    def variable(v):  # type: ignore[no-untyped-def]
+        terms = tuple(replace(t, params=tuple(short(x) for x in t.params)) for t in v.terms)
+        return replace(v, terms=terms)
+
+    blocks = tuple(
+        replace(b, rules=tuple(replace(r, weight=short(r.weight)) for r in b.rules))
+        for b in system.rule_blocks
+    )
+    return replace(
+        system,
+        inputs=tuple(variable(v) for v in system.inputs),
+        outputs=tuple(variable(v) for v in system.outputs),
+        rule_blocks=blocks,
     )
 
 

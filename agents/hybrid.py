@@ -1,0 +1,133 @@
+"""A learner's policy fused with compiled rules: the policy object PPO and SAC train.
+
+`FusedPolicy` wraps one of `networks`' policies (the actor, theta) and a `fusion.FuzzyLayer`
+(the rules, psi) behind the interface the learners call (see ppo.py and sac.py):
+
+- `distribution(obs, features)`: the fused distribution of the action (advisory fusion and
+  gating inside it), so the learner's log-probabilities and entropies are the executed policy's;
+- `execute(action, obs, features)`: the shield between the stored sample and the environment
+  (supervisory overrides, then the safety section), with `-intervention_penalty` added to the
+  reward of every step it changed;
+- `param_groups(lr)`: the actor at the learner's rate, psi at `fuzzy_lr`;
+- `regularization()`: `beta * L_reg + eta * L_interp` on the rules, as `fuzzc fit` uses them.
+
+psi learns from the same rollouts as theta, through the fused distribution: PPO's clipped
+surrogate differentiates `log_prob` with respect to both, which is the policy-gradient estimate
+of -E[R] for psi. With `learn_fuzzy=False` (the paper's no-MF-learning ablation) the rules stay
+as written. Warm start: the actor's output layer starts at exactly zero (a residual head), so with
+additive fusion the first actions are the rules' (`fusion.rule_actions`); `warmup(steps)` holds
+the actor and psi still while the critic learns the rules' values first.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+from torch.distributions import Distribution
+
+from fuzzc.agents.fusion import Advice, FuzzyLayer, FuzzyRegulariser
+
+
+class FusedPolicy(nn.Module):
+    """A PPO policy (CategoricalPolicy or GaussianPolicy) whose actions are fused with rules."""
+
+    def __init__(
+        self,
+        actor: nn.Module,
+        layer: FuzzyLayer,
+        *,
+        fuzzy_lr: float | None = None,
+        beta: float = 0.01,
+        eta: float = 0.001,
+        learn_fuzzy: bool = True,
+        intervention_penalty: float = 0.0,
+        residual: bool = True,
+    ) -> None:
+        super().__init__()
+        self.actor, self.layer = actor, layer
+        self.fuzzy_lr = fuzzy_lr
+        self.learn_fuzzy = learn_fuzzy
+        self.intervention_penalty = float(intervention_penalty)
+        self.regulariser = FuzzyRegulariser(layer, beta, eta) if learn_fuzzy else None
+        if not learn_fuzzy:
+            for parameter in layer.parameters():
+                parameter.requires_grad_(False)
+        if residual:
+            head = getattr(actor, "logits", None) or getattr(actor, "mean", None)
+            if isinstance(head, nn.Linear):
+                nn.init.zeros_(head.weight)
+                nn.init.zeros_(head.bias)
+        self.interventions: Counter[str] = Counter()
+        self.steps = 0
+        self.intervened_steps = 0
+        self._advice: tuple[Tensor, Advice] | None = None
+
+    # ------------------------------------------------------------------ the learner's side
+    def advise(self, features: Tensor | None) -> Advice:
+        if features is None:
+            raise ValueError("a fused policy needs the environment's features")
+        # The rollout asks for the distribution, then executes the sample: one fuzzy forward.
+        if self._advice is not None and self._advice[0] is features:
+            return self._advice[1]
+        advice = self.layer.advise(features)
+        if not torch.is_grad_enabled():
+            self._advice = (features, advice)
+        return advice
+
+    def forward(self, obs: Tensor, features: Tensor | None = None) -> Tensor:
+        return self.actor(obs, features)
+
+    def distribution(self, obs: Tensor, features: Tensor | None = None) -> Distribution:
+        advice = self.advise(features)
+        proposal = self.actor(obs, features)
+        if self.layer.discrete:
+            return self.layer.fuse_logits(proposal, advice)
+        return self.layer.fuse_gaussian(proposal, self.actor.log_std, advice)
+
+    def execute(
+        self, action: Tensor, obs: Tensor, features: Tensor | None
+    ) -> tuple[Tensor, Tensor | None]:
+        advice = self.advise(features)
+        sample = action.reshape(-1, 1).float() if self.layer.discrete else action
+        shield = self.layer.shield(sample, advice)
+        for record in shield.interventions:
+            self.interventions[record["by"]] += 1
+        intervened = shield.intervened
+        self.steps += int(intervened.shape[0])
+        self.intervened_steps += int(intervened.sum())
+        executed = shield.executed
+        if self.layer.discrete:
+            executed = executed[:, 0].to(torch.int64)
+        penalty = None
+        if self.intervention_penalty:
+            penalty = -self.intervention_penalty * intervened.float()
+        return executed, penalty
+
+    def param_groups(self, lr: float) -> list[dict[str, Any]]:
+        actor = [p for p in self.actor.parameters() if p.requires_grad]
+        groups: list[dict[str, Any]] = [{"params": actor, "lr": lr}]
+        fuzzy = self.layer.fuzzy_parameters() if self.learn_fuzzy else []
+        if fuzzy:
+            groups.append({"params": fuzzy, "lr": self.fuzzy_lr if self.fuzzy_lr else lr})
+        return groups
+
+    def regularization(self) -> Tensor:
+        if self.regulariser is None:
+            return torch.zeros(())
+        return self.regulariser()
+
+    # ------------------------------------------------------------------------ the trainer's side
+    def warmup(self, holding: bool) -> None:
+        """Hold the actor and psi still (True) while the critic warms up; release (False)."""
+        for parameter in self.actor.parameters():
+            parameter.requires_grad_(not holding)
+        if self.learn_fuzzy:
+            for parameter in self.layer.fuzzy_parameters():
+                parameter.requires_grad_(not holding)
+
+    def intervention_share(self) -> float:
+        """Share of executed steps (so far) on which the shield changed the action."""
+        return self.intervened_steps / self.steps if self.steps else 0.0

@@ -1,0 +1,523 @@
+"""Training a hybrid agent into a run directory, evaluating it, and resuming it.
+
+    summary = train(TrainConfig(env_id="fuzzc/DriftPendulum-v0", algo="ppo",
+                                rules=Path("rules/pendulum.fz"), steps=20_000, out=Path("runs/p")))
+    report = evaluate_run(Path("runs/p"), episodes=10)
+
+Without `rules` it is the DRL-only baseline. A run directory holds:
+
+    config.json     the settings, seed, command line and package versions (enough to rebuild it)
+    rules.fz        the rule file as it was read (the run never depends on the original path)
+    metrics.csv     one row per iteration: step, episodes, return, losses, lambda, interventions
+    checkpoint.pt   networks, optimiser and random state (atomic; `resume=True` continues it)
+    learned.fz      the rules with the learned parameters, written by the `fuzzc fit` exporter
+    evaluation.json the final evaluation (the environment's metrics and the shield's share)
+
+The fuzzy layer, when there are rules, is built as `fusion.FuzzyLayer` and trained through
+`hybrid.FusedPolicy`; `critic_warmup` steps of rule-driven rollouts come first, in which only
+the critic learns (a cold critic would otherwise undo the warm start in the first updates).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import sys
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from fuzzc import ir
+from fuzzc.errors import FuzzcError
+from fuzzc.files import write_atomic
+
+ALGOS = ("ppo", "sac")
+CONFIG_VERSION = 1
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything `fuzzc train` takes; a run directory's config.json is this, as plain data."""
+
+    env_id: str
+    out: Path
+    algo: str = "ppo"
+    rules: Path | None = None
+    role: str | None = None  # every block takes this role (advisory | gating | supervisory)
+    fusion: str | None = None  # advisory fusion; None: what the file declares
+    steps: int = 20_000
+    seed: int = 0
+    n_envs: int = 4
+    shift: str = "none"
+    learn_fuzzy: bool = True
+    beta: float = 0.01
+    eta: float = 0.001
+    fuzzy_lr: float | None = None  # None: the learner's own rate
+    weight: float = 1.0  # lambda
+    weight_schedule: str = "fixed"
+    critic_warmup: int = 0  # steps in which only the critic learns
+    warm_start: bool = True
+    init_from: Path | None = None
+    intervention_penalty: float = 0.0
+    checkpoint_every: int = 0  # steps; 0: only at the end
+    eval_episodes: int = 10
+    mode: str = "exact"  # how the rules are compiled
+    threads: int = 1
+    learner: Mapping[str, Any] = field(default_factory=dict)  # PPOConfig / SACConfig overrides
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise FuzzcError(f"unknown --algo {self.algo!r}", hint="use ppo or sac")
+        if self.steps < 1:
+            raise FuzzcError("--steps must be at least 1")
+        if self.n_envs < 1:
+            raise FuzzcError("--n-envs must be at least 1")
+        if self.role is not None and self.role not in ir.ROLES:
+            raise FuzzcError(f"unknown --role {self.role!r}", hint=f"use {', '.join(ir.ROLES)}")
+        if self.rules is None:
+            for name in ("role", "fusion"):
+                if getattr(self, name) is not None:
+                    raise FuzzcError(f"--{name} needs --rules")
+        if self.critic_warmup < 0 or self.critic_warmup >= self.steps:
+            raise FuzzcError("--critic-warmup must lie between 0 and --steps")
+
+    def to_data(self) -> dict[str, Any]:
+        data = asdict(self)
+        for key in ("out", "rules", "init_from"):
+            data[key] = None if data[key] is None else str(data[key])
+        data["learner"] = dict(self.learner)
+        return data
+
+    @classmethod
+    def from_data(cls, data: Mapping[str, Any]) -> TrainConfig:
+        known = {f.name for f in fields(cls)}
+        values = {k: v for k, v in data.items() if k in known}
+        for key in ("out", "rules", "init_from"):
+            if values.get(key) is not None:
+                values[key] = Path(values[key])
+        return cls(**values)
+
+
+# ------------------------------------------------------------------------------ building
+
+
+@dataclass
+class Agent:
+    """A learner with its (possibly fused) policy, ready to learn or to act."""
+
+    learner: Any  # PPO or SAC
+    policy: Any
+    layer: Any | None  # fusion.FuzzyLayer, None for DRL-only
+    system: ir.FuzzySystem | None
+    feature_names: tuple[str, ...] | None
+
+
+def with_role(system: ir.FuzzySystem, role: str | None) -> ir.FuzzySystem:
+    if role is None:
+        return system
+    blocks = tuple(replace(b, role=role) for b in system.rule_blocks)
+    return replace(system, rule_blocks=blocks)
+
+
+def _env_kwargs(env_id: str, shift: str) -> dict[str, Any]:
+    if env_id.startswith("fuzzc/"):
+        return {"shift": shift}
+    if shift != "none":
+        raise FuzzcError(f"--shift applies to the fuzzc/ environments, not to {env_id}")
+    return {}
+
+
+def _spaces(env_id: str, env_kwargs: Mapping[str, Any]) -> tuple[Any, Any]:
+    import gymnasium as gym
+
+    from fuzzc.agents.common import env_factory
+
+    try:
+        env = env_factory(env_id, env_kwargs)()
+    except gym.error.Error as err:
+        raise FuzzcError(f"--env {env_id}: {err}") from None
+    try:
+        return env.observation_space, env.action_space
+    finally:
+        env.close()
+
+
+def build_agent(config: TrainConfig, system: ir.FuzzySystem | None) -> Agent:
+    """The learner for `config`, with `system` (the rules as the run reads them) fused in."""
+    from fuzzc.agents.fusion import FusionConfig, FuzzyLayer
+    from fuzzc.agents.hybrid import FusedPolicy
+    from fuzzc.agents.networks import CategoricalPolicy, GaussianPolicy, make_encoder
+    from fuzzc.agents.ppo import PPO, PPOConfig
+
+    env_kwargs = _env_kwargs(config.env_id, config.shift)
+    obs_space, action_space = _spaces(config.env_id, env_kwargs)
+    layer = None
+    feature_names = None
+    if config.algo == "sac":
+        raise FuzzcError("--algo sac is not wired into `fuzzc train` yet", hint="use --algo ppo")
+    learner_config = PPOConfig(
+        total_steps=config.steps,
+        n_envs=config.n_envs,
+        seed=config.seed,
+        num_threads=config.threads,
+        **dict(config.learner),
+    )
+    policy = None
+    if system is not None:
+        fusion = FusionConfig(
+            fusion=config.fusion,
+            weight=config.weight,
+            weight_schedule=config.weight_schedule,
+            mode=config.mode,
+        )
+        torch.manual_seed(config.seed)
+        layer = FuzzyLayer.build(
+            with_role(system, config.role), config.env_id, action_space, fusion
+        )
+        if not config.warm_start:
+            perturb(layer, config.seed)
+        encoder = make_encoder(obs_space, learner_config.hidden, learner_config.activation)
+        if layer.discrete:
+            actor = CategoricalPolicy(encoder, int(action_space.n))
+        else:
+            actor = GaussianPolicy(
+                encoder, int(np.prod(action_space.shape)), learner_config.log_std_init
+            )
+        policy = FusedPolicy(
+            actor,
+            layer,
+            fuzzy_lr=config.fuzzy_lr,
+            beta=config.beta,
+            eta=config.eta,
+            learn_fuzzy=config.learn_fuzzy,
+            intervention_penalty=config.intervention_penalty,
+            residual=config.warm_start,
+        )
+        feature_names = layer.binding.features
+    learner = PPO(
+        config.env_id,
+        learner_config,
+        policy=policy,
+        feature_names=feature_names,
+        env_kwargs=env_kwargs,
+    )
+    return Agent(learner, learner.policy, layer, system, feature_names)
+
+
+def perturb(layer: Any, seed: int, scale: float = 1.0) -> None:
+    """--no-warm-start: psi from perturbed, uninformative sets (noise on what learns)."""
+    learnable = [p for p in layer.module.parameters() if p.requires_grad]
+    if not learnable:
+        raise FuzzcError(
+            "--no-warm-start perturbs what the rules mark `learn`, and nothing is marked",
+            hint="add `learn` to the system line (or to the sets that should learn)",
+        )
+    generator = torch.Generator().manual_seed(seed + 7919)
+    with torch.no_grad():
+        for parameter in learnable:
+            parameter.add_(scale * torch.randn(parameter.shape, generator=generator))
+
+
+# ------------------------------------------------------------------------------- training
+
+
+@dataclass
+class TrainSummary:
+    out: Path
+    steps: int
+    episodes: int
+    evaluation: dict[str, Any]
+    learned: Path | None
+
+
+Progress = Callable[[dict[str, Any]], None]
+
+
+def versions() -> dict[str, str]:
+    import gymnasium
+
+    import fuzzc
+
+    return {
+        "fuzzc": fuzzc.__version__,
+        "torch": torch.__version__,
+        "gymnasium": gymnasium.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+    }
+
+
+def _read_rules(config: TrainConfig, resume: bool) -> tuple[ir.FuzzySystem | None, str]:
+    from fuzzc.language.source import load_system, read_source
+
+    if config.rules is None:
+        return None, ""
+    path = config.out / "rules.fz" if resume else config.rules
+    return load_system(path), read_source(path)
+
+
+def prepare_run_dir(config: TrainConfig, resume: bool) -> None:
+    """Refuse to overwrite another run; check the directory can be written before any work."""
+    out = config.out
+    if out.exists() and not out.is_dir():
+        raise FuzzcError(f"--out {out}: exists and is not a directory")
+    existing = out / "config.json"
+    if resume:
+        if not existing.exists():
+            raise FuzzcError(f"--out {out}: no run to resume (no config.json)")
+        if not (out / "checkpoint.pt").exists():
+            raise FuzzcError(
+                f"--out {out}: the run has no checkpoint yet",
+                hint="start it again without --resume",
+            )
+        return
+    if existing.exists():
+        raise FuzzcError(
+            f"--out {out}: already holds a run",
+            hint="continue it with --resume, or choose another --out",
+        )
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".fuzzc-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as err:
+        raise FuzzcError(f"--out {out}: cannot write there ({err.strerror})") from None
+
+
+def train(
+    config: TrainConfig,
+    resume: bool = False,
+    progress: Progress | None = None,
+    argv: list[str] | None = None,
+) -> TrainSummary:
+    """Train (or, with `resume`, continue) the run `config.out`; see the module docstring."""
+    from fuzzc.agents.common import MetricsLog
+
+    out = config.out
+    prepare_run_dir(config, resume)
+    if resume:
+        config = load_config(out)
+    system, source = _read_rules(config, resume)
+    agent = build_agent(config, system)
+    learner, policy = agent.learner, agent.policy
+    checkpoint = out / "checkpoint.pt"
+    if resume:
+        learner.load(checkpoint)
+    else:
+        if config.init_from is not None:
+            _init_from(agent, config.init_from)
+        record = {
+            "version": CONFIG_VERSION,
+            "config": config.to_data(),
+            "argv": list(argv if argv is not None else sys.argv),
+            "versions": versions(),
+            "features": list(agent.feature_names or ()),
+        }
+        write_atomic(out / "config.json", json.dumps(record, indent=2) + "\n")
+        if system is not None:
+            write_atomic(out / "rules.fz", source)
+    log = MetricsLog(out / "metrics.csv", resume_step=learner.step if resume else None)
+    if not resume and (out / "metrics.csv").exists():
+        (out / "metrics.csv").unlink()
+    hybrid = agent.layer is not None
+    warming = hybrid and config.critic_warmup > 0
+
+    def sync(step: int) -> None:
+        if not hybrid:
+            return
+        agent.layer.set_progress(step / config.steps)
+        policy.warmup(step < config.critic_warmup if warming else False)
+
+    sync(learner.step)
+
+    def on_iteration(metrics: dict[str, Any]) -> None:
+        row = dict(metrics)
+        if hybrid:
+            row["lambda"] = float(agent.layer.weight().detach())
+            row["intervention_share"] = policy.intervention_share()
+            policy.steps = policy.intervened_steps = 0
+        log.append(row)
+        sync(int(metrics["step"]))
+        if progress is not None:
+            progress(row)
+
+    learner.learn(
+        callback=on_iteration,
+        checkpoint=checkpoint,
+        checkpoint_every=config.checkpoint_every,
+    )
+    learned_path = None
+    if hybrid:
+        learned_path = out / "learned.fz"
+        write_atomic(learned_path, learned_text(agent, source))
+    evaluation = evaluate_agent(agent, config, config.eval_episodes, config.seed + 10_000)
+    write_atomic(out / "evaluation.json", json.dumps(evaluation, indent=2) + "\n")
+    learner.close()
+    return TrainSummary(out, learner.step, learner.tracker.total, evaluation, learned_path)
+
+
+def learned_text(agent: Agent, source: str) -> str:
+    from fuzzc.agents.fusion import learned_system
+    from fuzzc.learning.export import export_text
+
+    assert agent.layer is not None and agent.system is not None
+    if not agent.policy.learn_fuzzy:  # nothing moved: the file exactly as read
+        return source
+    return export_text(agent.system, learned_system(agent.layer), source=source).text
+
+
+def _init_from(agent: Agent, run: Path) -> None:
+    """Start from an earlier run's networks and rules (pre-train, then fine-tune)."""
+    from fuzzc.agents.common import load_checkpoint
+
+    path = run / "checkpoint.pt"
+    if not path.exists():
+        raise FuzzcError(f"--init-from {run}: no checkpoint.pt there")
+    state = load_checkpoint(path)
+    try:
+        agent.learner.policy.load_state_dict(state["policy"])
+        agent.learner.critic.load_state_dict(state["critic"])
+    except (KeyError, RuntimeError) as err:
+        first = str(err).splitlines()[0]
+        raise FuzzcError(f"--init-from {run}: its networks do not fit this run ({first})") from None
+
+
+# ----------------------------------------------------------------------------- evaluation
+
+
+def evaluate_agent(
+    agent: Agent,
+    config: TrainConfig,
+    episodes: int,
+    seed: int,
+    shift: str | None = None,
+) -> dict[str, Any]:
+    """Deterministic episodes (seed, seed+1, ...) side by side; the environment's metrics.
+
+    Actions go through the shield exactly as in training, so the share of steps on which the
+    supervisory or safety layer changed the action is the executed policy's.
+    """
+    import gymnasium as gym
+
+    from fuzzc.agents.common import env_factory
+    from fuzzc.agents.envs.features import feature_matrix
+
+    if episodes < 1:
+        raise FuzzcError("--episodes must be at least 1")
+    kwargs = _env_kwargs(config.env_id, config.shift if shift is None else shift)
+    factory = env_factory(config.env_id, kwargs)
+    envs = [factory() for _ in range(episodes)]
+    space = envs[0].action_space
+    bounds = None
+    if isinstance(space, gym.spaces.Box):
+        bounds = (torch.as_tensor(space.low), torch.as_tensor(space.high))
+    policy = agent.policy
+    names = agent.feature_names
+    obs, infos = zip(*(env.reset(seed=seed + i) for i, env in enumerate(envs)), strict=True)
+    obs, infos = list(obs), list(infos)
+    returns = [0.0] * episodes
+    metrics: list[dict[str, float]] = [{} for _ in envs]
+    running = list(range(episodes))
+    steps = intervened = 0
+    interventions: dict[str, int] = {}
+    try:
+        with torch.inference_mode():
+            while running:
+                x = torch.as_tensor(np.stack([obs[i] for i in running]))
+                x = x.float() if x.dtype == torch.float64 else x
+                features = None
+                if names:
+                    rows = [feature_matrix(infos[i]["features"], names) for i in running]
+                    features = torch.from_numpy(np.concatenate(rows))
+                action = policy.distribution(x, features).mode
+                if hasattr(policy, "execute") and agent.layer is not None:
+                    before = dict(policy.interventions)
+                    shared = policy.intervened_steps
+                    action, _ = policy.execute(action, x, features)
+                    intervened += policy.intervened_steps - shared
+                    for key, count in policy.interventions.items():
+                        interventions[key] = interventions.get(key, 0) + count - before.get(key, 0)
+                if bounds is not None:
+                    action = torch.clamp(action, bounds[0], bounds[1])
+                steps += len(running)
+                still = []
+                for row, i in enumerate(running):
+                    a = action[row].numpy() if bounds is not None else int(action[row])
+                    obs[i], reward, terminated, truncated, infos[i] = envs[i].step(a)
+                    returns[i] += float(reward)
+                    if terminated or truncated:
+                        found = infos[i].get("metrics", {})
+                        metrics[i] = {k: float(v) for k, v in found.items()}
+                        metrics[i].setdefault("return", returns[i])
+                    else:
+                        still.append(i)
+                running = still
+    finally:
+        for env in envs:
+            env.close()
+    return {
+        "env_id": config.env_id,
+        "episodes": episodes,
+        "seed": seed,
+        "shift": config.shift if shift is None else shift,
+        "metrics": summarise_metrics(metrics),
+        "intervention_share": intervened / steps if steps else 0.0,
+        "interventions": interventions,
+    }
+
+
+def summarise_metrics(episodes: list[dict[str, float]]) -> dict[str, dict[str, float | int | None]]:
+    names: dict[str, None] = {}
+    for e in episodes:
+        names.update(dict.fromkeys(e))
+    summary = {}
+    for name in names:
+        values = [e[name] for e in episodes if name in e and not math.isnan(e[name])]
+        mean = float(np.mean(values)) if values else None
+        std = float(np.std(values)) if values else None
+        summary[name] = {"mean": mean, "std": std, "episodes": len(values)}
+    return summary
+
+
+def load_config(out: Path) -> TrainConfig:
+    """The settings a run directory was trained with (its config.json)."""
+    path = out / "config.json"
+    if not path.exists():
+        raise FuzzcError(f"{out}: not a run directory (no config.json)")
+    try:
+        stored = json.loads(path.read_text(encoding="utf-8"))
+        return replace(TrainConfig.from_data(stored["config"]), out=out)
+    except (ValueError, KeyError, TypeError, FuzzcError) as err:
+        message = err.message if isinstance(err, FuzzcError) else str(err)
+        raise FuzzcError(f"{path}: not a fuzzc run configuration ({message})") from None
+
+
+def load_run(out: Path) -> tuple[TrainConfig, Agent]:
+    """A run directory's agent with its final networks (for `fuzzc evaluate` and explain)."""
+    from fuzzc.agents.common import load_checkpoint
+
+    config = load_config(out)
+    system = None
+    if config.rules is not None:
+        from fuzzc.language.source import load_system
+
+        system = load_system(out / "rules.fz")
+    agent = build_agent(config, system)
+    checkpoint = out / "checkpoint.pt"
+    if not checkpoint.exists():
+        raise FuzzcError(f"{out}: the run has no checkpoint.pt yet")
+    try:
+        state = load_checkpoint(checkpoint)
+    except Exception as err:  # noqa: BLE001 - a truncated or foreign file
+        raise FuzzcError(
+            f"{checkpoint}: not a readable checkpoint ({type(err).__name__})"
+        ) from None
+    agent.learner.policy.load_state_dict(state["policy"])
+    agent.learner.critic.load_state_dict(state["critic"])
+    return config, agent

@@ -1,0 +1,220 @@
+"""`fuzzc train` / `fuzzc evaluate`: run directories, warm start, what learns, resuming."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from fuzzc.agents.controller import run_rules
+from fuzzc.agents.train import TrainConfig, build_agent, evaluate_agent, train
+from fuzzc.api import load_system, parse_text
+from fuzzc.cli import app
+from fuzzc.errors import FuzzcError
+
+REPO = Path(__file__).resolve().parents[2]
+RULES = REPO / "rules"
+PENDULUM = "fuzzc/DriftPendulum-v0"
+runner = CliRunner()
+
+
+def small(out: Path, **settings: object) -> TrainConfig:
+    values: dict[str, object] = {
+        "env_id": PENDULUM,
+        "out": out,
+        "rules": RULES / "pendulum.fz",
+        "steps": 1024,
+        "n_envs": 2,
+        "eval_episodes": 2,
+        "learner": {"n_steps": 128},
+    }
+    values.update(settings)
+    return TrainConfig(**values)  # type: ignore[arg-type]
+
+
+def rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_a_run_directory_holds_what_it_promises(tmp_path: Path) -> None:
+    summary = train(small(tmp_path / "run"), argv=["fuzzc", "train"])
+    out = tmp_path / "run"
+    assert {p.name for p in out.iterdir()} == {
+        "config.json",
+        "rules.fz",
+        "metrics.csv",
+        "checkpoint.pt",
+        "learned.fz",
+        "evaluation.json",
+    }
+    record = json.loads((out / "config.json").read_text())
+    assert record["config"]["seed"] == 0 and record["argv"] == ["fuzzc", "train"]
+    assert set(record["versions"]) == {"fuzzc", "torch", "gymnasium", "numpy", "python"}
+    metrics = rows(out / "metrics.csv")
+    assert [int(r["step"]) for r in metrics] == [256, 512, 768, 1024]  # 2 envs x 128 steps
+    assert all(float(r["lambda"]) == 1.0 for r in metrics)
+    assert summary.steps == 1024
+    # The learned rules are a valid file (pendulum.fz marks nothing `learn`: they are as read).
+    assert load_system(out / "learned.fz") == load_system(RULES / "pendulum.fz")
+    evaluation = json.loads((out / "evaluation.json").read_text())
+    assert evaluation["metrics"]["length"]["mean"] == 200.0
+    assert 0.0 <= evaluation["intervention_share"] <= 1.0
+
+
+def test_step_zero_evaluates_like_fuzzc_run(tmp_path: Path) -> None:
+    # The actor's head starts at zero, lambda = 1: the first evaluation is the rules' own.
+    config = small(tmp_path / "run", eval_episodes=4)
+    agent = build_agent(config, load_system(RULES / "pendulum.fz"))
+    ours = evaluate_agent(agent, config, episodes=4, seed=0)
+    rules = run_rules(load_system(RULES / "pendulum.fz"), PENDULUM, episodes=4, seed=0)
+    theirs = rules.summary()
+    assert ours["metrics"]["return"]["mean"] == pytest.approx(theirs["return"][0], rel=1e-9)
+    assert ours["metrics"]["return"]["std"] == pytest.approx(theirs["return"][1], rel=1e-9)
+    agent.learner.close()
+
+
+LEARNING = (RULES / "pendulum.fz").read_text(encoding="utf-8")
+
+
+def learning_file(tmp_path: Path) -> tuple[Path, str, str]:
+    """pendulum.fz with one input set marked `learn`; (path, that term's name, another's)."""
+    system = parse_text(LEARNING)
+    variable = system.inputs[0]
+    marked, other = variable.terms[0].name, variable.terms[1].name
+    lines = LEARNING.splitlines()
+    for i, line in enumerate(lines):
+        if line.strip().startswith(f"term {marked} "):
+            lines[i] = line + " learn"
+            break
+    path = tmp_path / "pendulum_learn.fz"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path, marked, other
+
+
+def test_marked_sets_move_and_the_rest_stay(tmp_path: Path) -> None:
+    path, marked, other = learning_file(tmp_path)
+    train(small(tmp_path / "run", rules=path, fuzzy_lr=0.05))
+    before, after = load_system(path), load_system(tmp_path / "run" / "learned.fz")
+    terms_before = {t.name: t for t in before.inputs[0].terms}
+    terms_after = {t.name: t for t in after.inputs[0].terms}
+    assert terms_after[marked].params != terms_before[marked].params
+    assert terms_after[other] == terms_before[other]
+    assert after.inputs[1:] == before.inputs[1:] and after.outputs == before.outputs
+
+
+def test_no_learn_fuzzy_keeps_the_rules(tmp_path: Path) -> None:
+    path, _, _ = learning_file(tmp_path)
+    train(small(tmp_path / "run", rules=path, learn_fuzzy=False))
+    assert load_system(tmp_path / "run" / "learned.fz") == load_system(path)
+
+
+def test_critic_warmup_holds_the_actor(tmp_path: Path) -> None:
+    config = small(tmp_path / "run", critic_warmup=512)
+    train(config)
+    metrics = rows(tmp_path / "run" / "metrics.csv")
+    # While the actor is held, the policy does not move: no clipping, KL exactly 0.
+    held = [r for r in metrics if int(r["step"]) <= 512]
+    assert held and all(float(r["approx_kl"]) == 0.0 for r in held[1:])
+    assert any(float(r["approx_kl"]) != 0.0 for r in metrics if int(r["step"]) > 768)
+
+
+def test_drl_only_needs_no_rules(tmp_path: Path) -> None:
+    summary = train(small(tmp_path / "run", rules=None))
+    assert not (tmp_path / "run" / "learned.fz").exists()
+    assert summary.evaluation["intervention_share"] == 0.0
+
+
+def test_the_command_line(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    args = ["train", "--env", PENDULUM, "--rules", str(RULES / "pendulum.fz"), "-o", str(out)]
+    args += ["--steps", "1024", "--n-envs", "2", "--eval-episodes", "2"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "intervention share" in result.output
+    again = runner.invoke(app, args)
+    assert again.exit_code == 1 and "already holds a run" in again.output
+    shown = runner.invoke(app, ["evaluate", str(out), "-n", "3", "--json"])
+    assert shown.exit_code == 0, shown.output
+    data = json.loads(shown.output)
+    assert data["episodes"] == 3 and data["metrics"]["length"]["mean"] == 200.0
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--env", PENDULUM, "--critic-warmup", "5000", "--steps", "1000"], "--critic-warmup"),
+        (["--env", PENDULUM, "--role", "gating"], "--role needs --rules"),
+        (["--env", "NoSuchEnv-v9"], "--env NoSuchEnv-v9"),
+        (["--resume"], "no run to resume"),
+        ([], "--env is required"),
+    ],
+)
+def test_bad_flags_are_one_line_errors(tmp_path: Path, args: list[str], message: str) -> None:
+    result = runner.invoke(app, ["train", "-o", str(tmp_path / "run"), *args])
+    assert result.exit_code != 0
+    assert message in result.output and "Traceback" not in result.output
+
+
+def test_out_that_is_a_file(tmp_path: Path) -> None:
+    target = tmp_path / "file"
+    target.write_text("keep me")
+    with pytest.raises(FuzzcError, match="not a directory"):
+        train(small(target))
+    assert target.read_text() == "keep me"
+
+
+def test_evaluate_refuses_what_is_not_a_run(tmp_path: Path) -> None:
+    result = runner.invoke(app, ["evaluate", str(tmp_path)])
+    assert result.exit_code == 1 and "not a run directory" in result.output
+
+
+def test_a_killed_run_resumes_to_the_unbroken_result(tmp_path: Path) -> None:
+    def command(out: Path, *extra: str) -> list[str]:
+        return [
+            sys.executable, "-m", "fuzzc.cli", "train", "--env", PENDULUM,
+            "--rules", str(RULES / "pendulum.fz"), "-o", str(out), "--steps", "2048",
+            "--n-envs", "2", "--checkpoint-every", "512", "--eval-episodes", "2", "-q", *extra,
+        ]  # fmt: skip
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    whole = tmp_path / "whole"
+    subprocess.run(command(whole), check=True, env=env, capture_output=True)
+    broken = tmp_path / "broken"
+    process = subprocess.Popen(command(broken), env=env, stdout=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        log = broken / "metrics.csv"
+        if (broken / "checkpoint.pt").exists() and log.exists() and len(rows(log)) >= 3:
+            break
+        time.sleep(0.02)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    assert len(rows(broken / "metrics.csv")) < 8, "the run finished before it was killed"
+    resumed = subprocess.run(
+        [sys.executable, "-m", "fuzzc.cli", "train", "-o", str(broken), "--resume", "-q"],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert resumed.returncode == 0, resumed.stderr
+
+    def comparable(out: Path) -> list[dict[str, str]]:
+        return [
+            {k: v for k, v in r.items() if k != "steps_per_second"}
+            for r in rows(out / "metrics.csv")
+        ]
+
+    assert comparable(broken) == comparable(whole)
+    assert (broken / "learned.fz").read_text() == (whole / "learned.fz").read_text()
+    assert json.loads((broken / "evaluation.json").read_text()) == json.loads(
+        (whole / "evaluation.json").read_text()
+    )

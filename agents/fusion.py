@@ -461,6 +461,40 @@ class FuzzyLayer(nn.Module):
             estimator=self.config.selector_estimator,
         )
 
+    def fuse_sample(
+        self, action: Tensor, log_prob: Tensor, advice: Advice, centre: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """SAC: the fused action from the actor's reparameterised draw, and its log-density.
+
+        SAC's actor is a squashed Gaussian; fusion transforms its draw (in the action's units)
+        and the change of variables corrects the log-density: additive shifts it (Jacobian 1),
+        multiplicative scales it by `1 + lambda * F`, mixture by `alpha`, gating by `1 - g`.
+        The additive residual is the draw minus the action box's centre, so a zero actor adds
+        nothing. The selector's mixture has no such closed form here: SAC refuses it.
+        """
+        if self.fusion == "selector":
+            raise FuzzcError("selector fusion needs PPO", hint="use --algo ppo, or another fusion")
+        lam = self.weight()
+        f, advised = advice.advisory, advice.advised
+        zero = torch.zeros_like(action)
+        if self.fusion == "additive":
+            action = torch.where(advised, action - centre + lam * f, action)
+        elif self.fusion == "multiplicative":
+            factor = 1 + lam * f
+            factor = torch.where(factor.abs() < 1e-3, torch.full_like(factor, 1e-3), factor)
+            action = torch.where(advised, action * factor, action)
+            log_prob = log_prob - torch.where(advised, factor.abs().log(), zero).sum(-1)
+        elif self.fusion == "mixture":
+            assert advice.alpha is not None
+            alpha = advice.alpha.expand_as(action)
+            action = torch.where(advised, alpha * action + (1 - alpha) * f, action)
+            log_prob = log_prob - torch.where(advised, alpha.log(), zero).sum(-1)
+        if self.has_gating:
+            keep = (1 - advice.gate).clamp_min(1e-3)
+            action = action + advice.gate * (advice.safe - action)
+            log_prob = log_prob - keep.log().sum(-1)
+        return action, log_prob
+
     def deterministic(self, dist: Distribution) -> Tensor:
         """The action an evaluation takes: the mean (Gaussian), the mode (logits, selector)."""
         if isinstance(dist, Categorical):

@@ -32,7 +32,11 @@ from fuzzc.agents.fusion import Advice, FuzzyLayer, FuzzyRegulariser
 
 
 class FusedPolicy(nn.Module):
-    """A PPO policy (CategoricalPolicy or GaussianPolicy) whose actions are fused with rules."""
+    """A learner's policy whose actions are fused with rules.
+
+    PPO's CategoricalPolicy or GaussianPolicy (`distribution`), or SAC's SquashedGaussianPolicy
+    (`sample`, `deterministic`).
+    """
 
     def __init__(
         self,
@@ -55,11 +59,14 @@ class FusedPolicy(nn.Module):
         if not learn_fuzzy:
             for parameter in layer.parameters():
                 parameter.requires_grad_(False)
-        if residual:
+        if residual:  # the actor's proposal starts at exactly zero: step 0 is the rules'
             head = getattr(actor, "logits", None) or getattr(actor, "mean", None)
             if isinstance(head, nn.Linear):
                 nn.init.zeros_(head.weight)
                 nn.init.zeros_(head.bias)
+        # SAC explores with the fused policy from the first step (not uniformly at random), so
+        # its first transitions are the rules' own (see sac.py, `explores_with_policy`).
+        self.explores_with_policy = True
         self.interventions: Counter[str] = Counter()
         self.steps = 0
         self.intervened_steps = 0
@@ -79,6 +86,18 @@ class FusedPolicy(nn.Module):
 
     def forward(self, obs: Tensor, features: Tensor | None = None) -> Tensor:
         return self.actor(obs, features)
+
+    # SAC's actor (a squashed Gaussian): a fused reparameterised draw, and the mean action.
+    def sample(self, obs: Tensor, features: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        advice = self.advise(features)
+        action, log_prob = self.actor.sample(obs, features)
+        return self.layer.fuse_sample(action, log_prob, advice, self.actor.action_bias)
+
+    def deterministic(self, obs: Tensor, features: Tensor | None = None) -> Tensor:
+        advice = self.advise(features)
+        action = self.actor.deterministic(obs, features)
+        zeros = action.new_zeros(action.shape[0])
+        return self.layer.fuse_sample(action, zeros, advice, self.actor.action_bias)[0]
 
     def distribution(self, obs: Tensor, features: Tensor | None = None) -> Distribution:
         advice = self.advise(features)

@@ -151,22 +151,37 @@ def build_agent(config: TrainConfig, system: ir.FuzzySystem | None) -> Agent:
     """The learner for `config`, with `system` (the rules as the run reads them) fused in."""
     from fuzzc.agents.fusion import FusionConfig, FuzzyLayer
     from fuzzc.agents.hybrid import FusedPolicy
-    from fuzzc.agents.networks import CategoricalPolicy, GaussianPolicy, make_encoder
+    from fuzzc.agents.networks import (
+        CategoricalPolicy,
+        GaussianPolicy,
+        SquashedGaussianPolicy,
+        make_encoder,
+    )
     from fuzzc.agents.ppo import PPO, PPOConfig
+    from fuzzc.agents.sac import SAC, SACConfig
 
     env_kwargs = _env_kwargs(config.env_id, config.shift)
     obs_space, action_space = _spaces(config.env_id, env_kwargs)
     layer = None
     feature_names = None
-    if config.algo == "sac":
-        raise FuzzcError("--algo sac is not wired into `fuzzc train` yet", hint="use --algo ppo")
-    learner_config = PPOConfig(
-        total_steps=config.steps,
-        n_envs=config.n_envs,
-        seed=config.seed,
-        num_threads=config.threads,
+    sac = config.algo == "sac"
+    if sac and (hasattr(action_space, "n") or len(getattr(action_space, "shape", ())) != 1):
+        raise FuzzcError(f"--algo sac needs continuous actions; {config.env_id} has {action_space}")
+    if sac and config.critic_warmup:
+        raise FuzzcError(
+            "--critic-warmup is PPO's", hint="SAC's critic learns from the first transitions on"
+        )
+    settings = {
+        "total_steps": config.steps,
+        "n_envs": config.n_envs,
+        "seed": config.seed,
+        "num_threads": config.threads,
         **dict(config.learner),
-    )
+    }
+    try:
+        learner_config: Any = SACConfig(**settings) if sac else PPOConfig(**settings)
+    except (TypeError, ValueError) as err:
+        raise FuzzcError(f"learner settings: {err}") from None
     policy = None
     if system is not None:
         fusion = FusionConfig(
@@ -181,12 +196,19 @@ def build_agent(config: TrainConfig, system: ir.FuzzySystem | None) -> Agent:
         )
         if not config.warm_start:
             perturb(layer, config.seed)
-        encoder = make_encoder(obs_space, learner_config.hidden, learner_config.activation)
-        if layer.discrete:
-            actor = CategoricalPolicy(encoder, int(action_space.n))
+        hidden, activation = learner_config.hidden, learner_config.activation
+        if sac:
+            encoder = make_encoder(obs_space, hidden, activation, orthogonal=False)
+            actor: Any = SquashedGaussianPolicy(
+                encoder, action_space.low, action_space.high, learner_config.log_std_bounds
+            )
+        elif layer.discrete:
+            actor = CategoricalPolicy(make_encoder(obs_space, hidden, activation), action_space.n)
         else:
             actor = GaussianPolicy(
-                encoder, int(np.prod(action_space.shape)), learner_config.log_std_init
+                make_encoder(obs_space, hidden, activation),
+                int(np.prod(action_space.shape)),
+                learner_config.log_std_init,
             )
         policy = FusedPolicy(
             actor,
@@ -199,7 +221,7 @@ def build_agent(config: TrainConfig, system: ir.FuzzySystem | None) -> Agent:
             residual=config.warm_start,
         )
         feature_names = layer.binding.features
-    learner = PPO(
+    learner = (SAC if sac else PPO)(
         config.env_id,
         learner_config,
         policy=policy,
@@ -435,7 +457,7 @@ def evaluate_agent(
                 if names:
                     rows = [feature_matrix(infos[i]["features"], names) for i in running]
                     features = torch.from_numpy(np.concatenate(rows))
-                action = policy.distribution(x, features).mode
+                action = agent.learner.act(x, features)
                 if hasattr(policy, "execute") and agent.layer is not None:
                     before = dict(policy.interventions)
                     shared = policy.intervened_steps

@@ -399,3 +399,36 @@ def test_learned_inputs_and_advisory_consequents_come_back_out() -> None:
     torch.testing.assert_close(
         again.advise(x).advisory, layer.advise(x).advisory.detach(), rtol=0, atol=1e-5
     )
+
+
+# --------------------------------------------------------------------- SAC's fused draws
+
+
+@pytest.mark.parametrize("fusion", ["additive", "multiplicative", "mixture"])
+def test_sac_draws_carry_the_change_of_variables(fusion: str) -> None:
+    # A Gaussian draw pushed through each fusion is again Gaussian: the corrected log-density
+    # must be that Gaussian's. x = (-1, 1): F = (1, 1.5), the gate on u shut, v advised.
+    layer = roles_layer(fusion, learn=False, weight=0.5)
+    advice = layer.advise(torch.tensor([[-1.0, 1.0]] * 400))
+    m, s = torch.tensor([0.3, -0.2]), torch.tensor([0.4, 0.7])
+    draw = m + s * torch.randn((400, 2), generator=torch.Generator().manual_seed(7))
+    base = torch.distributions.Normal(m, s).log_prob(draw).sum(-1)
+    centre = torch.tensor([0.1, 0.1])
+    action, log_prob = layer.fuse_sample(draw, base, advice, centre)
+    f = torch.tensor([1.0, 1.5])
+    if fusion == "additive":
+        loc, scale = m - centre + 0.5 * f, s
+    elif fusion == "multiplicative":
+        loc, scale = m * (1 + 0.5 * f), s * (1 + 0.5 * f)
+    else:
+        alpha = torch.tensor(0.05)
+        loc, scale = alpha * m + (1 - alpha) * f, alpha * s
+    expected = torch.distributions.Normal(loc, scale).log_prob(action).sum(-1)
+    torch.testing.assert_close(log_prob, expected, rtol=1e-5, atol=1e-4)
+
+
+def test_sac_refuses_the_selector() -> None:
+    layer = roles_layer("selector")
+    advice = layer.advise(torch.zeros((1, 2)))
+    with pytest.raises(FuzzcError, match="selector fusion needs PPO"):
+        layer.fuse_sample(torch.zeros((1, 2)), torch.zeros(1), advice, torch.zeros(2))

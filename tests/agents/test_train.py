@@ -218,3 +218,27 @@ def test_a_killed_run_resumes_to_the_unbroken_result(tmp_path: Path) -> None:
     assert json.loads((broken / "evaluation.json").read_text()) == json.loads(
         (whole / "evaluation.json").read_text()
     )
+
+
+def test_sac_step_zero_evaluates_like_fuzzc_run(tmp_path: Path) -> None:
+    config = small(tmp_path / "run", algo="sac", n_envs=1, learner={})
+    agent = build_agent(config, load_system(RULES / "pendulum.fz"))
+    ours = evaluate_agent(agent, config, episodes=3, seed=0)
+    rules = run_rules(load_system(RULES / "pendulum.fz"), PENDULUM, episodes=3, seed=0)
+    assert ours["metrics"]["return"]["mean"] == pytest.approx(rules.summary()["return"][0])
+    agent.learner.close()
+
+
+def test_sac_trains_a_fused_agent(tmp_path: Path) -> None:
+    path, marked, _ = learning_file(tmp_path)
+    learner = {"learning_starts": 100, "batch_size": 32, "hidden": (32, 32)}
+    summary = train(
+        small(tmp_path / "run", algo="sac", rules=path, n_envs=1, steps=400, learner=learner)
+    )
+    assert summary.steps == 400
+    learned = load_system(tmp_path / "run" / "learned.fz")
+    term = next(t for t in learned.inputs[0].terms if t.name == marked)
+    original = next(t for t in load_system(path).inputs[0].terms if t.name == marked)
+    assert term.params != original.params  # psi learned through the critic
+    with pytest.raises(FuzzcError, match="--critic-warmup is PPO's"):
+        train(small(tmp_path / "other", algo="sac", n_envs=1, critic_warmup=100))

@@ -25,7 +25,7 @@ import re
 from dataclasses import dataclass, field
 
 from fuzzc import ir
-from fuzzc.errors import FuzzcError, suggest
+from fuzzc.errors import Diagnostic, FuzzcError, suggest
 from fuzzc.interop.common import (
     chain,
     flat_connective,
@@ -166,10 +166,17 @@ _BLOCK_COMMENT = re.compile(r"#\s*RuleBlock\s*(.*)$")
 
 
 class _Reader:
-    def __init__(self, text: str, file: str, samples: int | None) -> None:
+    def __init__(
+        self, text: str, file: str, samples: int | None, notes: list[Diagnostic] | None
+    ) -> None:
         self.text = text
         self.file = file
         self.samples = samples
+        self.notes = notes
+
+    def note(self, message: str, span: ir.Span | None, hint: str | None = None) -> None:
+        if self.notes is not None:
+            self.notes.append(Diagnostic("warning", message, span, hint))
 
     def error(self, message: str, span: ir.Span | None, hint: str | None = None) -> FuzzcError:
         return FuzzcError(message, span, hint, source=self.text)
@@ -313,12 +320,19 @@ class _Reader:
 
         name_value = keys.get("Name")
         name = self.string(name_value).strip() if name_value else ""
-        inputs = [self.input(s) for s in _numbered(sections, "Input")]
+        input_sections = _numbered(sections, "Input")
+        output_sections = _numbered(sections, "Output")
+        inputs = [self.input(s) for s in input_sections]
         outputs = [
-            self.output(s, len(inputs), fis_type, aggregation, defuzzifier)
-            for s in _numbered(sections, "Output")
+            self.output(s, len(inputs), fis_type, aggregation, defuzzifier) for s in output_sections
         ]
+        self.distinct_names([*input_sections, *output_sections], [*inputs, *outputs])
         rules_sections = [s for s in sections if s.header == "Rules"]
+        self.check_count(system, "NumInputs", len(inputs), "[Input] sections")
+        self.check_count(system, "NumOutputs", len(outputs), "[Output] sections")
+        self.check_count(
+            system, "NumRules", sum(len(s.lines) for s in rules_sections), "rules in [Rules]"
+        )
         blocks = self.rule_blocks(
             rules_sections, inputs, outputs, conjunction, disjunction, implication
         )
@@ -329,6 +343,36 @@ class _Reader:
             rule_blocks=tuple(blocks),
             span=system.span,
         )
+
+    def check_count(self, section: _Section, key: str, found: int, what: str) -> None:
+        """MATLAB writes NumInputs, NumMFs, ... beside what it lists; fuzzc reads what is
+        listed, and says so when a count disagrees (a file edited by hand, or cut short)."""
+        value = section.keys.get(key)
+        if value is None:
+            return
+        try:
+            stated = parse_number(value.text.strip("'"))
+        except ValueError:
+            self.note(f"{key}={value.text} is not a count; ignored", value.span)
+            return
+        if stated != found:
+            self.note(
+                f"{key}={fmt_number(stated)} but the file has {found} {what}; read the {found}",
+                value.span,
+            )
+
+    def distinct_names(self, sections: list[_Section], variables: list[ir.Variable]) -> None:
+        """Two variables of one name would be one in rules by name: an error naming both."""
+        seen: dict[str, _Section] = {}
+        for section, variable in zip(sections, variables, strict=True):
+            first = seen.get(variable.name)
+            if first is not None:
+                raise self.error(
+                    f"[{section.header}] and [{first.header}] are both named {variable.name!r}",
+                    section.keys["Name"].span,
+                    "rename one: fuzzc refers to variables by name",
+                )
+            seen[variable.name] = section
 
     def variable_common(
         self, section: _Section, inputs: int
@@ -341,6 +385,7 @@ class _Reader:
             raise self.error(f"[{section.header}] ({name}) has no Range", section.span)
         lo, hi = self.range(keys["Range"])
         mfs = sorted(section.mfs, key=lambda m: m[0])
+        self.check_count(section, "NumMFs", len(mfs), f"MF entries in [{section.header}]")
         terms = [self.term(value, inputs) for _, value in mfs]
         names = unique_names([t.name for t in terms])
         terms = [
@@ -577,11 +622,18 @@ def _numbered(sections: list[_Section], kind: str) -> list[_Section]:
     return sorted(found, key=lambda s: int(s.header[len(kind) :]))
 
 
-def read(text: str, file: str = "<string>", samples: int | None = None) -> ir.FuzzySystem:
-    """A .fis file as IR. `samples` gives integral defuzzifiers MATLAB's linspace sampling."""
+def read(
+    text: str,
+    file: str = "<string>",
+    samples: int | None = None,
+    notes: list[Diagnostic] | None = None,
+) -> ir.FuzzySystem:
+    """A .fis file as IR. `samples` gives integral defuzzifiers MATLAB's linspace sampling;
+    `notes` collects warnings (NumInputs, NumOutputs, NumRules or NumMFs that disagree with what
+    the file lists)."""
     if samples is not None and samples < 2:
         raise FuzzcError(f"samples: need at least 2 points, got {samples}")
-    return _Reader(text, file, samples).read()
+    return _Reader(text, file, samples, notes).read()
 
 
 # ------------------------------------------------------------------------------------ writer

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, replace
 
 from fuzzc import ir
 from fuzzc.errors import FuzzcError, suggest
+from fuzzc.interop.common import name_from_file
 from fuzzc.terms import FLL_NAMES, TERM_KINDS
 
 # --------------------------------------------------------------------------------- names
@@ -108,6 +109,8 @@ class _Reader:
         self.text = text
         self.file = file
         self._term_lines: dict[str, list[_Line]] = {}
+        # identifier -> (the name as written, its line): two names must not become one
+        self._variable_names: dict[str, tuple[str, _Line]] = {}
 
     def error(
         self,
@@ -165,6 +168,13 @@ class _Reader:
                 )
             else:
                 sections[-1].lines.append(line)
+        if not sections:
+            raise FuzzcError(
+                "empty FLL file: no Engine, InputVariable or OutputVariable",
+                ir.Span(self.file, 1, 1),
+                "an FLL file starts with `Engine: NAME`",
+                source=self.text,
+            )
         name, description = "", ""
         raw_inputs: list[_Section] = []
         raw_outputs: list[_Section] = []
@@ -194,7 +204,7 @@ class _Reader:
         blocks = [self.block(s, variables, {v.name for v in outputs}) for s in raw_blocks]
         first = sections[0].lines[0] if sections else None
         return ir.FuzzySystem(
-            name=name,
+            name=name or name_from_file(self.file),
             inputs=tuple(inputs),
             outputs=tuple(outputs),
             rule_blocks=tuple(blocks),
@@ -262,12 +272,34 @@ class _Reader:
                 props["lock_previous"] = self.boolean(line)
             else:
                 raise self._unknown_key(line, kind)
-        name = as_identifier(name)
+        raw_name, name = name, as_identifier(name)
+        self._distinct(self._variable_names, raw_name, name, head, "variable")
+        term_names: dict[str, tuple[str, _Line]] = {}
+        for term_line, term in zip(term_lines, terms, strict=True):
+            self._distinct(term_names, term_line.value.split()[0], term.name, term_line, "term")
         self._term_lines[name] = term_lines
         # fuzzylite accepts repeated term names (MATLAB's juggler has nine `out1mf`); rules then
         # refer to the last one, which the compiler follows.
         cls = ir.OutputVariable if output else ir.InputVariable
         return cls(name=name, terms=tuple(terms), span=self.span(head), **props)
+
+    def _distinct(
+        self, seen: dict[str, tuple[str, _Line]], raw: str, ident: str, line: _Line, what: str
+    ) -> None:
+        """fuzzylite keeps letters, digits and `_` of a name: two names that differ only in
+        the rest (`a-b`, `ab`) would become one; an error naming both. A name repeated as
+        written is fuzzylite's business (repeated terms: rules mean the last)."""
+        first = seen.get(ident)
+        if first is not None and first[0] != raw:
+            raise self.error(
+                f"{what} names {first[0]!r} (line {first[1].number}) and {raw!r} both become "
+                f"the identifier {ident!r}",
+                line,
+                line.value_column,
+                max(len(raw), 1),
+                hint="rename one of them: identifiers keep only letters, digits and '_'",
+            )
+        seen.setdefault(ident, (raw, line))
 
     def term(self, line: _Line) -> ir.Term:
         parts = line.value.split(maxsplit=2)

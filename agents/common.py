@@ -1,0 +1,238 @@
+"""What PPO and SAC really share: environments, seeding, evaluation, checkpoints, metrics.
+
+Vector environments: `make_vector_env` builds Gymnasium's SyncVectorEnv (or AsyncVectorEnv)
+with autoreset mode SAME_STEP (Gymnasium >= 1.1): when a sub-environment's episode ends, the
+observation returned is already the next episode's first one, and the final observation and
+info are in `info["final_obs"]` / `info["final_info"]` (masks `_final_obs` / `_final_info`).
+The learners bootstrap a truncated episode from that final observation. (The default mode,
+NEXT_STEP, would instead return the final observation and spend the next step on a reset whose
+action is ignored; every buffer would then need a mask for those steps.)
+
+Features: when a learner is given feature names, `read_features` turns `info["features"]`
+(a mapping of name -> array over sub-environments, as fuzzc environments provide) into an
+(n_envs, n_features) float tensor, columns in the order of the names.
+
+Checkpoints: `save_checkpoint` writes `torch.save` bytes through `fuzzc.files.write_atomic`, so
+a run killed mid-write leaves the previous checkpoint intact; `load_checkpoint` reads them with
+`weights_only=True` (states hold only tensors and plain Python values).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import random
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode
+from torch import Tensor
+
+from fuzzc.files import write_atomic
+
+EnvSpec = str | Callable[[], gym.Env]
+Act = Callable[[Tensor, Tensor | None], Tensor]
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def boundary_seed(seed: int, index: int) -> int:
+    """The reset seed at checkpoint boundary `index`: distinct per boundary and per run seed."""
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+
+
+def env_factory(env: EnvSpec, env_kwargs: Mapping[str, Any] | None = None) -> Callable[[], gym.Env]:
+    """A zero-argument constructor from a registered id (with keyword arguments) or a callable."""
+    if isinstance(env, str):
+        if env.startswith("fuzzc/"):
+            import fuzzc.agents.envs  # noqa: F401  (registers the fuzzc/ ids)
+        kwargs = dict(env_kwargs or {})
+        return lambda: gym.make(env, **kwargs)
+    if env_kwargs:
+        raise ValueError("env_kwargs apply to an environment id, not to a constructor")
+    return env
+
+
+def make_vector_env(
+    env: EnvSpec,
+    n_envs: int,
+    asynchronous: bool = False,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> gym.vector.VectorEnv:
+    if n_envs < 1:
+        raise ValueError("n_envs must be at least 1")
+    factory = env_factory(env, env_kwargs)
+    kind = gym.vector.AsyncVectorEnv if asynchronous else gym.vector.SyncVectorEnv
+    return kind([factory] * n_envs, autoreset_mode=AutoresetMode.SAME_STEP)
+
+
+def read_features(info: Mapping[str, Any], names: Sequence[str] | None) -> Tensor | None:
+    """info["features"] (name -> per-sub-environment values) as an (N, len(names)) tensor."""
+    if not names:
+        return None
+    features = info.get("features")
+    if features is None:
+        raise KeyError("the environment puts no 'features' in info; it has no named features")
+    missing = [name for name in names if name not in features]
+    if missing:
+        raise KeyError(f"no feature(s) {', '.join(missing)}; have {', '.join(features)}")
+    columns = [np.asarray(features[name], dtype=np.float32) for name in names]
+    return torch.from_numpy(np.stack(columns, axis=-1).reshape(len(columns[0]), len(names)))
+
+
+def as_obs(array: np.ndarray) -> Tensor:
+    """An observation batch as a tensor sharing the array's memory; float64 becomes float32."""
+    tensor = torch.from_numpy(array)
+    return tensor.float() if tensor.dtype == torch.float64 else tensor
+
+
+def final_observations(info: Mapping[str, Any], next_obs: np.ndarray, ended: np.ndarray) -> Tensor:
+    """`next_obs` with each ended sub-environment's row replaced by its episode's last obs."""
+    real = next_obs.copy()
+    for i in np.flatnonzero(ended):
+        real[i] = info["final_obs"][i]
+    return as_obs(real)
+
+
+def final_features(info: Mapping[str, Any], names: Sequence[str] | None) -> Tensor | None:
+    """The features of each episode's final observation (rows of sub-environments that ended)."""
+    if not names:
+        return None
+    return read_features(info["final_info"], names)
+
+
+def action_bounds(space: spaces.Box) -> tuple[Tensor, Tensor]:
+    low = torch.as_tensor(np.asarray(space.low, dtype=np.float32))
+    high = torch.as_tensor(np.asarray(space.high, dtype=np.float32))
+    return low, high
+
+
+def clip_grad_norm(parameters: Sequence[torch.nn.Parameter], max_norm: float) -> None:
+    """Scale the gradients so their global L2 norm is at most `max_norm` (as
+    torch.nn.utils.clip_grad_norm_ does, in four foreach ops without its per-call grouping,
+    which costs more than the arithmetic at these sizes)."""
+    grads = [p.grad for p in parameters if p.grad is not None]
+    if not grads:
+        return
+    total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+    torch._foreach_mul_(grads, torch.clamp(max_norm / (total + 1e-6), max=1.0))
+
+
+class EpisodeTracker:
+    """Returns and lengths of the episodes running in each sub-environment (numpy, per step)."""
+
+    def __init__(self, n_envs: int) -> None:
+        self.returns = np.zeros(n_envs)
+        self.lengths = np.zeros(n_envs, dtype=np.int64)
+        self.finished_returns: list[float] = []
+        self.finished_lengths: list[int] = []
+        self.total = 0
+
+    def step(self, rewards: np.ndarray, ended: np.ndarray) -> None:
+        self.returns += rewards
+        self.lengths += 1
+        if ended.any():
+            self.finished_returns.extend(self.returns[ended].tolist())
+            self.finished_lengths.extend(self.lengths[ended].tolist())
+            self.total += int(ended.sum())
+            self.returns[ended] = 0.0
+            self.lengths[ended] = 0
+
+    def restart(self) -> None:
+        """Forget the running episodes (the environments were reset at a checkpoint boundary)."""
+        self.returns[:] = 0.0
+        self.lengths[:] = 0
+
+    def drain(self) -> tuple[list[float], list[int]]:
+        """The episodes finished since the last call."""
+        done = (self.finished_returns, self.finished_lengths)
+        self.finished_returns, self.finished_lengths = [], []
+        return done
+
+
+def summarise(returns: list[float], lengths: list[int]) -> dict[str, float]:
+    return {
+        "return_mean": float(np.mean(returns)) if returns else float("nan"),
+        "length_mean": float(np.mean(lengths)) if lengths else float("nan"),
+    }
+
+
+def evaluate(
+    act: Act,
+    env: EnvSpec,
+    episodes: int = 10,
+    seed: int = 0,
+    feature_names: Sequence[str] | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> np.ndarray:
+    """The return of `episodes` episodes, one per sub-environment of a vector env, run at once.
+
+    `act(obs, features)` gives the batch of actions (a tensor in the space's type); Box actions
+    are clipped into bounds. Sub-environment i is reset with seed `seed + i`.
+    """
+    envs = make_vector_env(env, episodes, env_kwargs=env_kwargs)
+    try:
+        space = envs.single_action_space
+        bounds = action_bounds(space) if isinstance(space, spaces.Box) else None
+        obs, info = envs.reset(seed=seed)
+        totals = np.zeros(episodes)
+        running = np.ones(episodes, dtype=bool)
+        with torch.inference_mode():
+            while running.any():
+                action = act(torch.from_numpy(obs), read_features(info, feature_names))
+                if bounds is not None:
+                    action = torch.clamp(action, bounds[0], bounds[1])
+                obs, rewards, terminated, truncated, info = envs.step(action.numpy())
+                totals += rewards * running
+                running &= ~(terminated | truncated)
+        return totals
+    finally:
+        envs.close()
+
+
+def save_checkpoint(path: str | Path, state: Mapping[str, Any]) -> None:
+    buffer = io.BytesIO()
+    torch.save(dict(state), buffer)
+    write_atomic(path, buffer.getvalue())
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    return torch.load(Path(path), map_location="cpu", weights_only=True)
+
+
+class MetricsLog:
+    """Rows of metrics in a CSV file, rewritten atomically on every append.
+
+    Columns are the union of the rows' keys in order of first appearance. With `resume_step`,
+    rows already in the file up to that step are kept and later ones dropped (they belong to
+    the part of a killed run that the checkpoint did not cover).
+    """
+
+    def __init__(self, path: str | Path, resume_step: int | None = None) -> None:
+        self.path = Path(path)
+        self.rows: list[dict[str, Any]] = []
+        if resume_step is not None and self.path.exists():
+            with self.path.open(newline="") as handle:
+                for row in csv.DictReader(handle):
+                    if float(row["step"]) <= resume_step:
+                        self.rows.append(row)
+
+    def append(self, row: Mapping[str, Any]) -> None:
+        self.rows.append(dict(row))
+        fields: dict[str, None] = {}
+        for r in self.rows:
+            fields.update(dict.fromkeys(r))
+        text = io.StringIO()
+        writer = csv.DictWriter(text, fieldnames=list(fields), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(self.rows)
+        write_atomic(self.path, text.getvalue())

@@ -117,12 +117,22 @@ def test_vector_envs_step_every_environment(mode: str, env_id: str) -> None:
         envs.close()
 
 
+FRAME_SHAPES = {
+    "fuzzc/DynamicNav-v0": (400, 400, 3),
+    "fuzzc/ClusterAlloc-v0": (240, 320, 3),
+    "fuzzc/DriftCartPole-v0": (400, 600, 3),
+    "fuzzc/DriftCartPoleContinuous-v0": (400, 600, 3),
+    "fuzzc/DriftPendulum-v0": (300, 300, 3),
+    "fuzzc/LaneKeep-v0": (400, 200, 3),
+}
+
+
 @pytest.mark.parametrize("env_id", FAST_ENVS)
 def test_rgb_array_draws_a_frame(env_id: str) -> None:
     env = gym.make(env_id, render_mode="rgb_array")
     env.reset(seed=0)
     frame = env.render()
-    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.dtype == np.uint8 and frame.shape == FRAME_SHAPES[env_id]
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) >= 3  # something was drawn
 
 

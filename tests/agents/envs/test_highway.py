@@ -47,7 +47,8 @@ def test_highway_passes_check_env_and_renders() -> None:
     check_env(env.unwrapped)
     env.reset(seed=0)
     frame = env.render()
-    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.dtype == np.uint8 and frame.shape == (150, 600, 3)  # highway-env's screen
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) >= 3  # road, lanes and vehicles
     env.close()
 
 

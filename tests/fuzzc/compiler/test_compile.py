@@ -168,8 +168,18 @@ def test_term_parameters_are_differentiable(nav: ir.FuzzySystem) -> None:
     module = compile_system(learnable(nav))
     values = module.term_parameters()
     (values[("distance", "close")][1] - values[("distance", "close")][0]).backward()
-    grads = dict(module.named_parameters())
-    assert grads["inputs.distance.close.b"].grad is not None
+    raw = dict(module.named_parameters())["inputs.distance.close.b"]
+    # The same derivative by central differences of the raw parameter.
+    h = 1e-3
+    with torch.no_grad():
+        raw += h
+        up = module.term_parameters()[("distance", "close")]
+        raw -= 2 * h
+        down = module.term_parameters()[("distance", "close")]
+        raw += h
+    difference = float(((up[1] - up[0]) - (down[1] - down[0])) / (2 * h))
+    assert raw.grad.item() == pytest.approx(difference, rel=1e-3)
+    assert raw.grad.item() > 0.0  # b's raw parameter moves b, and with it the gap b - a
 
 
 def test_to_ir_carries_learned_values(nav: ir.FuzzySystem) -> None:
@@ -188,8 +198,11 @@ def test_to_ir_carries_learned_values(nav: ir.FuzzySystem) -> None:
 
 
 def test_module_moves_between_dtypes(nav: ir.FuzzySystem) -> None:
-    module = compile_system(learnable(nav)).to(torch.float64)
-    assert module(points()).dtype == torch.float64
+    module = compile_system(learnable(nav))
+    single = module(points())
+    y = module.to(torch.float64)(points())
+    assert single.dtype == torch.float32 and y.dtype == torch.float64
+    torch.testing.assert_close(y.float(), single, rtol=1e-5, atol=1e-5)  # the same function
 
 
 def test_artifact_round_trip(nav: ir.FuzzySystem, tmp_path: Path) -> None:
@@ -321,9 +334,53 @@ def test_smooth_gradients_and_trace(nav: ir.FuzzySystem) -> None:
     module = compile_system(learnable(nav), "smooth")
     y, trace = module(points(), trace=True)
     y.sum().backward()
-    assert all(p.grad is not None for p in module.parameters())
+    assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in module.parameters())
     assert trace.firing.shape == (64, 4)
     assert set(trace.memberships) == {"distance", "heading"}
+
+
+def gradient_errors(module: torch.nn.Module, x: torch.Tensor) -> dict[str, tuple[float, float]]:
+    """(autograd, central difference) of sum(module(x)) for every parameter that disagrees."""
+    module.zero_grad()
+    module(x).sum().backward()
+    h = 1e-6
+    errors = {}
+    for name, parameter in module.named_parameters():
+        assert parameter.numel() == 1
+        with torch.no_grad():  # on the parameter itself, so its version counter moves
+            parameter += h
+            up = module(x).sum().item()
+            parameter -= 2 * h
+            down = module(x).sum().item()
+            parameter += h
+        analytic, numeric = parameter.grad.item(), (up - down) / (2 * h)
+        if abs(analytic - numeric) > 1e-4 * abs(numeric) + 1e-6:
+            errors[name] = (analytic, numeric)
+    return errors
+
+
+# Where a discrete term's y-value is 0 its membership is exactly 0 there, which smooth mode maps
+# to a constant log floor (LOG_ZERO) with no gradient, although the membership moves with y.
+ZERO_DISCRETE_VALUES = ("inputs.heading.wiggly.y0", "inputs.heading.wiggly.y2")
+
+
+@pytest.mark.parametrize("mode", ["exact", "smooth"])
+def test_gradients_match_finite_differences(nav: ir.FuzzySystem, mode: str) -> None:
+    module = compile_system(learnable(nav), mode, torch.float64)
+    assert len(list(module.parameters())) > 30
+    errors = gradient_errors(module, points().double())
+    if mode == "smooth":
+        for name in ZERO_DISCRETE_VALUES:
+            errors.pop(name, None)
+    assert errors == {}
+
+
+@pytest.mark.xfail(strict=True, reason="smooth mode: no gradient through an exact-zero membership")
+def test_smooth_gradient_reaches_a_zero_discrete_value(nav: ir.FuzzySystem) -> None:
+    # Measured: wiggly.y0 gets 2.0119 from autograd against 14.5239 by central differences.
+    module = compile_system(learnable(nav), "smooth", torch.float64)
+    errors = gradient_errors(module, points().double())
+    assert not set(ZERO_DISCRETE_VALUES) & set(errors), errors
 
 
 def test_smooth_refuses_chained_outputs() -> None:

@@ -133,5 +133,9 @@ def test_gradients_flow_to_parameters() -> None:
     sigma = torch.tensor(0.2, requires_grad=True)
     y = mf.gaussian(torch.tensor([0.1, 0.7]), mean, sigma, torch.tensor(1.0))
     y.sum().backward()
-    assert mean.grad is not None and sigma.grad is not None
-    assert mean.grad.item() != 0.0 and sigma.grad.item() > 0.0
+    # y = exp(-(x - m)^2 / (2 s^2)): dy/dm = y (x - m) / s^2, dy/ds = y (x - m)^2 / s^3.
+    x = torch.tensor([0.1, 0.7])
+    expected_y = torch.exp(-((x - 0.5) ** 2) / (2 * 0.2**2))
+    assert mean.grad.item() == pytest.approx(float((expected_y * (x - 0.5) / 0.04).sum()))
+    assert sigma.grad.item() == pytest.approx(float((expected_y * (x - 0.5) ** 2 / 0.008).sum()))
+    assert mean.grad.item() == pytest.approx(1.67930, rel=1e-4)  # 0.7 is nearer: it wins

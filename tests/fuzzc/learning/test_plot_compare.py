@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from fuzzc.errors import FuzzcError
@@ -27,12 +28,50 @@ end
 """
 
 
+def png_pixels(path: Path) -> np.ndarray:
+    """The image as (height, width, RGBA) floats, decoded by matplotlib."""
+    from matplotlib.image import imread
+
+    return imread(path, format="png")
+
+
+def has_colour(pixels: np.ndarray, hex_colour: str) -> bool:
+    rgb = np.array([int(hex_colour[i : i + 2], 16) / 255 for i in (1, 3, 5)])
+    return bool((np.abs(pixels[:, :, :3] - rgb).max(axis=2) < 0.02).any())
+
+
 def test_comparison_is_a_png_file(tmp_path: Path) -> None:
     after = parse(BEFORE.replace("triangle(0, 0, 4)", "triangle(0, 1, 5)"))
     path = tmp_path / "mf.png"
     write_comparison(parse(BEFORE), after, path)
-    data = path.read_bytes()
-    assert data.startswith(b"\x89PNG\r\n\x1a\n") and len(data) > 5000
+    assert path.read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
+    pixels = png_pixels(path)
+    # One panel (the constant output has no shape): 9.5 x 2.6 inches at 100 dpi.
+    assert pixels.shape == (260, 950, 4)
+    assert has_colour(pixels, "#1f77b4") and has_colour(pixels, "#ff7f0e")  # close, far
+
+
+def test_panels_draw_each_term_before_dashed_and_after_solid() -> None:
+    import matplotlib.pyplot as plt
+
+    from fuzzc.learning.plot_compare import comparison_figure
+
+    after = parse(BEFORE.replace("triangle(0, 0, 4)", "triangle(0, 1, 5)"))
+    figure = comparison_figure(parse(BEFORE), after)
+    try:
+        (axis,) = figure.axes
+        lines = [(line.get_linestyle(), line.get_label()) for line in axis.get_lines()]
+        assert [style for style, _ in lines] == ["--", "-", "--", "-"]
+        assert [label for _, label in lines][1::2] == ["close", "far"]
+        x = axis.get_lines()[0].get_xdata()
+        assert x[0] == 0.0 and x[-1] == 10.0 and len(x) == 501
+        before_close, after_close = axis.get_lines()[0], axis.get_lines()[1]
+        # The grid steps by 0.02: x = 2 is sample 100, x = 5 sample 250.
+        assert before_close.get_ydata()[100] == pytest.approx(0.5)  # (0, 0, 4) at 2
+        assert after_close.get_ydata()[100] == pytest.approx(0.75)  # (0, 1, 5) at 2
+        assert after_close.get_ydata()[250] == pytest.approx(0.0)
+    finally:
+        plt.close(figure)
 
 
 def test_changed_sets_change_the_picture() -> None:
@@ -67,7 +106,9 @@ def test_plot_command_with_compare(tmp_path: Path) -> None:
         app, ["plot", str(before), "--compare", str(after), "-o", str(image)]
     )
     assert result.exit_code == 0, result.output
-    assert image.read_bytes().startswith(b"\x89PNG")
+    pixels = png_pixels(image)  # one 9.5 x 2.6 inch panel, at whatever dpi the command uses
+    assert pixels.shape[1] * 2.6 == pytest.approx(pixels.shape[0] * 9.5, abs=3)
+    assert has_colour(pixels, "#1f77b4") and has_colour(pixels, "#ff7f0e")
     missing = CliRunner().invoke(
         app, ["plot", str(before), "--compare", str(tmp_path / "nope.fz"), "-o", str(image)]
     )

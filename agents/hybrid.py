@@ -70,6 +70,9 @@ class FusedPolicy(nn.Module):
         self.interventions: Counter[str] = Counter()
         self.steps = 0
         self.intervened_steps = 0
+        # How far the rules move the action the actor proposes (mean |fused - proposal| per
+        # action dimension, over acting calls): the size of the fuzzy contribution.
+        self.contribution = torch.zeros(2, dtype=torch.float64)
         self._advice: tuple[Tensor, Advice] | None = None
 
     # ------------------------------------------------------------------ the learner's side
@@ -97,14 +100,34 @@ class FusedPolicy(nn.Module):
         advice = self.advise(features)
         action = self.actor.deterministic(obs, features)
         zeros = action.new_zeros(action.shape[0])
-        return self.layer.fuse_sample(action, zeros, advice, self.actor.action_bias)[0]
+        fused = self.layer.fuse_sample(action, zeros, advice, self.actor.action_bias)[0]
+        if not torch.is_grad_enabled():
+            self._measure((fused - action).abs())
+        return fused
 
     def distribution(self, obs: Tensor, features: Tensor | None = None) -> Distribution:
         advice = self.advise(features)
         proposal = self.actor(obs, features)
         if self.layer.discrete:
-            return self.layer.fuse_logits(proposal, advice)
-        return self.layer.fuse_gaussian(proposal, self.actor.log_std, advice)
+            dist = self.layer.fuse_logits(proposal, advice)
+            if not torch.is_grad_enabled():
+                own = proposal.argmax(dim=-1)
+                self._measure((dist.probs.argmax(dim=-1) != own).float().unsqueeze(-1))
+            return dist
+        dist = self.layer.fuse_gaussian(proposal, self.actor.log_std, advice)
+        if not torch.is_grad_enabled():
+            self._measure((dist.mean - proposal).abs())
+        return dist
+
+    def _measure(self, change: Tensor) -> None:
+        self.contribution += torch.stack(
+            [change.sum().double(), torch.tensor(float(change.numel()), dtype=torch.float64)]
+        )
+
+    def contribution_size(self) -> float:
+        """Mean |fused - proposal| per action dimension (Discrete: share of changed argmaxes)."""
+        total, count = self.contribution.tolist()
+        return total / count if count else 0.0
 
     def execute(
         self, action: Tensor, obs: Tensor, features: Tensor | None

@@ -283,8 +283,19 @@ def _read_rules(config: TrainConfig, resume: bool) -> tuple[ir.FuzzySystem | Non
     return load_system(path), read_source(path)
 
 
-def prepare_run_dir(config: TrainConfig, resume: bool) -> None:
-    """Refuse to overwrite another run; check the directory can be written before any work."""
+RUN_FILES = (
+    "config.json",
+    "rules.fz",
+    "metrics.csv",
+    "checkpoint.pt",
+    "learned.fz",
+    "evaluation.json",
+)
+
+
+def prepare_run_dir(config: TrainConfig, resume: bool, force: bool = False) -> None:
+    """Refuse to overwrite another run (unless `force`: then its files, and only those, go);
+    check the directory can be written before any work."""
     out = config.out
     if out.exists() and not out.is_dir():
         raise FuzzcError(f"--out {out}: exists and is not a directory")
@@ -298,16 +309,19 @@ def prepare_run_dir(config: TrainConfig, resume: bool) -> None:
                 hint="start it again without --resume",
             )
         return
-    if existing.exists():
+    if existing.exists() and not force:
         raise FuzzcError(
             f"--out {out}: already holds a run",
-            hint="continue it with --resume, or choose another --out",
+            hint="continue it with --resume, replace it with --force, or choose another --out",
         )
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".fuzzc-write-test"
         probe.write_bytes(b"")
         probe.unlink()
+        if force:
+            for name in RUN_FILES:
+                (out / name).unlink(missing_ok=True)
     except OSError as err:
         raise FuzzcError(f"--out {out}: cannot write there ({err.strerror})") from None
 
@@ -317,12 +331,15 @@ def train(
     resume: bool = False,
     progress: Progress | None = None,
     argv: list[str] | None = None,
+    force: bool = False,
 ) -> TrainSummary:
     """Train (or, with `resume`, continue) the run `config.out`; see the module docstring."""
     from fuzzc.agents.common import MetricsLog
 
     out = config.out
-    prepare_run_dir(config, resume)
+    if resume and force:
+        raise FuzzcError("--resume continues a run and --force replaces it: choose one")
+    prepare_run_dir(config, resume, force)
     if resume:
         config = load_config(out)
     system, source = _read_rules(config, resume)
@@ -448,6 +465,9 @@ def evaluate_agent(
     running = list(range(episodes))
     steps = intervened = 0
     interventions: dict[str, int] = {}
+    fused = agent.layer is not None
+    if fused:
+        policy.contribution.zero_()
     try:
         with torch.inference_mode():
             while running:
@@ -491,6 +511,7 @@ def evaluate_agent(
         "metrics": summarise_metrics(metrics),
         "intervention_share": intervened / steps if steps else 0.0,
         "interventions": interventions,
+        "fuzzy_contribution": policy.contribution_size() if fused else 0.0,
     }
 
 

@@ -67,6 +67,8 @@ def evaluation_table(evaluation: dict[str, Any], title: str) -> Table:
     for name, row in evaluation["metrics"].items():
         table.add_row(name, _number(row["mean"]), _number(row["std"]), str(row["episodes"]))
     table.add_row("intervention share", _number(float(evaluation["intervention_share"])), "", "")
+    contribution = float(evaluation.get("fuzzy_contribution", 0.0))
+    table.add_row("fuzzy contribution", _number(contribution), "", "")
     return table
 
 
@@ -127,6 +129,9 @@ def train(
     resume: Annotated[
         bool, flag("--resume", help="Continue the run in --out (with its own settings).")
     ] = False,
+    force: Annotated[
+        bool, flag("--force", help="Replace the run already in --out (its files only).")
+    ] = False,
     quiet: Annotated[bool, flag("--quiet", "-q", help="No progress bar.")] = False,
     debug: Debug = False,
 ) -> None:
@@ -184,7 +189,9 @@ def train(
                     )
                     bar.update(task, completed=row["step"], status=status)
 
-                summary = run_training(config, resume=resume, progress=show, argv=sys.argv)
+                summary = run_training(
+                    config, resume=resume, progress=show, argv=sys.argv, force=force
+                )
         except KeyboardInterrupt:
             checkpoint = out / "checkpoint.pt"
             where = (

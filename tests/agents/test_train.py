@@ -68,6 +68,7 @@ def test_a_run_directory_holds_what_it_promises(tmp_path: Path) -> None:
     evaluation = json.loads((out / "evaluation.json").read_text())
     assert evaluation["metrics"]["length"]["mean"] == 200.0
     assert 0.0 <= evaluation["intervention_share"] <= 1.0
+    assert evaluation["fuzzy_contribution"] > 0.0  # the rules move the actor's proposal
 
 
 def test_step_zero_evaluates_like_fuzzc_run(tmp_path: Path) -> None:
@@ -142,6 +143,13 @@ def test_the_command_line(tmp_path: Path) -> None:
     assert "intervention share" in result.output
     again = runner.invoke(app, args)
     assert again.exit_code == 1 and "already holds a run" in again.output
+    (out / "notes.txt").write_text("mine")
+    replaced = runner.invoke(app, [*args, "--force", "--seed", "1"])
+    assert replaced.exit_code == 0, replaced.output
+    assert json.loads((out / "config.json").read_text())["config"]["seed"] == 1
+    assert (out / "notes.txt").read_text() == "mine"  # --force removes the run's files only
+    both = runner.invoke(app, [*args, "--force", "--resume"])
+    assert both.exit_code == 1 and "choose one" in both.output
     shown = runner.invoke(app, ["evaluate", str(out), "-n", "3", "--json"])
     assert shown.exit_code == 0, shown.output
     data = json.loads(shown.output)

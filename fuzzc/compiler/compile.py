@@ -50,6 +50,7 @@ from fuzzc.compiler.parameters import (
     unconstrained,
 )
 from fuzzc.compiler.smooth import SmoothInference
+from fuzzc.compiler.stacked import StackedExact
 from fuzzc.errors import FuzzcError
 from fuzzc.terms import TERM_KINDS
 
@@ -119,10 +120,13 @@ class FuzzyModule(nn.Module):
             torch.full((len(system.outputs),), math.nan, dtype=dtype),
             persistent=False,
         )
+        self.stacked: StackedExact | None = None
         if mode == "exact":
             self.engine: Any = ExactInference(system, clamp=clamp, nan_policy=nan_policy)
+            self.stacked = StackedExact.build(self.engine)
         else:
             self.engine = SmoothInference(system, clamp=True if clamp is None else clamp)
+        self._track()
 
     def _packs(
         self, system: ir.FuzzySystem, dtype: torch.dtype
@@ -180,12 +184,65 @@ class FuzzyModule(nn.Module):
             )
         x = x.to(self.previous_outputs.dtype)
         if self.mode == "exact":
+            if self.stacked is not None and not trace and not self._needs_graph(x):
+                # Nothing needs a gradient: the stacked plan, with the parameter-dependent part
+                # built once per set of parameter values.
+                with torch.no_grad():
+                    y, state = self.stacked(x, self._prepared(), self.previous_outputs)
+                    self.previous_outputs.copy_(state)
+                return y
             y, tr, state = self.engine(x, self._term_values(), self.rules(), self.previous_outputs)
             with torch.no_grad():
                 self.previous_outputs.copy_(state.detach())
         else:
             y, tr = self.engine(x, self, trace)
         return (y, tr) if trace else y
+
+    def _needs_graph(self, x: Tensor) -> bool:
+        if not torch.is_grad_enabled():
+            return False
+        return x.requires_grad or any(p.requires_grad for p in self._parameters_list)
+
+    def _track(self) -> None:
+        """What the cached plan depends on: every stored parameter and buffer of the terms and
+        rules (their version counters tell when an optimiser or load_state_dict changes them)."""
+        self._parameters_list = list(self.parameters())
+        self._tracked = [
+            t
+            for name, t in (*self.named_parameters(), *self.named_buffers())
+            if name != "previous_outputs"
+        ]
+        self._snapshot: tuple[tuple[Any, ...], Any] | None = None
+
+    def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> FuzzyModule:
+        # .to(), .double(), .cuda() replace buffers (and parameters' data): track the new ones.
+        result = super()._apply(fn, *args, **kwargs)
+        self._track()
+        return result
+
+    def _values_key(self) -> tuple[Any, ...]:
+        first = self.previous_outputs
+        return (first.device, first.dtype, *[t._version for t in self._tracked])
+
+    def float_values(self) -> tuple[dict[tuple[str, str], tuple[list[float], float]], list[float]]:
+        """Every term's constrained parameters and height, and the rule weights, as floats."""
+        with torch.no_grad():
+            values = {
+                key: (module.constrained().tolist(), float(module.height))
+                for key, module in self._terms.items()
+            }
+            return values, self.rules().tolist()
+
+    def _prepared(self) -> Any:
+        key = self._values_key()
+        if self._snapshot is None or self._snapshot[0] != key:
+            assert self.stacked is not None
+            values, weights = self.float_values()
+            prepared = self.stacked.prepare(
+                values, weights, self.previous_outputs.dtype, self.previous_outputs.device
+            )
+            self._snapshot = (key, prepared)
+        return self._snapshot[1]
 
     # -- back to the IR ------------------------------------------------------------------------
     def to_ir(self) -> ir.FuzzySystem:

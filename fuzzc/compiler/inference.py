@@ -295,32 +295,13 @@ class ExactInference:
         return y, trace, state
 
     def _nan_inputs(self, x: Tensor, y: Tensor, trace: Trace) -> tuple[Tensor, Trace]:
-        nan_rows = torch.isnan(x)
-        if not bool(nan_rows.any()):
-            return y, trace
-        columns, fell_back = [], trace.fell_back.clone()
-        affected_names = set()
-        for j, out in enumerate(self.system.outputs):
-            reads = [
-                self.system.inputs.index(v)
-                for v in self.system.inputs
-                if v.name in self.dependencies[out.name]
-            ]
-            hit = nan_rows[:, reads].any(dim=1) if reads else torch.zeros_like(nan_rows[:, 0])
-            if bool(hit.any()):
-                affected_names.add(out.name)
-            columns.append(torch.where(hit, torch.full_like(y[:, j], out.default), y[:, j]))
-            fell_back[:, j] |= hit
-        if affected_names:
-            count = int(nan_rows.any(dim=1).sum())
-            warnings.warn(
-                f"{count} input row(s) hold NaN: {', '.join(sorted(affected_names))} set to "
-                "the declared default there",
-                RuntimeWarning,
-                stacklevel=6,  # the caller of module(x), past torch's Module.__call__
-            )
-        trace.fell_back = fell_back
-        return torch.stack(columns, dim=1), trace
+        y, hits = _nan_rows(self, x, y)
+        if hits is not None:
+            fell_back = trace.fell_back.clone()
+            for j, hit in hits.items():
+                fell_back[:, j] |= hit
+            trace.fell_back = fell_back
+        return y, trace
 
     def _chunk(
         self, x: Tensor, terms: TermValues, weights: Tensor, previous: Tensor
@@ -359,7 +340,7 @@ class ExactInference:
         for j, out in enumerate(system.outputs):
             raw = self._defuzzify(out, fuzzy[out.name], evaluator) if out.enabled else nan
             fell_back.append(torch.isnan(raw))
-            value, last = _finalise(out, raw, previous[j])
+            value, last = finalise(out, raw, previous[j])
             values[out.name] = value
             results.append(value)
             state.append(last)
@@ -649,15 +630,33 @@ def _integral_no_grad(
 ) -> Tensor:
     """The integral in row blocks that fit in cache: per row the same operations in the same
     order as the differentiable path (so the same values), on far less memory traffic."""
+    parts = [(cache[a.term.name], TNORMS[a.implication or ""]) for a in terms]
+    plan = _SupportPlan(parts, x[0]) if merged else None
+    degrees = [a.degree for a in terms]
+    masks = [a.mask for a in terms]
+    return _blocked_integral(d, out, x, plan, parts, degrees, masks, n)
+
+
+def _blocked_integral(
+    d: ir.Defuzzifier,
+    out: ir.OutputVariable,
+    x: Tensor,
+    plan: _SupportPlan | None,
+    parts: list[tuple[Tensor, Norm]],
+    degrees: list[Tensor],
+    masks: list[Tensor | None],
+    n: int,
+) -> Tensor:
+    """`_integral_no_grad` once its grid memberships (`parts`: membership, implication per
+    activation) and support plan are known; `degrees` are (N,) per activation."""
     resolution = x.shape[1]
-    budget = _MERGED_BLOCK_VALUES if merged else _BLOCK_VALUES
+    budget = _MERGED_BLOCK_VALUES if plan is not None else _BLOCK_VALUES
     rows = max(1, min(n, budget // max(resolution, 1)))
-    plan = _SupportPlan(terms, cache, resolution) if merged else None
     snorm = SNORMS[out.aggregation or ""]
     integral = _INTEGRALS[d.kind]
     centroid = d.kind == "centroid"
     if centroid and plan is not None and plan.disjoint():
-        return plan.centroid(x[0], n)
+        return plan.centroid(degrees, n)
     # Centroid: numerator (a matrix-vector product) and denominator of every row per block,
     # divided once at the end. (A product with [x, 1] would be one pass, but gemm with two
     # columns is several times slower than mv plus sum.)
@@ -665,22 +664,21 @@ def _integral_no_grad(
     denominator = torch.empty((n,), dtype=x.dtype, device=x.device)
     result = torch.empty((n,), dtype=x.dtype, device=x.device)
     block = torch.empty((rows, resolution), dtype=x.dtype, device=x.device)
+    if plan is not None:
+        clamped = [degree.clamp_min(0.0)[:, None] for degree in degrees]
     for start in range(0, n, rows):
         stop = min(n, start + rows)
         if plan is not None:
             y = block[: stop - start]
-            plan.aggregate(y, start, stop)
+            plan.aggregate(y, clamped, start, stop)
         else:
             y = block[: stop - start].zero_()
-            for a in terms:
-                tnorm = TNORMS[a.implication or ""]
-                implied = tnorm(a.degree[start:stop, None], cache[a.term.name])
+            for (mu, tnorm), degree, mask in zip(parts, degrees, masks, strict=True):
+                implied = tnorm(degree[start:stop, None], mu)
                 aggregated = snorm(y, implied)
-                y = (
-                    aggregated
-                    if a.mask is None
-                    else torch.where(a.mask[start:stop, None], aggregated, y)
-                )
+                if mask is not None:
+                    aggregated = torch.where(mask[start:stop, None], aggregated, y)
+                y = aggregated
         if centroid:
             torch.mv(y, x[0], out=numerator[start:stop])
             torch.sum(y, dim=1, out=denominator[start:stop])
@@ -700,14 +698,18 @@ class _SupportPlan:
     block, later overlapping ones take the maximum in place, and only columns no such first term
     covers are zeroed. Degrees are clamped at 0 first: max(0, T(d, mu)) == T(max(d, 0), mu) for
     mu >= 0, which is what the maximum with the initial zeros gives for a negative weight.
+
+    Built from the merged terms' grid memberships and implications alone, so a caller that keeps
+    those (`PreparedIntegral`) builds it once; the degrees come with each call, one per term.
     """
 
-    def __init__(self, terms: list[_Activated], cache: dict[str, Tensor], resolution: int):
-        self.windows: list[tuple[Tensor, Tensor, Norm, int, int, bool]] = []
+    def __init__(self, parts: list[tuple[Tensor, Norm]], x: Tensor):
+        resolution = x.shape[0]
+        self.x = x
+        self.windows: list[tuple[int, Tensor, Norm, int, int, bool]] = []
         covered = torch.zeros(resolution, dtype=torch.bool)
         written = torch.zeros(resolution, dtype=torch.bool)  # by a first (fresh) term
-        for activated in terms:
-            mu = cache[activated.term.name]
+        for k, (mu, tnorm) in enumerate(parts):
             nonzero = torch.nonzero(mu.reshape(-1) != 0)
             if nonzero.numel() == 0:
                 continue
@@ -716,10 +718,9 @@ class _SupportPlan:
             covered[lo:hi] = True
             if fresh:
                 written[lo:hi] = True
-            degree = activated.degree.clamp_min(0.0)[:, None]
-            tnorm = TNORMS[activated.implication or ""]
-            self.windows.append((degree, mu[:, lo:hi], tnorm, lo, hi, fresh))
+            self.windows.append((k, mu[:, lo:hi], tnorm, lo, hi, fresh))
         self.zero = _runs(~written)
+        self._sums: list[tuple[int, bool, tuple[Tensor, ...]]] | None = None
 
     def disjoint(self) -> bool:
         """No two supports share a column (tipper's triangles on the midpoints, for instance)."""
@@ -728,7 +729,29 @@ class _SupportPlan:
             for _, _, tnorm, *_ in self.windows
         )
 
-    def centroid(self, x: Tensor, n: int) -> Tensor:
+    def _prefix_sums(self) -> list[tuple[int, bool, tuple[Tensor, ...]]]:
+        if self._sums is not None:
+            return self._sums
+        wide = torch.float64
+        x = self.x
+        sums = []
+        for k, mu, tnorm, lo, hi, _ in self.windows:
+            xs, m = x[lo:hi].to(wide), mu[0].to(wide)
+            if tnorm is not torch.minimum:  # algebraic product
+                sums.append((k, False, ((m * xs).sum(), m.sum())))
+                continue
+            order = torch.argsort(mu[0], stable=True)
+            sorted_mu = mu[0][order].contiguous()
+            zero = torch.zeros((1,), dtype=wide, device=x.device)
+            below_mu = torch.cat([zero, m[order].cumsum(0)])  # sum of the k smallest
+            below_xmu = torch.cat([zero, (m * xs)[order].cumsum(0)])
+            above_x = torch.cat([xs[order].flip(0).cumsum(0).flip(0), zero])  # sum of x from k
+            width = torch.tensor(float(hi - lo), dtype=wide, device=x.device)
+            sums.append((k, True, (sorted_mu, below_mu, below_xmu, above_x, width)))
+        self._sums = sums
+        return sums
+
+    def centroid(self, degrees: list[Tensor], n: int) -> Tensor:
         """The centroid without the (N, resolution) grid, when the supports are disjoint.
 
         Then y is T(d_t, mu_t) on term t's window and 0 elsewhere, so the sums split by window:
@@ -739,36 +762,35 @@ class _SupportPlan:
         are no less accurate than summing the grid.
         """
         wide = torch.float64
+        x = self.x
         numerator = torch.zeros((n,), dtype=wide, device=x.device)
         denominator = torch.zeros((n,), dtype=wide, device=x.device)
-        for degree, mu, tnorm, lo, hi, _ in self.windows:
-            d = degree[:n, 0]
-            xs, m = x[lo:hi].to(wide), mu[0].to(wide)
-            if tnorm is not torch.minimum:  # algebraic product
-                numerator += d * (m * xs).sum()
-                denominator += d * m.sum()
+        for k, minimum, data in self._prefix_sums():
+            d = degrees[k][:n].clamp_min(0.0)
+            if not minimum:
+                sum_xmu, sum_mu = data
+                dw = d.to(wide)
+                numerator += dw * sum_xmu
+                denominator += dw * sum_mu
                 continue
-            order = torch.argsort(mu[0], stable=True)
-            sorted_mu = mu[0][order].contiguous()
-            zero = torch.zeros((1,), dtype=wide, device=x.device)
-            below_mu = torch.cat([zero, m[order].cumsum(0)])  # sum of the k smallest
-            below_xmu = torch.cat([zero, (m * xs)[order].cumsum(0)])
-            above_x = torch.cat([xs[order].flip(0).cumsum(0).flip(0), zero])  # sum of x from k
-            k = torch.searchsorted(sorted_mu, d.contiguous(), side="left")
+            sorted_mu, below_mu, below_xmu, above_x, width = data
+            index = torch.searchsorted(sorted_mu, d.contiguous(), side="left")
             dw = d.to(wide)
-            denominator += below_mu[k] + dw * (hi - lo - k)
-            numerator += below_xmu[k] + dw * above_x[k]
+            denominator += below_mu[index] + dw * (width - index)
+            numerator += below_xmu[index] + dw * above_x[index]
         return (numerator / denominator).to(x.dtype)
 
-    def aggregate(self, y: Tensor, start: int, stop: int) -> None:
+    def aggregate(self, y: Tensor, degrees: list[Tensor], start: int, stop: int) -> None:
+        """One row block of the aggregated set; `degrees` (N, 1) per term, clamped at 0."""
         for lo, hi in self.zero:
             y[:, lo:hi].zero_()
-        for degree, mu, tnorm, lo, hi, fresh in self.windows:
+        for k, mu, tnorm, lo, hi, fresh in self.windows:
             window = y[:, lo:hi]
+            degree = degrees[k][start:stop]
             if fresh:
-                _tnorm_into(tnorm, degree[start:stop], mu, window)
+                _tnorm_into(tnorm, degree, mu, window)
             else:
-                torch.maximum(window, tnorm(degree[start:stop], mu), out=window)
+                torch.maximum(window, tnorm(degree, mu), out=window)
 
 
 def _tnorm_into(tnorm: Norm, a: Tensor, b: Tensor, out: Tensor) -> None:
@@ -802,6 +824,18 @@ _NON_NEGATIVE = frozenset(
 )  # fmt: skip
 
 
+def _mergeable(out: ir.OutputVariable, terms: list[tuple[ir.Term, str | None, float]]) -> bool:
+    """Whether max-aggregated activations may merge per term: (term, implication, height)."""
+    if out.aggregation != "maximum":
+        return False
+    return all(
+        implication in ("minimum", "algebraic_product")
+        and term.kind in _NON_NEGATIVE
+        and height >= 0
+        for term, implication, height in terms
+    )
+
+
 def _merge_by_term(
     out: ir.OutputVariable, terms: list[_Activated]
 ) -> tuple[list[_Activated], bool]:
@@ -812,13 +846,8 @@ def _merge_by_term(
     monotonic too), and a rule that did not trigger in a row counts as degree 0 there, which
     changes nothing while memberships are never negative and the aggregation starts from 0.
     """
-    if out.aggregation != "maximum":
+    if not _mergeable(out, [(a.term, a.implication, a.term.height) for a in terms]):
         return terms, False
-    for a in terms:
-        if a.implication not in ("minimum", "algebraic_product"):
-            return terms, False
-        if a.term.kind not in _NON_NEGATIVE or not a.term.height >= 0:
-            return terms, False
     merged: dict[tuple[str, str | None], _Activated] = {}
     for a in terms:
         degree = a.degree if a.mask is None else torch.where(a.mask, a.degree, 0.0)
@@ -827,6 +856,85 @@ def _merge_by_term(
             degree = torch.maximum(merged[key].degree, degree)
         merged[key] = _Activated(a.term, degree, a.implication, None)
     return list(merged.values()), True
+
+
+class PreparedIntegral:
+    """An integral output for `stacked.StackedExact`: the grid, the activated terms' memberships
+    on it, their merge and support plan are built once per set of parameter values, so a call
+    only brings the activation degrees, rows of one (activations, N) matrix."""
+
+    def __init__(
+        self,
+        engine: ExactInference,
+        out: ir.OutputVariable,
+        activations: list[tuple[int, ir.Term, str | None]],
+        values: Mapping[tuple[str, str], tuple[list[float], float]],
+        dtype: torch.dtype,
+        device: torch.device,
+    ) -> None:
+        d = out.defuzzifier
+        assert d is not None
+        self.d, self.out = d, out
+        self.x = sample_points(d, out.minimum, out.maximum, dtype, device)[None, :]
+        cache: dict[str, Tensor] = {}
+        heights: dict[str, float] = {}
+        for _, term, _ in activations:
+            if term.name not in cache:
+                params, height = values[(out.name, term.name)]
+                heights[term.name] = height
+                cache[term.name] = membership(
+                    term.kind,
+                    self.x,
+                    [torch.tensor(p, dtype=dtype, device=device) for p in params],
+                    torch.tensor(height, dtype=dtype, device=device),
+                    engine.formulas.get((out.name, term.name)),
+                    Context(None, {}),
+                )
+        self.merged = _mergeable(out, [(t, i, heights[t.name]) for _, t, i in activations])
+        self.steps: list[tuple[Tensor, Tensor]] = []
+        if self.merged:
+            keys: dict[tuple[str, str | None], int] = {}
+            first: list[int] = []
+            members: list[list[int]] = []
+            parts = []
+            for row, term, implication in activations:
+                key = (term.name, implication)
+                if key in keys:
+                    members[keys[key]].append(row)
+                    continue
+                keys[key] = len(first)
+                first.append(row)
+                members.append([])
+                parts.append((cache[term.name], TNORMS[implication or ""]))
+            for s in range(max(len(m) for m in members)):
+                groups = [g for g, m in enumerate(members) if len(m) > s]
+                rows = [members[g][s] for g in groups]
+                self.steps.append(
+                    (
+                        torch.tensor(groups, dtype=torch.long, device=device),
+                        torch.tensor(rows, dtype=torch.long, device=device),
+                    )
+                )
+            self.plan: _SupportPlan | None = _SupportPlan(parts, self.x[0])
+            if d.kind == "centroid" and self.plan.disjoint():
+                self.plan._prefix_sums()
+        else:
+            first = [row for row, _, _ in activations]
+            parts = [(cache[t.name], TNORMS[i or ""]) for _, t, i in activations]
+            self.plan = None
+        self.parts = parts
+        self.first = torch.tensor(first, dtype=torch.long, device=device)
+
+    def __call__(self, activated: Tensor) -> Tensor:
+        degrees = activated.index_select(0, self.first)
+        for groups, rows in self.steps:
+            merged = torch.maximum(degrees.index_select(0, groups), activated.index_select(0, rows))
+            degrees.index_copy_(0, groups, merged)
+        n = activated.shape[1]
+        rows = list(degrees.unbind(0))
+        return _blocked_integral(
+            self.d, self.out, self.x, self.plan, self.parts, rows, [None] * len(rows), n
+        )
 
 
 def _centroid(x: Tensor, y: Tensor) -> Tensor:
@@ -897,7 +1005,7 @@ def _weighted(
     return y
 
 
-def _finalise(out: ir.OutputVariable, raw: Tensor, previous: Tensor) -> tuple[Tensor, Tensor]:
+def finalise(out: ir.OutputVariable, raw: Tensor, previous: Tensor) -> tuple[Tensor, Tensor]:
     """lock-previous, then default, then lock-range (fuzzylite's OutputVariable.defuzzify).
 
     Returns the values and the lock-previous state for the next rows: the last value that was
@@ -921,6 +1029,41 @@ def _finalise(out: ir.OutputVariable, raw: Tensor, previous: Tensor) -> tuple[Te
     if not out.lock_previous:
         state = previous
     return value, state
+
+
+def nan_rows_to_default(engine: ExactInference, x: Tensor, y: Tensor) -> Tensor:
+    """nan_policy "default": outputs of rows whose inputs (those the output reads) hold NaN take
+    the output's declared default, with a warning."""
+    return _nan_rows(engine, x, y)[0]
+
+
+def _nan_rows(
+    engine: ExactInference, x: Tensor, y: Tensor
+) -> tuple[Tensor, dict[int, Tensor] | None]:
+    nan_rows = torch.isnan(x)
+    if not bool(nan_rows.any()):
+        return y, None
+    system = engine.system
+    columns, hits = [], {}
+    affected_names = set()
+    for j, out in enumerate(system.outputs):
+        reads = [
+            system.inputs.index(v) for v in system.inputs if v.name in engine.dependencies[out.name]
+        ]
+        hit = nan_rows[:, reads].any(dim=1) if reads else torch.zeros_like(nan_rows[:, 0])
+        if bool(hit.any()):
+            affected_names.add(out.name)
+        columns.append(torch.where(hit, torch.full_like(y[:, j], out.default), y[:, j]))
+        hits[j] = hit
+    if affected_names:
+        count = int(nan_rows.any(dim=1).sum())
+        warnings.warn(
+            f"{count} input row(s) hold NaN: {', '.join(sorted(affected_names))} set to "
+            "the declared default there",
+            RuntimeWarning,
+            stacklevel=7,  # the caller of module(x), past torch's Module.__call__
+        )
+    return torch.stack(columns, dim=1), hits
 
 
 __all__ = [

@@ -1,0 +1,672 @@
+"""Exact inference in stacked form: fuzzylite's semantics in a few tensor operations per batch.
+
+`ExactInference` (inference.py) walks the system as fuzzylite does, term by term and rule by
+rule: about ten (N,) operations per term, per proposition and per rule, each paying torch's
+dispatch and a pass over memory. The plan here computes the same values with the work laid out
+as (rows of the same kind, N) matrices, terms and rules in rows, points along the contiguous axis:
+
+- input memberships: the terms that rules read, one membership call per kind on a (terms, N)
+  matrix of the inputs they read, with (terms, 1) parameters; triangles and trapezoids with
+  strictly ordered finite knots as min((x - a) / (b - a), (d - x) / (d - c)) clamped to [0, 1],
+  which is fuzzylite's branch for branch (rounding is monotonic, so each arm is on its side of 1
+  exactly where fuzzylite's comparisons put it);
+- antecedents: rules of the same shape (operators, hedges, in the same tree) evaluate together,
+  each proposition one row selection of the membership matrix, each operator one call;
+- Takagi-Sugeno outputs: the degrees grouped by consequent term (fuzzylite's `grouped_terms`:
+  first appearance order, the aggregation or the sum folded in rule order), then one product
+  per output: weights times the (terms, N) consequent values, linear ones summed left to right;
+- integral outputs: `inference.PreparedIntegral`, built once per set of parameter values.
+
+It holds what does not change between calls: the structure here, the parameter-dependent part in
+`Prepared`, rebuilt only when the module's parameters change (`FuzzyModule` keys it on their
+version counters). Systems it cannot express (outputs read by antecedents or formulas, any
+activation method but General) are left to `ExactInference`; `StackedExact.build` says None.
+Results equal `ExactInference`'s up to the order of a few sums (one or two units in the last
+place), except the fused triangle/trapezoid, which are bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor
+
+from fuzzc import ir
+from fuzzc.compiler import expression
+from fuzzc.compiler.inference import (
+    ExactInference,
+    PreparedIntegral,
+    finalise,
+    nan_rows_to_default,
+    term_of,
+)
+from fuzzc.compiler.membership import Context, membership, tsukamoto
+from fuzzc.compiler.norms import SNORMS, TNORMS, apply_hedges
+
+# Kinds evaluated many terms per call, with (terms, 1) parameters; the others term by term.
+_STACKABLE = frozenset(
+    {"triangle", "trapezoid", "rectangle", "gaussian", "gaussian_product", "bell", "sigmoid",
+     "sigmoid_difference", "sigmoid_product", "s_shape", "z_shape", "pi_shape", "ramp", "cosine",
+     "concave", "spike", "binary", "arc", "semi_ellipse"}
+)  # fmt: skip
+
+# Values per row block: every (rows, points) matrix of a block stays within about 1 MiB in
+# float64, so a block's dozens of temporaries live in a core's L2 cache (2 MiB here).
+_BLOCK_VALUES = 1 << 17
+_MIN_BLOCK_ROWS = 256
+
+# (variable, term) -> (parameter values, height), as Python floats.
+FloatValues = dict[tuple[str, str], tuple[list[float], float]]
+
+Shape = tuple  # type: ignore[type-arg]  # an antecedent's tree with the term rows left out
+
+
+@dataclass
+class _Leaf:
+    """A proposition on an input's term: a row of the membership matrix."""
+
+    input: int
+    term: int  # index in the input's terms
+
+
+@dataclass
+class _RuleGroup:
+    """Rules of one block with the same antecedent shape: evaluated as (rules, N) matrices."""
+
+    block: ir.RuleBlock
+    shape: Shape
+    leaves: list[list[_Leaf]]  # per rule, its term leaves in pre-order
+    rules: list[int]  # global rule indices (weights)
+
+
+@dataclass
+class _Activation:
+    """A rule's conclusion on an output: fuzzylite's `Activated`, without its degree yet."""
+
+    output: int
+    term: ir.Term
+    implication: str | None
+    rule: int  # position in the rule order of the plan
+    hedges: tuple[tuple[str, ...], ...]  # the conclusion's hedges and those before it
+
+
+@dataclass
+class _MembershipGroup:
+    kind: str
+    form: str  # "fused" | "general" | "single"
+    terms: list[tuple[int, int]]
+    inputs: Tensor
+    params: list[Tensor]
+    height: Tensor | None  # None: every height is 1
+    formula: expression.Node | None = None
+    all_inputs: bool = False  # reads every input in order: the columns themselves
+
+
+@dataclass
+class _RuleStep:
+    shape: Shape
+    block: ir.RuleBlock
+    leaves: list[Tensor]  # per leaf position: rows of the membership matrix, one per rule
+    weights: Tensor | None  # (rules, 1), None when every weight is 1
+    count: int
+
+
+@dataclass
+class _WeightedOutput:
+    first: Tensor  # activation rows that open each group
+    contiguous: tuple[int, int] | None  # first is the range lo..hi and no group has more
+    steps: list[tuple[Tensor, Tensor]]  # (group positions, activation rows), in rule order
+    snorm: Callable[[Tensor, Tensor], Tensor]
+    parts: list[tuple[str, Tensor, object]]  # (kind, group positions, data)
+    all_kind: str | None  # "constant" | "linear" when every group is of that kind
+    constants: Tensor | None
+    coefficients: Tensor | None
+    weighted_sum: bool
+
+
+@dataclass
+class Prepared:
+    """The parameter-dependent part of the plan: stacked parameters, index rows, integrals."""
+
+    groups: list[_MembershipGroup]
+    rules: list[_RuleStep]
+    rule_order: Tensor | None  # rows of the concatenated groups in plan rule order
+    activation_rows: Tensor | None
+    extra: list[tuple[int, tuple[tuple[str, ...], ...]]]
+    outputs: list[object]  # _WeightedOutput | PreparedIntegral | None (disabled/no rules)
+    lower: Tensor | None
+    upper: Tensor | None
+    n_terms: int
+    values: FloatValues = field(default_factory=dict)
+
+
+class StackedExact:
+    """The stacked plan of a system for `ExactInference`'s semantics (see the module docstring)."""
+
+    def __init__(self, engine: ExactInference) -> None:
+        self.engine = engine
+        system = self.system = engine.system
+        self.input_index = {v.name: i for i, v in enumerate(system.inputs)}
+        self.rule_groups: list[_RuleGroup] = []
+        self.rule_count = 0
+        groups: dict[tuple, _RuleGroup] = {}  # type: ignore[type-arg]
+        self.activations: list[_Activation] = []
+        index = -1
+        order = 0
+        for block in system.rule_blocks:
+            for rule in block.rules:
+                index += 1
+                if not (block.enabled and rule.enabled):
+                    continue
+                leaves: list[_Leaf] = []
+                shape = self._shape(rule.antecedent, leaves)
+                key = (id(block), shape)
+                if key not in groups:
+                    groups[key] = _RuleGroup(block, shape, [], [])
+                    self.rule_groups.append(groups[key])
+                groups[key].leaves.append(leaves)
+                groups[key].rules.append(index)
+                hedges: tuple[tuple[str, ...], ...] = ()
+                for p in rule.consequents:
+                    out = system.output(p.variable)
+                    if not out.enabled:
+                        continue
+                    hedges = (*hedges, p.hedges) if p.hedges else hedges
+                    self.activations.append(
+                        _Activation(
+                            system.outputs.index(out),
+                            term_of(out, p.term or ""),
+                            block.implication,
+                            -1,
+                            hedges,
+                        )
+                    )
+                    self.activations[-1].rule = order
+                order += 1
+        # Rules are numbered in plan order: group by group, in each group in system order.
+        position = {}
+        for group in self.rule_groups:
+            for r in group.rules:
+                position[r] = len(position)
+        plan_of_order = []
+        index = -1
+        for block in system.rule_blocks:
+            for rule in block.rules:
+                index += 1
+                if block.enabled and rule.enabled:
+                    plan_of_order.append(position[index])
+        for a in self.activations:
+            a.rule = plan_of_order[a.rule]
+        self.rule_count = len(position)
+        self.read_terms = sorted(
+            {(leaf.input, leaf.term) for g in self.rule_groups for ls in g.leaves for leaf in ls}
+        )
+
+    @staticmethod
+    def build(engine: ExactInference) -> StackedExact | None:
+        """The plan, or None where the system needs `ExactInference` itself."""
+        system = engine.system
+        outputs = {o.name for o in system.outputs}
+        if any(b.activation.kind != "general" for b in system.rule_blocks if b.enabled):
+            return None
+        for _, rule in system.rules():
+            if any(p.variable in outputs for p in ir.propositions(rule.antecedent)):
+                return None  # chained: rules read aggregated outputs while others fire
+        for formula in engine.formulas.values():
+            if set(expression.variables(formula)) & outputs:
+                return None
+        if any(o.lock_previous for o in system.outputs) and len(system.outputs) == 0:
+            return None
+        return StackedExact(engine)
+
+    def _shape(self, node: ir.Expression, leaves: list[_Leaf]) -> Shape:
+        if isinstance(node, ir.Proposition):
+            variable = self.system.variable(node.variable)
+            if not variable.enabled:
+                return ("zero",)
+            if node.hedges and node.hedges[-1] == "any":
+                return ("any", node.hedges)
+            term = term_of(variable, node.term or "")
+            terms = variable.terms
+            t = max(k for k, candidate in enumerate(terms) if candidate is term)
+            leaves.append(_Leaf(self.input_index[variable.name], t))
+            return ("term", node.hedges)
+        if isinstance(node, ir.Not):
+            return ("not", self._shape(node.operand, leaves))
+        kind = "and" if isinstance(node, ir.And) else "or"
+        return (kind, self._shape(node.left, leaves), self._shape(node.right, leaves))
+
+    # -- per set of parameter values ----------------------------------------------------------
+    def prepare(
+        self, values: FloatValues, weights: list[float], dtype: torch.dtype, device: torch.device
+    ) -> Prepared:
+        system = self.system
+
+        def tensor(data: object, kind: torch.dtype = dtype) -> Tensor:
+            return torch.tensor(data, dtype=kind, device=device)
+
+        # Memberships: one group per kind and form; rows numbered group after group.
+        by_kind: dict[tuple[str, str], list[tuple[int, int]]] = {}
+        singles: list[tuple[int, int]] = []
+        for i, t in self.read_terms:
+            variable = system.inputs[i]
+            term = variable.terms[t]
+            params, _ = values[(variable.name, term.name)]
+            if term.kind not in _STACKABLE:
+                singles.append((i, t))
+                continue
+            form = "fused" if _fusable(term.kind, params) else "general"
+            by_kind.setdefault((term.kind, form), []).append((i, t))
+        row_of: dict[tuple[int, int], int] = {}
+        groups = []
+        for (kind, form), terms in by_kind.items():
+            params = [values[self._key(i, t)] for i, t in terms]
+            columns = list(zip(*(p for p, _ in params), strict=True))
+            heights = [h for _, h in params]
+            if form == "fused":  # a, b - a, c, c - b (triangle) / a, b - a, d, d - c (trapezoid)
+                first, second = columns[0], columns[1]
+                last, before = columns[-1], columns[-2]
+                columns = [
+                    first,
+                    tuple(b - a for a, b in zip(first, second, strict=True)),
+                    last,
+                    tuple(d - c for c, d in zip(before, last, strict=True)),
+                ]
+            groups.append(
+                _MembershipGroup(
+                    kind,
+                    form,
+                    terms,
+                    tensor([i for i, _ in terms], torch.long),
+                    [tensor(c).reshape(-1, 1) for c in columns],
+                    None if all(h == 1.0 for h in heights) else tensor(heights).reshape(-1, 1),
+                    all_inputs=[i for i, _ in terms] == list(range(len(system.inputs))),
+                )
+            )
+            for term_ref in terms:
+                row_of[term_ref] = len(row_of)
+        for i, t in singles:
+            variable = system.inputs[i]
+            term = variable.terms[t]
+            params, height = values[(variable.name, term.name)]
+            groups.append(
+                _MembershipGroup(
+                    term.kind,
+                    "single",
+                    [(i, t)],
+                    tensor([i], torch.long),
+                    [tensor(p) for p in params],
+                    tensor(height),
+                    self.engine.formulas.get((variable.name, term.name)),
+                )
+            )
+            row_of[(i, t)] = len(row_of)
+
+        rules = []
+        for group in self.rule_groups:
+            positions = len(group.leaves[0])
+            leaves = [
+                tensor([row_of[(ls[k].input, ls[k].term)] for ls in group.leaves], torch.long)
+                for k in range(positions)
+            ]
+            w = [weights[r] for r in group.rules]
+            rules.append(
+                _RuleStep(
+                    group.shape,
+                    group.block,
+                    leaves,
+                    None if all(v == 1.0 for v in w) else tensor(w).reshape(-1, 1),
+                    len(group.rules),
+                )
+            )
+
+        extra = [(a.rule, a.hedges) for a in self.activations if a.hedges]
+        rows_of_activation: list[int] = []
+        extra_row = self.rule_count
+        for a in self.activations:
+            if a.hedges:
+                rows_of_activation.append(extra_row)
+                extra_row += 1
+            else:
+                rows_of_activation.append(a.rule)
+
+        outputs: list[object] = []
+        for j, out in enumerate(system.outputs):
+            mine = [
+                (rows_of_activation[k], a) for k, a in enumerate(self.activations) if a.output == j
+            ]
+            if not out.enabled or not mine:
+                outputs.append(None)
+                continue
+            d = out.defuzzifier
+            assert d is not None
+            if d.kind in ir.WEIGHTED_DEFUZZIFIERS:
+                outputs.append(self._weighted(j, out, mine, values, tensor))
+            else:
+                outputs.append(
+                    PreparedIntegral(
+                        self.engine,
+                        out,
+                        [(row, a.term, a.implication) for row, a in mine],
+                        values,
+                        dtype,
+                        device,
+                    )
+                )
+
+        clamp = self.engine.clamp
+        locks = [v.lock_range if clamp is None else clamp for v in system.inputs]
+        lower = upper = None
+        if any(locks):
+            lower = tensor([v.minimum if lock else -math.inf for v, lock in
+                            zip(system.inputs, locks, strict=True)]).reshape(-1, 1)  # fmt: skip
+            upper = tensor([v.maximum if lock else math.inf for v, lock in
+                            zip(system.inputs, locks, strict=True)]).reshape(-1, 1)  # fmt: skip
+        return Prepared(
+            groups,
+            rules,
+            None,
+            tensor(rows_of_activation, torch.long),
+            extra,
+            outputs,
+            lower,
+            upper,
+            len(row_of),
+            values,
+        )
+
+    def _key(self, i: int, t: int) -> tuple[str, str]:
+        variable = self.system.inputs[i]
+        return (variable.name, variable.terms[t].name)
+
+    def _weighted(self, j, out, mine, values, tensor) -> _WeightedOutput:  # type: ignore[no-untyped-def]
+        first_rows: list[int] = []
+        position: dict[str, int] = {}
+        members: list[list[int]] = []
+        terms: list[ir.Term] = []
+        for row, a in mine:
+            if a.term.name not in position:
+                position[a.term.name] = len(first_rows)
+                first_rows.append(row)
+                members.append([])
+                terms.append(a.term)
+            else:
+                members[position[a.term.name]].append(row)
+        steps = []
+        depth = max(len(m) for m in members)
+        for s in range(depth):
+            gs = [g for g, m in enumerate(members) if len(m) > s]
+            steps.append((tensor(gs, torch.long), tensor([members[g][s] for g in gs], torch.long)))
+        contiguous = None
+        if not steps and first_rows == list(range(first_rows[0], first_rows[0] + len(first_rows))):
+            contiguous = (first_rows[0], first_rows[0] + len(first_rows))
+        ts_type = self.engine.weighted_types[out.name]
+        n_inputs = len(self.system.inputs)
+        kinds: dict[str, list[int]] = {}
+        for g, term in enumerate(terms):
+            count = len(values[(out.name, term.name)][0])
+            stacks = term.kind == "constant" or (term.kind == "linear" and count == n_inputs + 1)
+            kind = term.kind if stacks else "single"
+            if ts_type == "tsukamoto":
+                kind = "tsukamoto"
+            kinds.setdefault(kind, []).append(g)
+        parts: list[tuple[str, Tensor, object]] = []
+        constants = coefficients = None
+        for kind, gs in kinds.items():
+            index = tensor(gs, torch.long)
+            if kind == "constant":
+                data: object = tensor([values[(out.name, terms[g].name)][0][0] for g in gs])
+                constants = data.reshape(-1, 1)  # type: ignore[attr-defined]
+                data = constants
+            elif kind == "linear":
+                data = tensor([values[(out.name, terms[g].name)][0] for g in gs])
+                coefficients = data  # type: ignore[assignment]
+            else:
+                data = [
+                    (
+                        terms[g],
+                        [tensor(p) for p in values[(out.name, terms[g].name)][0]],
+                        tensor(values[(out.name, terms[g].name)][1]),
+                        self.engine.formulas.get((out.name, terms[g].name)),
+                    )
+                    for g in gs
+                ]
+            parts.append((kind, index, data))
+        all_kind = None
+        if len(parts) == 1 and parts[0][0] in ("constant", "linear"):
+            all_kind = parts[0][0]
+        d = out.defuzzifier
+        return _WeightedOutput(
+            tensor(first_rows, torch.long),
+            contiguous,
+            steps,
+            SNORMS[out.aggregation or "unbounded_sum"],
+            parts,
+            all_kind,
+            constants,
+            coefficients,
+            d is not None and d.kind == "weighted_sum",
+        )
+
+    # -- evaluation ------------------------------------------------------------------------------
+    def __call__(self, x: Tensor, prepared: Prepared, previous: Tensor) -> tuple[Tensor, Tensor]:
+        """Outputs (N, n_outputs) and the lock-previous state, as ExactInference computes them."""
+        system = self.system
+        n = x.shape[0]
+        outputs = system.outputs
+        width = max(prepared.n_terms, self.rule_count + len(prepared.extra), 1)
+        rows = max(_MIN_BLOCK_ROWS, _BLOCK_VALUES // width)
+        if any(isinstance(o, PreparedIntegral) for o in prepared.outputs):
+            rows = max(rows, 1 << 14)  # integrals block their own grids
+        columns = _columns(x)
+        if prepared.lower is not None:
+            columns = torch.clamp(columns, prepared.lower, prepared.upper)
+        if n <= rows:
+            y, state = self._block(columns, prepared, previous)
+        else:
+            pieces, state = [], previous
+            for start in range(0, n, rows):
+                y, state = self._block(columns[:, start : start + rows], prepared, state)
+                pieces.append(y)
+            y = torch.cat(pieces)
+        if n:
+            # Between calls fuzzylite carries the last value as stored (after default and range).
+            locked = [j for j, o in enumerate(outputs) if o.lock_previous]
+            state = previous.clone()
+            if locked:
+                state[locked] = y[-1, locked]
+        else:
+            state = previous
+        if self.engine.nan_policy == "default":
+            y = nan_rows_to_default(self.engine, x, y)
+        return y, state
+
+    def _block(
+        self, columns: Tensor, prepared: Prepared, previous: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        system = self.system
+        n = columns.shape[1]
+        memberships = self._memberships(columns, prepared)
+        degrees = self._degrees(memberships, prepared, n, columns)
+        activated = torch.nan_to_num(degrees, nan=0.0, posinf=1.0, neginf=0.0)
+        if prepared.extra:
+            rows = []
+            for rule, hedges in prepared.extra:
+                d = degrees[rule]
+                for h in hedges:
+                    d = apply_hedges(h, d)
+                rows.append(torch.nan_to_num(d, nan=0.0, posinf=1.0, neginf=0.0)[None])
+            activated = torch.cat([activated, *rows])
+        results, states = [], []
+        nan = None
+        for j, out in enumerate(system.outputs):
+            plan = prepared.outputs[j]
+            if plan is None:
+                if nan is None:
+                    nan = columns.new_full((n,), math.nan)
+                raw = nan
+            elif isinstance(plan, PreparedIntegral):
+                raw = plan(activated)
+            else:
+                raw = self._weighted_value(plan, activated, columns)  # type: ignore[arg-type]
+            value, last = finalise(out, raw, previous[j])
+            results.append(value)
+            states.append(last)
+        y = torch.stack(results, dim=1) if results else columns.new_zeros((n, 0))
+        return y, torch.stack(states) if states else previous
+
+    def _memberships(self, columns: Tensor, prepared: Prepared) -> Tensor | None:
+        pieces = []
+        context = None
+        for group in prepared.groups:
+            if group.all_inputs:
+                x = columns
+            elif group.form == "single":
+                x = columns[group.terms[0][0] : group.terms[0][0] + 1]
+            else:
+                x = columns.index_select(0, group.inputs)
+            if group.form == "fused":
+                a, rise, end, fall = group.params
+                y = x - a
+                y.div_(rise)
+                down = end - x
+                down.div_(fall)
+                torch.minimum(y, down, out=y)
+                y.clamp_(0.0, 1.0)
+                if group.height is not None:
+                    y.mul_(group.height)
+            elif group.form == "general":
+                height = group.height if group.height is not None else _one(x)
+                y = membership(group.kind, x, group.params, height)
+            else:
+                if context is None:
+                    context = _context(self.system, columns)
+                y = membership(
+                    group.kind, x[0], group.params, group.height, group.formula, context
+                ).reshape(1, -1)
+            pieces.append(y)
+        if not pieces:
+            return None
+        return pieces[0] if len(pieces) == 1 else torch.cat(pieces)
+
+    def _degrees(
+        self, memberships: Tensor | None, prepared: Prepared, n: int, columns: Tensor
+    ) -> Tensor:
+        pieces = []
+        for step in prepared.rules:
+            d = _evaluate(step.shape, step.block, iter(step.leaves), memberships, columns)
+            if step.weights is not None:
+                d = step.weights * d
+            if d.shape != (step.count, n):  # antecedents of constants only (any, disabled)
+                d = d.expand(step.count, n)
+            pieces.append(d)
+        if not pieces:
+            return columns.new_zeros((0, n))
+        return pieces[0] if len(pieces) == 1 else torch.cat(pieces)
+
+    def _weighted_value(self, plan: _WeightedOutput, activated: Tensor, columns: Tensor) -> Tensor:
+        if plan.contiguous is not None:
+            lo, hi = plan.contiguous
+            w = activated[lo:hi]
+        else:
+            w = activated.index_select(0, plan.first)
+            for groups, rows in plan.steps:
+                combined = plan.snorm(w.index_select(0, groups), activated.index_select(0, rows))
+                w.index_copy_(0, groups, torch.nan_to_num(combined, nan=0.0, posinf=1.0,
+                                                          neginf=0.0))  # fmt: skip
+        if plan.all_kind == "constant":
+            products = w * plan.constants
+        elif plan.all_kind == "linear":
+            products = _linear(plan.coefficients, columns)  # type: ignore[arg-type]
+            products.mul_(w)
+        else:
+            z = torch.empty_like(w)
+            for kind, groups, data in plan.parts:
+                if kind == "constant":
+                    z.index_copy_(0, groups, data.expand(-1, w.shape[1]))  # type: ignore[attr-defined]
+                elif kind == "linear":
+                    z.index_copy_(0, groups, _linear(data, columns))  # type: ignore[arg-type]
+                else:
+                    context = _context(self.system, columns)
+                    for g, (term, params, height, formula) in zip(
+                        groups.tolist(),
+                        data,  # type: ignore[arg-type]
+                        strict=True,
+                    ):
+                        if kind == "tsukamoto":
+                            z[g] = tsukamoto(term.kind, w[g], params, height)
+                        else:
+                            z[g] = membership(term.kind, w[g], params, height, formula, context)
+            products = w * z
+        weighted_sum = products.sum(dim=0)
+        weights = w.sum(dim=0)
+        y = weighted_sum / weights
+        if plan.weighted_sum:
+            y = y * weights
+        return y
+
+
+def _fusable(kind: str, p: list[float]) -> bool:
+    if kind == "triangle":
+        a, b, c = p
+        return all(math.isfinite(v) for v in p) and a < b < c
+    if kind == "trapezoid":
+        a, b, c, d = p
+        return all(math.isfinite(v) for v in p) and a < b <= c < d
+    return False
+
+
+def _one(x: Tensor) -> Tensor:
+    return torch.ones((), dtype=x.dtype, device=x.device)
+
+
+def _columns(x: Tensor) -> Tensor:
+    """(N, n) -> (n, N), contiguous. numpy transposes small inner dimensions several times
+    faster than torch's strided copy on the CPU."""
+    if x.device.type == "cpu" and x.dtype in (torch.float64, torch.float32):
+        import numpy as np
+
+        return torch.from_numpy(np.ascontiguousarray(x.detach().numpy().T))
+    return x.t().contiguous()
+
+
+def _context(system: ir.FuzzySystem, columns: Tensor) -> Context:
+    values = {v.name: columns[i] for i, v in enumerate(system.inputs)}
+    nan = columns.new_full((columns.shape[1],), math.nan)
+    for out in system.outputs:
+        values[out.name] = nan  # fuzzylite restarts: outputs hold NaN until defuzzified
+    return Context(columns.t(), values)
+
+
+def _linear(coefficients: Tensor, columns: Tensor) -> Tensor:
+    """(terms, N) values of linear terms, each summed left to right as `membership.linear`."""
+    n = columns.shape[0]
+    if n == 0:
+        return coefficients[:, -1:].expand(-1, columns.shape[1]).clone()
+    z = columns[0:1] * coefficients[:, 0:1]
+    for i in range(1, n):
+        z.add_(columns[i : i + 1] * coefficients[:, i : i + 1])
+    z.add_(coefficients[:, n : n + 1])
+    return z
+
+
+def _evaluate(shape: Shape, block: ir.RuleBlock, leaves, memberships, columns) -> Tensor:  # type: ignore[no-untyped-def]
+    kind = shape[0]
+    if kind == "term":
+        d = memberships.index_select(0, next(leaves))
+        return apply_hedges(shape[1], d) if shape[1] else d
+    if kind == "any":
+        nan = columns.new_full((1, 1), math.nan)
+        return apply_hedges(shape[1], nan)
+    if kind == "zero":
+        return columns.new_zeros((1, 1))
+    if kind == "not":
+        return 1 - _evaluate(shape[1], block, leaves, memberships, columns)
+    left = _evaluate(shape[1], block, leaves, memberships, columns)
+    right = _evaluate(shape[2], block, leaves, memberships, columns)
+    if kind == "and":
+        return TNORMS[block.conjunction or ""](left, right)
+    return SNORMS[block.disjunction or ""](left, right)

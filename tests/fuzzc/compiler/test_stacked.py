@@ -1,0 +1,161 @@
+"""The stacked plan (fuzzc/compiler/stacked.py) computes what ExactInference computes.
+
+A module evaluates through the stacked plan when nothing needs a gradient and no trace is asked
+for; `module(x, trace=True)` always takes the term-by-term engine, so comparing the two calls
+compares the two engines on the same parameters.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from fuzzc import ir
+from fuzzc.compiler.compile import compile_system
+from fuzzc.interop import fll, load
+
+from .test_inference import BASE, TSK, random_system
+
+REFERENCE = Path(__file__).resolve().parents[3].parent / "shared" / "reference" / "fuzzylite"
+
+
+def both(module, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # type: ignore[no-untyped-def]
+    """(stacked, term by term) outputs of the module on x, each from a fresh lock-previous."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        module.reset()
+        with torch.no_grad():
+            fast = module(x)
+        module.reset()
+        slow, _ = module(x, trace=True)
+    return fast, slow.detach()
+
+
+def points(system: ir.FuzzySystem, n: int, seed: int = 0) -> torch.Tensor:
+    generator = np.random.default_rng(seed)
+    lo = np.array([v.minimum for v in system.inputs])
+    hi = np.array([v.maximum for v in system.inputs])
+    span = np.where(np.isfinite(hi - lo), hi - lo, 2.0)
+    lo = np.where(np.isfinite(lo), lo, -1.0)
+    x = lo - 0.1 * span + 1.2 * span * generator.random((n, len(system.inputs)))
+    x[:3, 0] = [math.nan, math.inf, -math.inf]  # fuzzylite's behaviour at the edges too
+    return torch.tensor(x, dtype=torch.float64)
+
+
+def reference_files() -> list[Path]:
+    return sorted(REFERENCE.rglob("*.fll")) if REFERENCE.is_dir() else []
+
+
+@pytest.mark.skipif(not REFERENCE.is_dir(), reason=f"reference data not found at {REFERENCE}")
+def test_stacked_plan_equals_the_engine_on_every_reference_system() -> None:
+    stacked = 0
+    for path in reference_files():
+        system = load(path)
+        module = compile_system(system, "exact", torch.float64, nan_policy="propagate")
+        stacked += module.stacked is not None
+        fast, slow = both(module, points(system, 700))
+        torch.testing.assert_close(
+            fast, slow, rtol=1e-13, atol=1e-13, equal_nan=True, msg=str(path)
+        )
+    # the chained systems (outputs read by rules or formulas) keep the term-by-term engine
+    assert stacked == 57
+
+
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None
+)
+@given(system=random_system(), seed=st.integers(0, 2**16))
+def test_stacked_plan_equals_the_engine_on_random_systems(
+    system: ir.FuzzySystem, seed: int
+) -> None:
+    module = compile_system(system, "exact", torch.float64, nan_policy="propagate")
+    fast, slow = both(module, points(system, 64, seed))
+    torch.testing.assert_close(fast, slow, rtol=1e-12, atol=1e-12, equal_nan=True)
+
+
+@pytest.mark.parametrize("aggregation", ["none", "Maximum", "AlgebraicSum"])
+def test_takagi_sugeno_tsukamoto_functions_and_hedged_conclusions(aggregation: str) -> None:
+    text = TSK.format(defuzzifier="WeightedSum TakagiSugeno", aggregation=aggregation)
+    text = text.replace("then y is flat and z is up", "then y is very flat and z is up")
+    module = compile_system(fll.read(text), "exact", torch.float64, nan_policy="propagate")
+    assert module.stacked is not None
+    x = torch.linspace(-0.2, 1.2, 57, dtype=torch.float64)[:, None]
+    fast, slow = both(module, x)
+    torch.testing.assert_close(fast, slow, rtol=1e-13, atol=1e-13, equal_nan=True)
+
+
+def test_large_batches_go_in_row_blocks_with_the_same_values() -> None:
+    text = BASE.format(
+        aggregation="Maximum",
+        defuzzifier="Centroid 100",
+        conjunction="Minimum",
+        disjunction="Maximum",
+        implication="Minimum",
+        activation="General",
+    )
+    module = compile_system(fll.read(text), "exact", torch.float64)
+    x = torch.rand(20_000, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    fast, slow = both(module, x)
+    torch.testing.assert_close(fast, slow, rtol=1e-13, atol=1e-13)
+
+
+def test_the_cached_plan_follows_parameter_changes() -> None:
+    system = fll.read(TSK.format(defuzzifier="WeightedAverage TakagiSugeno", aggregation="none"))
+    module = compile_system(system, "exact", torch.float64)
+    x = torch.linspace(0, 1, 11, dtype=torch.float64)[:, None]
+    with torch.no_grad():
+        before = module(x).clone()
+        state = module.state_dict()
+        key = next(k for k in state if k.endswith("flat.value"))
+        state[key] = torch.tensor(0.7, dtype=torch.float64)
+        module.load_state_dict(state)  # copies in place: the buffer's version moves on
+        after = module(x)
+    assert not torch.equal(before, after)
+    fast, slow = both(module, x)
+    torch.testing.assert_close(fast, slow, rtol=0, atol=0, equal_nan=True)
+    single = module.float()  # new buffers: the plan is rebuilt in float32
+    with torch.no_grad():
+        y = single(x.float())
+    assert y.dtype == torch.float32
+    torch.testing.assert_close(y.double(), slow, rtol=1e-5, atol=1e-5, equal_nan=True)
+
+
+def test_gradients_take_the_engine_and_still_flow() -> None:
+    system = fll.read(TSK.format(defuzzifier="WeightedAverage TakagiSugeno", aggregation="none"))
+    module = compile_system(replace(system, learn=ir.Learn()), "exact", torch.float64)
+    assert sum(p.numel() for p in module.parameters()) > 0
+    x = torch.linspace(0.05, 0.95, 5, dtype=torch.float64)[:, None]
+    y = module(x)
+    assert y.requires_grad
+    y[:, 0].sum().backward()
+    grads = [p.grad for p in module.parameters()]
+    assert any(g is not None and bool((g != 0).any()) for g in grads)
+    with torch.no_grad():  # and without gradients, the stacked plan gives the same values
+        torch.testing.assert_close(module(x), y.detach(), rtol=1e-13, atol=1e-13)
+
+
+def test_lock_previous_is_carried_across_calls_and_row_blocks() -> None:
+    text = TSK.format(defuzzifier="WeightedAverage TakagiSugeno", aggregation="none").replace(
+        "  default: 0.25\n", "  default: nan\n  lock-previous: true\n"
+    )
+    system = fll.read(text)
+    fast_module = compile_system(system, "exact", torch.float64, nan_policy="propagate")
+    slow_module = compile_system(system, "exact", torch.float64, nan_policy="propagate")
+    assert fast_module.stacked is not None
+    x = torch.tensor([[0.3], [math.nan], [0.9], [math.nan]], dtype=torch.float64)
+    for chunk in (x[:2], x[2:], x):
+        with torch.no_grad():
+            fast = fast_module(chunk)
+        slow, _ = slow_module(chunk, trace=True)
+        torch.testing.assert_close(fast, slow.detach(), rtol=0, atol=0, equal_nan=True)
+    torch.testing.assert_close(
+        fast_module.previous_outputs, slow_module.previous_outputs, equal_nan=True
+    )

@@ -37,27 +37,14 @@ from fuzzc.interop.common import (
     refuse,
     unique_names,
 )
+from fuzzc.language.matlab_terms import MATLAB_MFS
 
 # ------------------------------------------------------------------------------ vocabularies
 
 # MATLAB (or fuzzylite) mf name -> (fuzzc kind, index of each fuzzc parameter in the FIS list).
 # None as the order means "same order, any count" (discrete points, linear coefficients).
 MF_TO_KIND: dict[str, tuple[str, tuple[int, ...] | None]] = {
-    "trimf": ("triangle", (0, 1, 2)),
-    "trapmf": ("trapezoid", (0, 1, 2, 3)),
-    "gaussmf": ("gaussian", (1, 0)),  # [sigma c]
-    "gauss2mf": ("gaussian_product", (1, 0, 3, 2)),  # [sigma1 c1 sigma2 c2]
-    "gbellmf": ("bell", (2, 0, 1)),  # [a=width b=slope c=center]
-    "sigmf": ("sigmoid", (1, 0)),  # [a=slope c=inflection]
-    "dsigmf": ("sigmoid_difference", (1, 0, 2, 3)),  # [a1 c1 a2 c2]
-    "psigmf": ("sigmoid_product", (1, 0, 2, 3)),  # [a1 c1 a2 c2]
-    "pimf": ("pi_shape", (0, 1, 2, 3)),
-    "smf": ("s_shape", (0, 1)),
-    "zmf": ("z_shape", (0, 1)),
-    "linsmf": ("ramp", (0, 1)),  # 0 below a, 1 above b: a rising ramp
-    "linzmf": ("ramp", (1, 0)),  # 1 below a, 0 above b: ramp(start=b, end=a) falls
-    "constant": ("constant", (0,)),
-    "linear": ("linear", None),
+    **MATLAB_MFS,  # trimf, gaussmf [sigma c], ...: fuzzc/language/matlab_terms.py
     # fuzzylite's dialect (its FisExporter), for shapes MATLAB does not have
     "rampmf": ("ramp", (0, 1)),
     "rectmf": ("rectangle", (0, 1)),

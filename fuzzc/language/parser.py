@@ -27,6 +27,7 @@ from fuzzc import ir
 from fuzzc.allocation import no_gc
 from fuzzc.errors import FuzzcError, suggest
 from fuzzc.language.lexer import RESERVED, FzLexer
+from fuzzc.language.matlab_terms import MATLAB_MFS, MATLAB_PARAMETERS, as_fuzzc, same_order
 from fuzzc.language.operators import DEFUZZIFIER_ALIASES, resolve_snorm, resolve_tnorm
 from fuzzc.language.printer import Comment
 from fuzzc.language.syntax_errors import translate
@@ -271,7 +272,7 @@ class _ToIR(Transformer):  # type: ignore[type-arg]
             description=value.get("description", ""),
             unit=value.get("unit"),
             enabled=value.get("enabled", True),
-            aggregation=value.get("aggregation", "maximum"),
+            aggregation=value.get("aggregation", _default_aggregation(value.get("defuzzifier"))),
             defuzzifier=value.get("defuzzifier"),
             default=value["default"],
             lock_previous=value.get("keep_previous", False),
@@ -384,14 +385,16 @@ class _ToIR(Transformer):  # type: ignore[type-arg]
         name = self._name(name_token)
         kind_text = self._name(kind_token)
         kind_span = self._span(kind_token)
+        arguments = arguments or []
         kind = ALIASES.get(kind_text.lower()) or ALIASES.get(_snake(kind_text))
+        if kind is None and kind_text.lower() in MATLAB_MFS:
+            kind = _matlab_kind(kind_text.lower(), kind_span, arguments)
         if kind is None:
             raise FuzzcError(
                 f"unknown kind of term {kind_text!r}",
                 kind_span,
                 hint=suggest(kind_text, ALIASES) or "see `fuzzc.terms` for the list",
             )
-        arguments = arguments or []
         settings: dict[str, _Setting] = {}
         for option in options:
             _set_once(settings, option, f"term {name!r}")
@@ -524,8 +527,11 @@ class _ToIR(Transformer):  # type: ignore[type-arg]
     def weight(self, children: list[_Number]) -> _Number:
         return children[0]
 
-    def consequents(self, children: list[_Expr]) -> list[ir.Proposition]:
-        return [c.node for c in children]  # type: ignore[misc]
+    def consequents(self, children: list[Any]) -> list[ir.Proposition]:
+        flat: list[ir.Proposition] = []
+        for child in children:  # a parenthesised group arrives as its own list
+            flat.extend(child if isinstance(child, list) else [child.node])
+        return flat
 
     # -- expressions ----------------------------------------------------------------------
     def _nest(self, node: ir.Expression, depth: int) -> _Expr:
@@ -639,6 +645,15 @@ _WRONG_PLACE_HINTS = {
 }
 
 
+def _default_aggregation(defuzzifier: ir.Defuzzifier | None) -> str | None:
+    """`maximum` for an integrated output; none for a weighted one (Takagi-Sugeno, Tsukamoto):
+    each rule's conclusion counts apart, as in MATLAB's Sugeno systems and fuzzylite's default,
+    so that such an output exports to FIS."""
+    if defuzzifier is not None and defuzzifier.kind in ir.WEIGHTED_DEFUZZIFIERS:
+        return None
+    return "maximum"
+
+
 def _values(settings: dict[str, _Setting]) -> dict[str, Any]:
     return {key: setting.value for key, setting in settings.items()}
 
@@ -680,6 +695,22 @@ def _operator(name: str | None, span: ir.Span, setting: str, *, snorm: bool) -> 
             hint=suggest(_snake(name), family) or "use one of " + ", ".join(family) + " or none",
         )
     return resolved
+
+
+def _matlab_kind(name: str, span: ir.Span, arguments: list[Any]) -> str:
+    """MATLAB's `trimf` is fuzzc's triangle; `gaussmf`, whose [sigma c] fuzzc orders the other
+    way round, is refused with the fuzzc term its numbers make (see matlab_terms)."""
+    kind, _ = MATLAB_MFS[name]
+    if same_order(name):
+        return kind
+    numbers = [a.value for tag, a in arguments if tag == "positional"]
+    rewritten = as_fuzzc(name, numbers if len(numbers) == len(arguments) else None)
+    raise FuzzcError(
+        f"'{name}' is MATLAB's name for a {kind}, whose parameters it orders "
+        f"{MATLAB_PARAMETERS[name]}; fuzzc's {kind} takes {', '.join(TERM_KINDS[kind].params)}",
+        span,
+        hint=f"write {rewritten}",
+    )
 
 
 def _term_arguments(base: ir.Term, kind_span: ir.Span, arguments: list[Any]) -> _TermDecl:

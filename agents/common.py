@@ -22,7 +22,8 @@ from __future__ import annotations
 import csv
 import io
 import random
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,63 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed % 2**32)
     torch.manual_seed(seed)
+
+
+class RandomStream:
+    """A learner's own stream of torch's global random numbers.
+
+    Policies draw with torch's global generator (`Distribution.sample`, `randn_like` take no
+    generator), so two learners alive in one process would otherwise interleave their draws
+    and neither run would be reproducible. Each learner keeps the generator state it left off
+    at and swaps it in while it runs (`with stream.active(): ...`), then restores the outer one;
+    `paused()` swaps the outer one back for a while (callbacks run so: whatever they draw
+    leaves the run unchanged).
+    """
+
+    def __init__(self) -> None:
+        self.state = torch.get_rng_state()
+        self.outer = self.state
+        self.running = False
+
+    @contextmanager
+    def active(self) -> Iterator[None]:
+        if self.running:  # re-entered (a callback that evaluates, say): already swapped in
+            yield
+            return
+        self.outer = torch.get_rng_state()
+        torch.set_rng_state(self.state)
+        self.running = True
+        try:
+            yield
+        finally:
+            self.running = False
+            self.state = torch.get_rng_state()
+            torch.set_rng_state(self.outer)
+
+    @contextmanager
+    def paused(self) -> Iterator[None]:
+        if not self.running:
+            yield
+            return
+        mine = torch.get_rng_state()
+        torch.set_rng_state(self.outer)
+        self.running = False
+        try:
+            yield
+        finally:
+            self.running = True
+            self.outer = torch.get_rng_state()
+            torch.set_rng_state(mine)
+
+    def current(self) -> Tensor:
+        """The stream's state now (for a checkpoint), whether or not it is swapped in."""
+        return torch.get_rng_state() if self.running else self.state.clone()
+
+    def restore(self, state: Tensor) -> None:
+        if self.running:
+            torch.set_rng_state(state)
+        else:
+            self.state = state.clone()
 
 
 def boundary_seed(seed: int, index: int) -> int:

@@ -65,6 +65,7 @@ from fuzzc.agents.buffers import RolloutBuffer
 from fuzzc.agents.common import (
     EnvSpec,
     EpisodeTracker,
+    RandomStream,
     action_bounds,
     as_obs,
     boundary_seed,
@@ -218,6 +219,8 @@ class PPO:
         self.tracker = EpisodeTracker(cfg.n_envs)
         self._boundary_done = 0
         self._reset_envs(cfg.seed)
+        # From here on the run draws from its own stream (see common.RandomStream).
+        self.random = RandomStream()
 
     @property
     def step(self) -> int:
@@ -358,6 +361,12 @@ class PPO:
         the episodes finished in this iteration; nan if none), policy_loss, value_loss,
         entropy, approx_kl, clip_fraction, learning_rate, steps_per_second (of this iteration).
         """
+        with self.random.active():
+            self._learn(callback, checkpoint, checkpoint_every)
+
+    def _learn(
+        self, callback: Callback | None, checkpoint: str | Path | None, checkpoint_every: int
+    ) -> None:
         cfg = self.config
         every = max(1, checkpoint_every // self.rollout_steps) if checkpoint_every else 0
         while self.iteration < self.num_iterations:
@@ -380,17 +389,17 @@ class PPO:
             if callback is not None:
                 returns, lengths = self.tracker.drain()
                 elapsed = time.perf_counter() - started
-                callback(
-                    {
-                        "step": self.step,
-                        "iteration": self.iteration,
-                        "episodes": self.tracker.total,
-                        **summarise(returns, lengths),
-                        **dict(zip(LOSS_NAMES, losses, strict=True)),
-                        "learning_rate": self.optimizer.param_groups[0]["lr"],
-                        "steps_per_second": self.rollout_steps / elapsed,
-                    }
-                )
+                metrics = {
+                    "step": self.step,
+                    "iteration": self.iteration,
+                    "episodes": self.tracker.total,
+                    **summarise(returns, lengths),
+                    **dict(zip(LOSS_NAMES, losses, strict=True)),
+                    "learning_rate": self.optimizer.param_groups[0]["lr"],
+                    "steps_per_second": self.rollout_steps / elapsed,
+                }
+                with self.random.paused():
+                    callback(metrics)
             else:
                 self.tracker.drain()
         if checkpoint is not None:
@@ -407,7 +416,7 @@ class PPO:
             "policy": self.policy.state_dict(),
             "critic": self.critic.state_dict(),
             "optimizer": self.optimizer.state_dict(),
-            "torch_rng": torch.get_rng_state(),
+            "torch_rng": self.random.current(),
         }
 
     def save(self, path: str | Path) -> None:
@@ -431,7 +440,7 @@ class PPO:
         self._boundary_done = int(state["boundary_done"])
         if self.iteration > 0:  # the boundary's reset, as the unbroken run did before saving
             self._reset_envs(boundary_seed(self.config.seed, self._boundary_done))
-        torch.set_rng_state(state["torch_rng"])
+        self.random.restore(state["torch_rng"])
         return self
 
     def close(self) -> None:

@@ -280,6 +280,16 @@ def test_same_seed_same_run_other_seed_other_run() -> None:
     a, rows_a = run(PPOConfig(seed=3, **SMALL))
     b, rows_b = run(PPOConfig(seed=3, **SMALL))
     c, _ = run(PPOConfig(seed=4, **SMALL))
+    # Two learners alive at once draw from their own streams: building the second before the
+    # first learns changes neither run, and a callback's draws change nothing either.
+    d, e = (
+        PPO("CartPole-v1", PPOConfig(seed=3, **SMALL)),
+        PPO("CartPole-v1", PPOConfig(seed=3, **SMALL)),
+    )
+    d.learn(lambda row: torch.rand(3))
+    e.learn()
+    assert all(torch.equal(x, y) for x, y in zip(parameters(a), parameters(d), strict=True))
+    assert all(torch.equal(x, y) for x, y in zip(parameters(a), parameters(e), strict=True))
     assert all(torch.equal(x, y) for x, y in zip(parameters(a), parameters(b), strict=True))
     assert str(comparable(rows_a)) == str(comparable(rows_b))  # nan-safe comparison
     assert not all(torch.equal(x, y) for x, y in zip(parameters(a), parameters(c), strict=True))

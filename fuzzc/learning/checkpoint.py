@@ -12,6 +12,7 @@ from __future__ import annotations
 import io
 import pickle
 import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -107,6 +108,10 @@ class Checkpoint:
             )
         except KeyError as err:
             raise FuzzcError(f"{where}: checkpoint lacks the field {err.args[0]!r}") from None
+        except (TypeError, ValueError, AttributeError, FuzzcError):
+            raise FuzzcError(
+                f"{where}: a damaged fuzzc fit checkpoint (malformed fields)"
+            ) from None
 
 
 def save_checkpoint(checkpoint: Checkpoint, path: str | Path) -> None:
@@ -124,19 +129,29 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     if not path.is_file():
         raise FuzzcError(f"{path}: no such checkpoint")
     try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
+        # torch warns about pickle protocols of files it did not write; the error below says
+        # what is wrong with such a file in one line instead.
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            data = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as err:
         # weights_only refuses any global it does not know: such a file carries code or objects.
         found = re.search(r"Unsupported global: GLOBAL (\S+)", str(err))
         if found is None:
-            raise FuzzcError(
-                f"{path}: not a readable checkpoint (corrupt or not a torch file)"
-            ) from None
+            raise FuzzcError(f"{path}: {_UNREADABLE}") from None
         raise FuzzcError(
             f"{path}: refusing to load a checkpoint that contains pickled code or objects "
             f"({found.group(1)})",
             hint="fuzzc checkpoints hold plain data only; this file did not come from `fuzzc fit`",
         ) from None
-    except (RuntimeError, EOFError, OSError, ValueError) as err:
-        raise FuzzcError(f"{path}: not a readable checkpoint ({err})") from None
+    except OSError as err:
+        if err.strerror:  # the file itself could not be read (permissions, I/O)
+            raise FuzzcError(f"{path}: cannot read: {err.strerror}") from None
+        raise FuzzcError(f"{path}: {_UNREADABLE}") from None
+    except Exception:  # torch's reader raises anything on a damaged file
+        raise FuzzcError(f"{path}: {_UNREADABLE}") from None
     return Checkpoint.from_data(data, str(path))
+
+
+# What torch's own messages (a zip-reader internal error, an empty `()`) mean to the user.
+_UNREADABLE = "not a readable checkpoint (empty, truncated, or not a file `fuzzc fit` wrote)"

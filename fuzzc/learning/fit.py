@@ -2,7 +2,7 @@
 
     L = task MSE + beta * L_reg (membership complexity) + eta * L_interp (L1 on rule weights)
 
-Read `fit()` top to bottom: data split, module and optimizer, (resume), the epoch loop with
+Read `_fit()` top to bottom: data split, module and optimizer, (resume), the epoch loop with
 early stopping and checkpoints, then the best parameters back as IR. Only the parameters the
 `.fz` file marks learnable train (the compiler freezes the others). Runs are seeded and
 deterministic: the split and the batch order come from one torch Generator whose state is
@@ -110,14 +110,26 @@ class Dataset:
         return self.inputs.shape[0]
 
 
-def read_table(path: str | Path) -> tuple[list[str], list[list[float]]]:
-    """A CSV file with a header row of column names and numbers below it."""
+class TableRows(list[list[float]]):
+    """The numbers of a table's rows, with the file line each row came from (for messages)."""
+
+    def __init__(self, rows: Sequence[list[float]] = (), lines: Sequence[int] = ()) -> None:
+        super().__init__(rows)
+        self.lines = list(lines)
+
+
+def read_table(path: str | Path) -> tuple[list[str], TableRows]:
+    """A CSV file with a header row of column names and numbers below it.
+
+    A byte-order mark (Excel's "CSV UTF-8") is skipped; a column named twice is an error.
+    """
     path = Path(path)
     try:
-        with path.open(newline="", encoding="utf-8") as handle:
+        with path.open(newline="", encoding="utf-8-sig") as handle:
             reader = csv.reader(handle)
             header = [name.strip() for name in next(reader, [])]
-            rows = []
+            _check_columns(header, f"{path}:1")
+            rows = TableRows()
             for row in reader:
                 if not row or all(not cell.strip() for cell in row):
                     continue
@@ -130,6 +142,7 @@ def read_table(path: str | Path) -> tuple[list[str], list[list[float]]]:
                     rows.append([float(cell) for cell in row])
                 except ValueError as err:
                     raise FuzzcError(f"{path}:{reader.line_num}: not a number: {err}") from None
+                rows.lines.append(reader.line_num)
     except OSError as err:
         raise FuzzcError(f"{path}: cannot read: {err.strerror}") from None
     except UnicodeDecodeError:
@@ -139,6 +152,18 @@ def read_table(path: str | Path) -> tuple[list[str], list[list[float]]]:
     if not rows:
         raise FuzzcError(f"{path}: no data rows below the header")
     return header, rows
+
+
+def _check_columns(header: Sequence[str], where: str) -> None:
+    """Refuse a header that names a column twice: which copy a name means would be a guess."""
+    seen: dict[str, int] = {}
+    for number, name in enumerate(header, start=1):
+        if name in seen:
+            raise FuzzcError(
+                f"{where}: column {name!r} appears twice (columns {seen[name]} and {number})",
+                hint="rename or drop one of them",
+            )
+        seen[name] = number
 
 
 def make_dataset(
@@ -154,6 +179,7 @@ def make_dataset(
     """
     if not targets:
         raise FuzzcError("--target: name at least one column to fit")
+    _check_columns(header, where)
     columns = {name: i for i, name in enumerate(header)}
     output_names = [v.name for v in system.outputs]
     outputs, target_columns = [], []
@@ -180,8 +206,17 @@ def make_dataset(
             hint=f"the header names: {', '.join(header)}",
         )
     table = torch.tensor(rows, dtype=torch.float64)
-    if not torch.isfinite(table).all():
-        raise FuzzcError(f"{where}: NaN or infinite values; fit needs finite numbers")
+    used = [columns[v.name] for v in system.inputs] + target_columns
+    finite = torch.isfinite(table[:, used])
+    if not finite.all():
+        row, position = (int(i) for i in torch.nonzero(~finite)[0])
+        column = used[position]
+        lines = getattr(rows, "lines", None)
+        at = f"{where}:{lines[row]}" if lines else f"{where}: row {row + 1}"
+        raise FuzzcError(
+            f"{at}: NaN or infinite value in column {header[column]!r} "
+            f"({rows[row][column]}); fit needs finite numbers"
+        )
     inputs = table[:, [columns[v.name] for v in system.inputs]]
     target_values = table[:, target_columns]
     digest = hashlib.sha256(inputs.numpy().tobytes() + target_values.numpy().tobytes()).hexdigest()
@@ -315,9 +350,37 @@ def fit(
     """Train `system`'s learnable parameters on `data`; return the best parameters as IR.
 
     With `run_dir`, checkpoints go to `run_dir/last.pt` (with `source`, the .fz text, so that
-    `fuzzc export-learned` can keep its comments); `resume` continues from there.
+    `fuzzc export-learned` can keep its comments); `resume` continues from there. SIGTERM or a
+    first Ctrl-C (SIGINT) stops the fit after the current epoch, writes a checkpoint and raises
+    `FitInterrupted`, whose message says how to resume; a second Ctrl-C stops at once.
+    torch's thread count and global random state are what they were before, however fit ends.
     """
-    torch.set_num_threads(config.threads)
+    with _torch_settings(config.threads):
+        return _fit(system, data, config, run_dir, resume, on_epoch, source)
+
+
+@contextmanager
+def _torch_settings(threads: int) -> Iterator[None]:
+    """Run with `threads` torch threads and a forked global RNG; restore both on exit."""
+    previous = torch.get_num_threads()
+    devices = list(range(torch.cuda.device_count())) if torch.cuda.is_initialized() else []
+    try:
+        with torch.random.fork_rng(devices=devices):
+            torch.set_num_threads(threads)
+            yield
+    finally:
+        torch.set_num_threads(previous)
+
+
+def _fit(
+    system: FuzzySystem,
+    data: Dataset,
+    config: FitConfig,
+    run_dir: str | Path | None,
+    resume: bool,
+    on_epoch: EpochCallback | None,
+    source: str,
+) -> FitResult:
     dtype = getattr(torch, config.dtype)
     checkpoint_path = Path(run_dir) / LAST if run_dir is not None else None
 
@@ -513,7 +576,9 @@ def _copy(state: dict[str, Tensor]) -> dict[str, Tensor]:
 
 @contextmanager
 def _stop_requests() -> Iterator[Callable[[], bool]]:
-    """Turn SIGTERM into a request to stop at the end of the epoch (after a checkpoint).
+    """Turn SIGTERM and a first Ctrl-C (SIGINT) into a request to stop at the end of the epoch
+    (after a checkpoint). A second Ctrl-C interrupts at once (KeyboardInterrupt), for an epoch
+    too long to wait for; the last periodic checkpoint is still there to resume from.
 
     SIGKILL cannot be caught; the atomic checkpoints are what make that case safe.
     """
@@ -521,8 +586,20 @@ def _stop_requests() -> Iterator[Callable[[], bool]]:
     if threading.current_thread() is not threading.main_thread():
         yield requested.is_set
         return
-    previous = signal.signal(signal.SIGTERM, lambda signum, frame: requested.set())
+
+    def on_interrupt(signum: int, frame: Any) -> None:
+        if requested.is_set():
+            raise KeyboardInterrupt
+        requested.set()
+
+    previous_term = signal.signal(signal.SIGTERM, lambda signum, frame: requested.set())
+    try:
+        previous_int = signal.signal(signal.SIGINT, on_interrupt)
+    except BaseException:
+        signal.signal(signal.SIGTERM, previous_term)
+        raise
     try:
         yield requested.is_set
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, previous_int)
+        signal.signal(signal.SIGTERM, previous_term)

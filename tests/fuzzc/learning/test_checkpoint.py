@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pickle
+import warnings
 from pathlib import Path
 
 import pytest
@@ -108,3 +109,44 @@ def test_other_plain_data_is_not_a_checkpoint(tmp_path: Path) -> None:
 def test_missing_file(tmp_path: Path) -> None:
     with pytest.raises(FuzzcError, match="no such checkpoint"):
         load_checkpoint(tmp_path / "nope.pt")
+
+
+UNREADABLE = "not a readable checkpoint (empty, truncated, or not a file `fuzzc fit` wrote)"
+
+
+def _damaged(kind: str, path: Path) -> None:
+    if kind == "empty":  # torch's EOFError has no message: the error used to end in "()"
+        path.write_bytes(b"")
+    elif kind == "text":  # used to escape as a KeyError traceback from torch's unpickler
+        path.write_bytes(b"hello\n")
+    elif kind == "truncated":  # used to carry torch's miniz paragraph
+        save_checkpoint(_checkpoint(), path)
+        path.write_bytes(path.read_bytes()[:300])
+    elif kind == "plain pickle":  # used to leak torch's pickle-protocol UserWarning
+        path.write_bytes(pickle.dumps({"format": "fuzzc-fit-checkpoint"}, protocol=4))
+    elif kind == "other zip":
+        import zipfile
+
+        with zipfile.ZipFile(path, "w") as archive:
+            archive.writestr("x", "y")
+
+
+@pytest.mark.parametrize("kind", ["empty", "text", "truncated", "plain pickle", "other zip"])
+def test_a_damaged_checkpoint_is_one_clean_line(tmp_path: Path, kind: str) -> None:
+    path = tmp_path / "last.pt"
+    _damaged(kind, path)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with pytest.raises(FuzzcError) as error:
+            load_checkpoint(path)
+    assert str(error.value) == f"{path}: {UNREADABLE}"
+    assert [str(w.message) for w in caught] == []
+
+
+def test_malformed_fields_are_a_clear_error(tmp_path: Path) -> None:
+    path = tmp_path / "last.pt"
+    data = _checkpoint().to_data()
+    data["epoch"] = "seven"
+    torch.save(data, path)
+    with pytest.raises(FuzzcError, match="a damaged fuzzc fit checkpoint"):
+        load_checkpoint(path)

@@ -267,3 +267,136 @@ def test_targets_map_columns_to_outputs() -> None:
     assert data.inputs.tolist() == [[0.1], [0.3]]
     with pytest.raises(FuzzcError, match="no output 'height'"):
         make_dataset(two, header, rows, ["height"])  # two outputs: the name must say which
+
+
+# --------------------------------------------------------------- process state and interrupts
+
+
+def test_fit_leaves_torch_threads_and_random_state_as_it_found_them(tmp_path: Path) -> None:
+    threads = torch.get_num_threads()
+    torch.set_num_threads(3)  # fit runs with --threads 1
+    try:
+        torch.manual_seed(1234)
+        state = torch.random.get_rng_state()
+        _fit(epochs=2)
+        assert torch.get_num_threads() == 3
+        assert torch.equal(torch.random.get_rng_state(), state)
+        # ... also when the fit ends in an error after seeding, or is interrupted
+        fixed = parse(RULES.replace(" learn\n", "\n").replace(" with 0.9 learn", ""))
+        with pytest.raises(FuzzcError, match="nothing to learn"):
+            fit(fixed, make_dataset(fixed, *_data(), ["y"]), FitConfig(epochs=1))
+        assert torch.get_num_threads() == 3
+        assert torch.equal(torch.random.get_rng_state(), state)
+
+        def stop(epoch: int, total: int, stats: dict[str, float]) -> None:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+        with pytest.raises(FitInterrupted):
+            _fit_with(tmp_path, stop)
+        assert torch.get_num_threads() == 3
+        assert torch.equal(torch.random.get_rng_state(), state)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _fit_with(run_dir: Path, on_epoch):  # type: ignore[no-untyped-def]
+    system = parse(RULES)
+    dataset = make_dataset(system, *_data(), ["y"])
+    config = FitConfig(epochs=30, lr=0.05, patience=1000, checkpoint_every=7)
+    return fit(system, dataset, config, run_dir=run_dir, on_epoch=on_epoch)
+
+
+def test_ctrl_c_stops_after_the_epoch_and_says_how_to_resume(tmp_path: Path) -> None:
+    def interrupt_at_5(epoch: int, total: int, stats: dict[str, float]) -> None:
+        if epoch == 5:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(
+        FitInterrupted, match=f"after epoch 5; resume with --resume from {tmp_path}"
+    ):
+        _fit_with(tmp_path, interrupt_at_5)
+    assert load_checkpoint(tmp_path).epoch == 5
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    resumed = fit(
+        parse(RULES),
+        make_dataset(parse(RULES), *_data(), ["y"]),
+        FitConfig(epochs=30, lr=0.05, patience=1000, checkpoint_every=7),
+        run_dir=tmp_path,
+        resume=True,
+    )
+    assert resumed.learned == _fit_with(tmp_path / "unbroken", None).learned
+
+
+def test_a_second_ctrl_c_stops_at_once(tmp_path: Path) -> None:
+    def interrupt_twice(epoch: int, total: int, stats: dict[str, float]) -> None:
+        if epoch == 3:
+            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        _fit_with(tmp_path, interrupt_twice)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_fit_command_on_ctrl_c_prints_how_to_resume(tmp_path: Path) -> None:
+    import threading
+
+    rules, data = tmp_path / "ramp.fz", tmp_path / "ramp.csv"
+    rules.write_text(RULES)
+    header, rows = _data()
+    data.write_text("\n".join([",".join(header), *(",".join(map(repr, r)) for r in rows)]) + "\n")
+    run = tmp_path / "o.run"  # next to -o o.fz
+
+    def interrupt_once_checkpointed() -> None:  # only once fit's handler is in place
+        deadline = time.monotonic() + 60
+        while not (run / "last.pt").exists() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    sender = threading.Thread(target=interrupt_once_checkpointed)
+    sender.start()
+    args = ["fit", str(rules), str(data), "--target", "y", "--epochs", "100000"]
+    args += ["--patience", "100000", "--checkpoint-every", "1", "-q", "-o", str(tmp_path / "o.fz")]
+    result = CliRunner().invoke(app, args)
+    sender.join()
+    assert result.exit_code == 1, result.output
+    assert f"resume with --resume from {run}" in " ".join(result.output.split())
+    assert "Traceback" not in result.output and not (tmp_path / "o.fz").exists()
+
+
+# ----------------------------------------------------------------------------- reading CSV
+
+
+def test_nan_names_the_csv_line_and_column(tmp_path: Path) -> None:
+    table = tmp_path / "data.csv"
+    table.write_text("x,y,note\n0.1,0.01,1\n\n0.2,nan,2\n0.3,0.09,inf\n")
+    header, rows = read_table(table)
+    system = parse(RULES)
+    with pytest.raises(FuzzcError) as caught:
+        make_dataset(system, header, rows, ["y"], where=str(table))
+    # line 4: the blank line 3 is skipped but counted
+    assert str(caught.value) == (
+        f"{table}:4: NaN or infinite value in column 'y' (nan); fit needs finite numbers"
+    )
+    with pytest.raises(FuzzcError, match=r"data: row 2: NaN or infinite value in column 'x'"):
+        make_dataset(system, ["x", "y"], [[0.0, 0.0], [float("-inf"), 0.0]], ["y"])
+    # a column fit does not read may hold anything
+    fine = make_dataset(system, header, [rows[0]], ["y"], where=str(table))
+    assert fine.inputs.tolist() == [[0.1]] and fine.targets.tolist() == [[0.01]]
+
+
+def test_a_column_named_twice_is_an_error(tmp_path: Path) -> None:
+    table = tmp_path / "data.csv"
+    table.write_text("x,y,x\n0.1,0.01,0.5\n")
+    with pytest.raises(FuzzcError) as caught:
+        read_table(table)
+    assert str(caught.value) == f"{table}:1: column 'x' appears twice (columns 1 and 3)"
+    with pytest.raises(FuzzcError, match="column 'y' appears twice"):
+        make_dataset(parse(RULES), ["x", "y", "y"], [[0.1, 0.2, 0.3]], ["y"])
+
+
+def test_a_byte_order_mark_is_skipped(tmp_path: Path) -> None:
+    table = tmp_path / "excel.csv"
+    table.write_bytes(b"\xef\xbb\xbfx,y\r\n0.5,0.25\r\n")
+    header, rows = read_table(table)
+    assert header == ["x", "y"] and rows == [[0.5, 0.25]] and rows.lines == [2]

@@ -60,6 +60,7 @@ class TrainConfig:
     fuzzy_lr: float | None = None  # None: the learner's own rate
     weight: float = 1.0  # lambda
     weight_schedule: str = "fixed"
+    weight_final: float = 0.0  # lambda at the end of a linear schedule
     critic_warmup: int = 0  # steps in which only the critic learns
     warm_start: bool = True
     init_from: Path | None = None
@@ -188,6 +189,7 @@ def build_agent(config: TrainConfig, system: ir.FuzzySystem | None) -> Agent:
             fusion=config.fusion,
             weight=config.weight,
             weight_schedule=config.weight_schedule,
+            weight_final=config.weight_final,
             mode=config.mode,
         )
         torch.manual_seed(config.seed)

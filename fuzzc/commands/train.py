@@ -105,8 +105,11 @@ def train(
     ] = None,
     weight: Annotated[float, typer.Option("--weight", help="Fusion weight lambda.")] = 1.0,
     weight_schedule: Annotated[
-        Schedule, typer.Option("--weight-schedule", help="lambda fixed, linear to 0, learned.")
+        Schedule, typer.Option("--weight-schedule", help="lambda fixed, linear, or learned.")
     ] = Schedule.fixed,
+    weight_final: Annotated[
+        float, typer.Option("--weight-final", help="lambda at the end of a linear schedule.")
+    ] = 0.0,
     critic_warmup: Annotated[
         int, typer.Option("--critic-warmup", help="Steps in which only the critic learns.")
     ] = 0,
@@ -163,6 +166,7 @@ def train(
             fuzzy_lr=fuzzy_lr,
             weight=weight,
             weight_schedule=weight_schedule.value,
+            weight_final=weight_final,
             critic_warmup=critic_warmup,
             warm_start=warm_start,
             init_from=init_from,

@@ -128,6 +128,13 @@ def test_critic_warmup_holds_the_actor(tmp_path: Path) -> None:
     assert any(float(r["approx_kl"]) != 0.0 for r in metrics if int(r["step"]) > 768)
 
 
+def test_a_linear_weight_schedule(tmp_path: Path) -> None:
+    train(small(tmp_path / "run", weight_schedule="linear", weight=1.0, weight_final=0.0))
+    # Each row's lambda is the one its iteration acted with: progress 0, 1/4, 2/4, 3/4.
+    lambdas = [float(r["lambda"]) for r in rows(tmp_path / "run" / "metrics.csv")]
+    assert lambdas == pytest.approx([1.0, 0.75, 0.5, 0.25])
+
+
 def test_drl_only_needs_no_rules(tmp_path: Path) -> None:
     summary = train(small(tmp_path / "run", rules=None))
     assert not (tmp_path / "run" / "learned.fz").exists()

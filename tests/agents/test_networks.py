@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 from gymnasium import spaces
-from torch.distributions import Normal, TransformedDistribution
+from torch.distributions import Categorical, Normal, TransformedDistribution
 from torch.distributions.transforms import AffineTransform, TanhTransform
 
 from fuzzc.agents.networks import (
@@ -17,6 +17,7 @@ from fuzzc.agents.networks import (
     CNNEncoder,
     EnsembleLinear,
     GaussianPolicy,
+    GumbelCategorical,
     MLPEncoder,
     SquashedGaussianPolicy,
     TwinQCritic,
@@ -87,6 +88,22 @@ def test_gumbel_categorical_samples_with_the_distributions_probabilities() -> No
     assert torch.allclose(counts, torch.tensor([0.2, 0.5, 0.3], dtype=torch.float64), atol=0.0075)
     assert torch.allclose(dist.log_prob(torch.tensor([1])), torch.tensor(math.log(0.5)))
     assert torch.equal(dist.mode[:2], torch.tensor([1, 1]))
+
+
+def test_gumbel_categorical_is_torchs_categorical() -> None:
+    logits = torch.randn(5, 4) * 3
+    ours, torchs = GumbelCategorical(logits), Categorical(logits=logits)
+    action = torch.tensor([0, 3, 1, 2, 3])
+    assert ours.batch_shape == torchs.batch_shape and ours.event_shape == torchs.event_shape
+    assert torch.allclose(ours.logits, torchs.logits, atol=1e-6)
+    assert torch.allclose(ours.probs, torchs.probs, atol=1e-6)
+    assert torch.allclose(ours.log_prob(action), torchs.log_prob(action), atol=1e-6)
+    assert torch.allclose(ours.entropy(), torchs.entropy(), atol=1e-6)
+    assert torch.equal(ours.mode, torchs.mode)
+    # Shapes other than one action per row take torch's own broadcasting path.
+    grid = torch.tensor([[0], [1]]).expand(2, 5)
+    assert torch.allclose(ours.log_prob(grid), torchs.log_prob(grid), atol=1e-6)
+    assert ours.sample((3,)).shape == (3, 5)
 
 
 def test_gaussian_policy_has_state_independent_spread_and_summed_log_prob() -> None:

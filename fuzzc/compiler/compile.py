@@ -25,7 +25,10 @@ IR says. Names read `inputs.<variable>.<term>.<param>`, `outputs.<variable>.<ter
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
+import warnings
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -346,6 +349,32 @@ def compile_system(
 # ------------------------------------------------------------------------------- artifacts
 
 
+_FIELDS: dict[type, tuple[str, ...]] = {}
+
+
+def _record(obj: Any) -> dict[str, Any]:
+    names = _FIELDS.get(type(obj))
+    if names is None:
+        if not dataclasses.is_dataclass(obj) or isinstance(obj, type):
+            raise TypeError(f"cannot serialise {type(obj).__name__}")
+        names = _FIELDS[type(obj)] = tuple(f.name for f in dataclasses.fields(obj))
+    record = {"type": type(obj).__name__}
+    for name in names:
+        record[name] = getattr(obj, name)
+    return record
+
+
+def system_json(system: ir.FuzzySystem) -> str:
+    """`serialize.system_to_data(system)` as JSON text, built in one pass of the C encoder
+    (3.5x faster at 10,000 rules than building the dicts first).
+
+    Artifacts hold the IR as this one string rather than nested dicts: torch's weights-only
+    unpickler is pure Python and took 6.6 s to read 10,000 rules as dicts. NaN and infinities are
+    legal in the IR; JSON's NaN/Infinity extension keeps them. Artifacts holding dicts still
+    load."""
+    return json.dumps(system, default=_record, separators=(",", ":"))
+
+
 def save_artifact(module: FuzzyModule, path: str | Path) -> None:
     """Write IR (plain data) + state dict; loadable with torch.load(weights_only=True)."""
     import io
@@ -355,7 +384,7 @@ def save_artifact(module: FuzzyModule, path: str | Path) -> None:
     payload = {
         "format": ARTIFACT_FORMAT,
         "version": ARTIFACT_VERSION,
-        "system": serialize.system_to_data(module.system),
+        "system": system_json(module.system),
         "mode": module.mode,
         "dtype": str(module.dtype).removeprefix("torch."),
         "clamp": module.clamp,
@@ -372,20 +401,37 @@ def load_artifact(path: str | Path, map_location: str | torch.device | None = "c
     import pickle
 
     try:
-        payload = torch.load(path, map_location=map_location, weights_only=True)
+        with warnings.catch_warnings():  # "Detected pickle protocol 4": torch's, not the user's
+            warnings.simplefilter("ignore", UserWarning)
+            payload = torch.load(path, map_location=map_location, weights_only=True)
     except FileNotFoundError:
         raise FuzzcError(f"{path}: no such file") from None
-    except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, AttributeError) as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+    except IsADirectoryError:
+        raise FuzzcError(f"{path}: is a directory, not a compiled artifact") from None
+    except PermissionError as err:
+        raise FuzzcError(f"{path}: cannot read: {err.strerror}") from None
+    except (OSError, EOFError):
+        raise _damaged(path) from None
+    except RuntimeError as err:
+        if "zip archive" in str(err):
+            raise _damaged(path) from None
+        raise FuzzcError(f"{path}: not a fuzzc artifact ({_first_line(err)})") from None
+    except (pickle.UnpicklingError, ValueError, AttributeError) as err:
         raise FuzzcError(
             f"{path}: not a fuzzc artifact, or it holds pickled code that is never loaded "
-            f"({first[:160]})"
+            f"({_refusal(err)})"
         ) from None
     if not isinstance(payload, dict) or payload.get("format") != ARTIFACT_FORMAT:
         raise FuzzcError(f"{path}: not a fuzzc artifact (no 'format: {ARTIFACT_FORMAT}')")
     if payload.get("version") != ARTIFACT_VERSION:
         raise FuzzcError(f"{path}: artifact version {payload.get('version')!r} is not supported")
-    system = serialize.system_from_data(payload["system"])
+    data = payload.get("system")
+    if isinstance(data, str):
+        try:
+            data = json.loads(data)
+        except ValueError:
+            raise _damaged(path) from None
+    system = serialize.system_from_data(data)
     dtype = getattr(torch, str(payload.get("dtype", "float32")), torch.float32)
     module = compile_system(
         system,
@@ -394,15 +440,65 @@ def load_artifact(path: str | Path, map_location: str | torch.device | None = "c
         payload.get("clamp"),
         layout=payload.get("layout", "named"),
     )
-    try:
-        module.load_state_dict(payload["state_dict"])
-    except (RuntimeError, KeyError) as err:
-        raise FuzzcError(f"{path}: the state dict does not fit the system ({err})") from None
+    _restore(module, payload.get("state_dict"), path)
     return module
+
+
+def _restore(module: FuzzyModule, state: Any, path: str | Path) -> None:
+    """`module.load_state_dict(state)` (strict), in linear time: torch's filters the whole dict
+    once per submodule, and a system has one per rule (10,000 rules: 100 million prefix tests)."""
+    own = module.state_dict(keep_vars=True)
+    if not isinstance(state, dict):
+        raise FuzzcError(f"{path}: the artifact holds no state dict")
+    missing = [name for name in own if name not in state]
+    unexpected = [name for name in state if name not in own]
+    if missing or unexpected:
+        first = missing[0] if missing else unexpected[0]
+        raise FuzzcError(
+            f"{path}: the state dict does not fit the system "
+            f"({len(missing)} missing, {len(unexpected)} unexpected, e.g. {first!r})"
+        )
+    with torch.no_grad():
+        for name, tensor in own.items():
+            value = state[name]
+            if not isinstance(value, Tensor) or value.shape != tensor.shape:
+                shape = tuple(value.shape) if isinstance(value, Tensor) else type(value).__name__
+                raise FuzzcError(
+                    f"{path}: the state dict does not fit the system ({name!r}: "
+                    f"{shape} for {tuple(tensor.shape)})"
+                )
+            tensor.copy_(value)
+
+
+def _damaged(path: str | Path) -> FuzzcError:
+    # torch's zip reader says `[Errno 22] Invalid argument` or `failed finding central
+    # directory` for a file cut short: name the problem, not the reader's internals
+    return FuzzcError(
+        f"{path}: not a readable fuzzc artifact (empty, truncated or damaged)",
+        hint="compile it again with `fuzzc compile`",
+    )
+
+
+def _refusal(err: BaseException) -> str:
+    """What torch's weights-only reader objected to, without its paragraph of advice."""
+    text = str(err)
+    _, marker, detail = text.partition("WeightsUnpickler error:")
+    if marker:
+        reason = next((line.strip() for line in detail.splitlines() if line.strip()), "")
+        return reason[:160] or type(err).__name__
+    return _first_line(err)
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip()
+    return text.splitlines()[0][:160] if text else type(err).__name__
 
 
 def count_parameters(module: FuzzyModule) -> tuple[int, int]:
     """(learnable, fixed) scalar parameter counts, for summaries."""
     learnable = sum(p.numel() for p in module.parameters())
-    fixed = sum(b.numel() for name, b in module.named_buffers() if name in module.state_dict())
+    # Persistent buffers only (what the artifact stores); the state dict is built once, not once
+    # per buffer, which made `fuzzc compile` quadratic in the number of rules.
+    saved = module.state_dict(keep_vars=True)
+    fixed = sum(b.numel() for name, b in module.named_buffers() if name in saved)
     return learnable, fixed

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from fuzzc.agents.controller import run_rules
@@ -257,3 +258,20 @@ def test_sac_trains_a_fused_agent(tmp_path: Path) -> None:
     assert term.params != original.params  # psi learned through the critic
     with pytest.raises(FuzzcError, match="--critic-warmup is PPO's"):
         train(small(tmp_path / "other", algo="sac", n_envs=1, critic_warmup=100))
+
+
+def test_init_from_an_earlier_run(tmp_path: Path) -> None:
+    from fuzzc.agents.common import load_checkpoint
+
+    train(small(tmp_path / "first"))
+    config = small(tmp_path / "second", init_from=tmp_path / "first")
+    agent = build_agent(config, load_system(RULES / "pendulum.fz"))
+    from fuzzc.agents.train import _init_from
+
+    _init_from(agent, tmp_path / "first")
+    first = load_checkpoint(tmp_path / "first" / "checkpoint.pt")["policy"]
+    now = agent.learner.policy.state_dict()
+    assert all(torch.equal(first[k], now[k]) for k in first)
+    agent.learner.close()
+    with pytest.raises(FuzzcError, match="no checkpoint.pt"):
+        train(small(tmp_path / "third", init_from=tmp_path / "nowhere"))

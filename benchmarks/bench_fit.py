@@ -69,6 +69,7 @@ def run_fuzzy(train, test, epochs: int, lr: float, seed: int) -> dict[str, float
 
 def run_mlp(train, test, epochs: int, lr: float, seed: int, hidden: int = 18) -> dict[str, float]:  # type: ignore[no-untyped-def]
     torch.manual_seed(seed)
+    torch.set_num_threads(1)  # as fit runs (--threads 1): fit no longer leaves it set for us
     model = torch.nn.Sequential(
         torch.nn.Linear(2, hidden), torch.nn.Tanh(), torch.nn.Linear(hidden, 1)
     )

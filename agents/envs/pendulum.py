@@ -7,7 +7,7 @@ reward -(theta^2 + 0.1 theta'^2 + 0.001 u^2).
 Shifts: the drift ramps the mass (+40%), length (+20%) and joint friction (0 -> 0.05 N m s)
 by `drift_scale`; an abrupt event pushes the pendulum (+3 rad/s) and makes it 30% heavier from
 then on, scaled by `abrupt_scale`.
-Metrics: return, failure (not upright, |angle| > 0.5 rad, at the end of the episode),
+Metrics: return, failure (not upright, |angle| >= 0.5 rad, at the end of the episode),
 upright_fraction (share of steps with |angle| < 0.5 rad), recovery_steps, length.
 """
 

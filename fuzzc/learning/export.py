@@ -79,7 +79,10 @@ def export_text(
     for problem in check_system(final):
         if problem.severity == "error":
             warnings.append(f"the learned rules do not pass `fuzzc check`: {problem.message}")
-    text = to_text(final, _comments(source))
+    comments, problem = _comments(source)
+    if problem:
+        report.append(f"comments: the source's comments were left out ({problem})")
+    text = to_text(final, comments)
     if warnings:
         header = [f"# warning (fuzzc fit): {w}" for w in warnings]
         text = "\n".join(header) + "\n" + text
@@ -228,12 +231,14 @@ def round_learned(system: FuzzySystem, digits: int) -> FuzzySystem:
     )
 
 
-def _comments(source: str) -> list:  # type: ignore[type-arg]
+def _comments(source: str) -> tuple[list, str]:  # type: ignore[type-arg]
+    """The source's comments, or none and why: an export never fails on comments, but says when
+    it could not keep them."""
     if not source:
-        return []
+        return [], ""
     from fuzzc.language.parser import parse_with_comments
 
     try:
-        return parse_with_comments(source)[1]
-    except Exception:  # the source parsed when the fit started; never fail an export on comments
-        return []
+        return parse_with_comments(source)[1], ""
+    except Exception as err:  # the source parsed when the fit started: a bug, not bad input
+        return [], f"{type(err).__name__}: {err}".splitlines()[0]

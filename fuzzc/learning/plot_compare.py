@@ -30,12 +30,15 @@ def comparison_figure(before: FuzzySystem, after: FuzzySystem):  # type: ignore[
     import matplotlib.pyplot as plt
 
     panels: list[tuple[Variable, Variable | None]] = []
+    shapeless = []
     for old in (*before.inputs, *before.outputs):
-        if any(_drawable(t) for t in old.terms):
-            try:
-                panels.append((old, after.variable(old.name)))
-            except KeyError:
-                panels.append((old, None))
+        if not any(_drawable(t) for t in old.terms):
+            shapeless.append(old.name)
+            continue
+        try:
+            panels.append((old, after.variable(old.name)))
+        except KeyError:
+            panels.append((old, None))
     if not panels:
         from fuzzc.errors import FuzzcError
 
@@ -65,7 +68,13 @@ def comparison_figure(before: FuzzySystem, after: FuzzySystem):  # type: ignore[
         axis.set_ylim(-0.02, 1.05)
         axis.set_ylabel("membership")
         axis.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
-    figure.tight_layout()
+    if shapeless:
+        figure.suptitle(
+            f"not drawn (no shapes on the universe): {', '.join(shapeless)}", fontsize=9
+        )
+        figure.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.25 / (2.6 * len(panels))))
+    else:
+        figure.tight_layout()
     return figure
 
 

@@ -179,3 +179,14 @@ def test_numbers_the_checker_refuses_are_flagged() -> None:
     exported = export_text(system, broken)
     assert any("do not pass `fuzzc check`: " in w and "sigma" in w for w in exported.warnings)
     assert "# warning (fuzzc fit): the learned rules do not pass" in exported.text
+
+
+def test_comments_that_cannot_be_read_back_are_reported_not_dropped_silently() -> None:
+    system = parse(RULES)
+    kept = export_text(system, system, source=RULES)
+    assert kept.text.startswith("# a comment the learned file keeps\n")
+    assert not [line for line in kept.report if line.startswith("comments:")]
+    broken = export_text(system, system, source=RULES + "\nthis is not fz (\n")
+    assert "# a comment" not in broken.text
+    (note,) = [line for line in broken.report if line.startswith("comments:")]
+    assert note.startswith("comments: the source's comments were left out (") and "\n" not in note

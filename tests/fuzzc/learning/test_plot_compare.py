@@ -70,6 +70,8 @@ def test_panels_draw_each_term_before_dashed_and_after_solid() -> None:
         assert before_close.get_ydata()[100] == pytest.approx(0.5)  # (0, 0, 4) at 2
         assert after_close.get_ydata()[100] == pytest.approx(0.75)  # (0, 1, 5) at 2
         assert after_close.get_ydata()[250] == pytest.approx(0.0)
+        # The constant output has no shape to draw: the title says so instead of an empty panel.
+        assert figure.get_suptitle() == "not drawn (no shapes on the universe): speed"
     finally:
         plt.close(figure)
 

@@ -1,27 +1,39 @@
-"""What every command shares: error reporting and atomic output files."""
+"""What every command shares: error reporting, input files of any format, atomic output files."""
 
 from __future__ import annotations
 
 import os
 import sys
+import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Annotated, Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
 
-from fuzzc.files import write_atomic
+from fuzzc.files import check_writable, write_atomic
+
+if TYPE_CHECKING:
+    from fuzzc.ir import FuzzySystem
 
 __all__ = [
     "Debug",
+    "check_writable",
     "console",
     "err_console",
     "flag",
+    "load_any",
+    "notes_from_warnings",
     "reporting",
     "stdout_write",
+    "system_suffix",
     "write_atomic",
 ]
+
+# What the commands that take "any system" read, by extension; .pt is a compiled artifact.
+SYSTEM_SUFFIXES = (".fz", ".fll", ".fis", ".fcl")
 
 
 def flag(*names: str, **settings: Any) -> Any:
@@ -34,7 +46,8 @@ Debug = Annotated[bool, flag("--debug", help="Show the traceback of an error.")]
 # Piped output (CI logs, `| tee`) gets a wide console so tables are not cut to 80 columns.
 _WIDTH = None if sys.stdout.isatty() else int(os.environ.get("COLUMNS", "160"))
 console = Console(width=_WIDTH)
-err_console = Console(stderr=True, highlight=False, width=_WIDTH)
+# soft_wrap: a message is one line however long its path; a terminal wraps it, Rich must not.
+err_console = Console(stderr=True, highlight=False, width=_WIDTH, soft_wrap=True)
 
 
 @contextmanager
@@ -54,3 +67,44 @@ def reporting(debug: bool = False) -> Iterator[None]:
 def stdout_write(text: str) -> None:
     sys.stdout.write(text)
     sys.stdout.flush()
+
+
+def system_suffix(path: Path, *, artifacts: bool = False) -> str:
+    """The extension of a file a command reads as a system, lower-case; an error for others."""
+    from fuzzc.errors import FuzzcError
+
+    suffix = path.suffix.lower() or ".fz"  # no extension (/dev/stdin, a pipe): fuzzc's own
+    known = (*SYSTEM_SUFFIXES, *((".pt",) if artifacts else ()))
+    if suffix not in known:
+        raise FuzzcError(
+            f"{path}: cannot tell the format from the extension {path.suffix!r}",
+            hint=f"this command reads {', '.join(known)} files; rename it to one of those",
+        )
+    return suffix
+
+
+def load_any(path: Path, *, artifacts: bool = True) -> FuzzySystem:
+    """The IR of any file the CLI accepts (a compiled artifact gives its learned system)."""
+    suffix = system_suffix(path, artifacts=artifacts)
+    if suffix == ".pt":
+        from fuzzc.compiler.compile import load_artifact
+
+        return load_artifact(path).to_ir()
+    from fuzzc.interop import load
+
+    return load(path, suffix.lstrip("."))
+
+
+@contextmanager
+def notes_from_warnings() -> Iterator[None]:
+    """Print the library's RuntimeWarnings (NaN inputs fall back to defaults) as one clean
+    `note:` line each, not Python's warning with a source line."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RuntimeWarning)
+        yield
+    notes = [w for w in caught if issubclass(w.category, RuntimeWarning)]
+    others = [w for w in caught if not issubclass(w.category, RuntimeWarning)]
+    for warning in others:  # not ours to reword: let Python's filters show them as usual
+        warnings.warn_explicit(warning.message, warning.category, warning.filename, warning.lineno)
+    for text in dict.fromkeys(" ".join(str(w.message).split()) for w in notes):
+        err_console.print(f"note: {text}", style="yellow", markup=False)

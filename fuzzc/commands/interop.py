@@ -7,7 +7,16 @@ from typing import Annotated
 
 import typer
 
-from fuzzc.commands.common import Debug, err_console, flag, reporting, stdout_write, write_atomic
+from fuzzc.commands.common import (
+    Debug,
+    check_writable,
+    err_console,
+    flag,
+    reporting,
+    stdout_write,
+    system_suffix,
+    write_atomic,
+)
 
 
 def import_command(
@@ -27,26 +36,51 @@ def import_command(
             "uses 101) instead of fuzzylite's 1000 midpoints.",
         ),
     ] = None,
+    force: Annotated[
+        bool,
+        flag("--force", help="Write the .fz even if `fuzzc check` finds errors (to fix by hand)."),
+    ] = False,
     debug: Debug = False,
 ) -> None:
     """Read another tool's fuzzy system and print it as .fz.
+
+    Exits 1 when the result does not pass `fuzzc check` (nothing written unless --force).
 
     Example: fuzzc import tipper.fis --samples 101 -o tipper.fz
     """
     from fuzzc.interop.convert import import_system
 
     with reporting(debug):
+        if output is not None:
+            check_writable(output)
         imported = import_system(file, source, samples)
-        # The conversion succeeded; what `fuzzc check` will say about the result is news too
-        # (e.g. a Sugeno output whose MATLAB range is [0 0]).
+        # The conversion succeeded; what `fuzzc check` says about the result is news too (e.g. a
+        # Sugeno output whose MATLAB range is [0 0]), located in the file it came from.
         for diagnostic in imported.diagnostics:
             style = "red" if diagnostic.severity == "error" else "yellow"
-            err_console.print(f"{file}: fuzzc check: {diagnostic.severity}: {diagnostic.message}",
-                              style=style, markup=False)  # fmt: skip
+            err_console.print(_located(diagnostic, file), style=style, markup=False)
+        errors = sum(d.severity == "error" for d in imported.diagnostics)
+        if errors and not force:
+            err_console.print(
+                f"{file}: imported, but the .fz does not pass `fuzzc check` ({errors} "
+                f"error{'s' if errors > 1 else ''}); nothing written (--force writes it anyway)",
+                style="red",
+                markup=False,
+            )
+            raise typer.Exit(1)
         if output is not None:
             write_atomic(output, imported.text)
         else:
             stdout_write(imported.text)
+        if errors:
+            raise typer.Exit(1)
+
+
+def _located(diagnostic, file: Path) -> str:  # type: ignore[no-untyped-def]
+    """One line: FILE:LINE:COL: severity: message (the file when the IR kept no place)."""
+    where = str(diagnostic.span) if diagnostic.span is not None else str(file)
+    hint = f" (hint: {diagnostic.hint})" if diagnostic.hint else ""
+    return f"{where}: fuzzc check: {diagnostic.severity}: {diagnostic.message}{hint}"
 
 
 def export_command(
@@ -74,7 +108,9 @@ def export_command(
     from fuzzc.interop.convert import export_system
 
     with reporting(debug):
-        exported = export_system(file, to, matlab=matlab)
+        if output is not None:
+            check_writable(output)
+        exported = export_system(file, to, system_suffix(file).lstrip("."), matlab=matlab)
         for what in exported.dropped:
             err_console.print(f"note: {to.upper()} has no place for {what}; left out",
                               style="yellow", markup=False)  # fmt: skip

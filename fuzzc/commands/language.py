@@ -10,7 +10,16 @@ from rich.table import Table
 from rich.text import Text
 
 from fuzzc import ir
-from fuzzc.commands.common import Debug, console, err_console, flag, reporting, write_atomic
+from fuzzc.commands.common import (
+    Debug,
+    check_writable,
+    console,
+    err_console,
+    flag,
+    reporting,
+    system_suffix,
+    write_atomic,
+)
 from fuzzc.errors import FuzzcError
 
 Files = Annotated[
@@ -23,14 +32,15 @@ def _load(path: Path) -> tuple[ir.FuzzySystem, str]:
     """Parse any supported file; the source text comes back for excerpts in diagnostics."""
     from fuzzc.api import read_source
 
+    suffix = system_suffix(path)
     text = read_source(path)
-    if path.suffix.lower() in (".fz", ""):
+    if suffix == ".fz":
         from fuzzc.language.parser import parse
 
         return parse(text, str(path)), text
-    from fuzzc.interop import format_of, read_text
+    from fuzzc.interop import read_text
 
-    return read_text(text, format_of(path), str(path)), text
+    return read_text(text, suffix.lstrip("."), str(path)), text
 
 
 def check_files(paths: list[Path]) -> tuple[int, int]:
@@ -110,6 +120,9 @@ def fmt_command(
     """
     changed: list[Path] = []
     with reporting(debug):
+        if not check:  # every destination first: a refusal halfway would leave a mixed tree
+            for path in files:
+                check_writable(path)
         for path in files:
             text, formatted = format_file(path)
             if text == formatted:

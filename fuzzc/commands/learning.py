@@ -9,6 +9,7 @@ Thin wrappers: the work is in `fuzzc.learning` (fit, export, simplify and diff).
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 from typing import Annotated
 
@@ -16,7 +17,17 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from fuzzc.commands.common import Debug, console, err_console, flag, reporting, write_atomic
+from fuzzc.commands.common import (
+    Debug,
+    check_writable,
+    console,
+    err_console,
+    flag,
+    load_any,
+    reporting,
+    write_atomic,
+)
+from fuzzc.errors import FuzzcError
 
 
 def register(app: typer.Typer) -> None:
@@ -59,6 +70,9 @@ def fit_command(
         bool, flag("--simplify", help="Simplify the learned rules on export.")
     ] = False,
     quiet: Annotated[bool, flag("--quiet", "-q", help="No progress bar.")] = False,
+    force: Annotated[
+        bool, flag("--force", help="Let -o overwrite the rules file it learns from.")
+    ] = False,
     debug: Debug = False,
 ) -> None:
     """Fit a rule file's learnable parameters to data and write the learned rules.
@@ -70,8 +84,13 @@ def fit_command(
     from fuzzc.learning.fit import FitConfig, fit, make_dataset, read_table
 
     with reporting(debug):
+        run = run_dir if run_dir is not None else output.with_suffix(".run")
+        _check_destinations(rules, output, run, force)
         system = load_system(rules)
-        header, rows = read_table(data)
+        try:
+            header, rows = read_table(data)
+        except csv.Error as err:  # a NUL byte, a field over the size limit: not a CSV at all
+            raise FuzzcError(f"{data}: not a CSV file ({err})") from None
         dataset = make_dataset(system, header, rows, target, where=str(data))
         config = FitConfig(
             epochs=epochs,
@@ -85,7 +104,6 @@ def fit_command(
             threads=threads,
             checkpoint_every=checkpoint_every,
         )
-        run = run_dir if run_dir is not None else output.with_suffix(".run")
         source = read_source(rules)  # its comments go back into the learned file
         with _progress(quiet) as on_epoch:
             result = fit(
@@ -134,6 +152,7 @@ def export_learned_command(
     from fuzzc.learning.simplify import SimplifyConfig
 
     with reporting(debug):
+        check_writable(output)
         exported = export_checkpoint(
             checkpoint,
             digits=digits,
@@ -147,19 +166,20 @@ def export_learned_command(
 
 
 def diff_command(
-    before: Annotated[Path, typer.Argument(help="The rules before (e.g. hand-written).")],
-    after: Annotated[Path, typer.Argument(help="The rules after (e.g. learned).")],
+    before: Annotated[
+        Path, typer.Argument(help="The rules before (e.g. hand-written): .fz, .fll, .fis, .fcl.")
+    ],
+    after: Annotated[Path, typer.Argument(help="The rules after (e.g. learned), any format.")],
     debug: Debug = False,
 ) -> None:
     """Show how each set moved and which rules were added, removed or reweighted.
 
     Example: fuzzc diff examples/sinc/sinc.fz sinc.learned.fz
     """
-    from fuzzc.api import load_system
     from fuzzc.learning.diff import diff_systems
 
     with reporting(debug):
-        changes = diff_systems(load_system(before), load_system(after))
+        changes = diff_systems(load_any(before), load_any(after))
         console.print(_sets_table(changes, before, after))
         if changes.rules:
             console.print(_rules_table(changes))
@@ -168,6 +188,28 @@ def diff_command(
 
 
 # ------------------------------------------------------------------------------------ helpers
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.exists() and b.exists() and a.samefile(b)
+    except OSError:
+        return False
+
+
+def _check_destinations(rules: Path, output: Path, run: Path, force: bool) -> None:
+    """Refuse before training what would fail or do harm after it: an unwritable -o or run
+    directory, or -o overwriting the hand-written rules the fit starts from."""
+    if not force and _same_file(rules, output):
+        raise FuzzcError(
+            f"-o {output}: that is the rules file being fitted; its hand-written rules would be "
+            "overwritten",
+            hint="write the learned rules elsewhere (e.g. NAME.learned.fz), or add --force",
+        )
+    check_writable(output)
+    if run.exists() and not run.is_dir():
+        raise FuzzcError(f"--run-dir {run}: cannot write checkpoints: it is not a directory")
+    check_writable(run / "last.pt")
 
 
 class _progress:

@@ -11,21 +11,19 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from fuzzc.commands.common import Debug, console, reporting, stdout_write, write_atomic
+from fuzzc.commands.common import (
+    Debug,
+    check_writable,
+    console,
+    load_any,
+    notes_from_warnings,
+    reporting,
+    stdout_write,
+    write_atomic,
+)
 from fuzzc.errors import FuzzcError
 
 FILE_HELP = "A .fz rule file, or .fll / .fis / .fcl, or a compiled .pt artifact."
-
-
-def load_any(path: Path):  # type: ignore[no-untyped-def]
-    """The IR of any file the CLI accepts (a compiled artifact gives its learned system)."""
-    if path.suffix == ".pt":
-        from fuzzc.compiler.compile import load_artifact
-
-        return load_artifact(path).to_ir()
-    from fuzzc.interop import load
-
-    return load(path)
 
 
 File = Annotated[Path, typer.Argument(help=FILE_HELP)]
@@ -58,9 +56,10 @@ def compile_command(
     with reporting(debug):
         if dtype not in ("float32", "float64"):
             raise FuzzcError(f"--dtype: expected float32 or float64, got {dtype!r}")
+        target = output or Path("build") / f"{file.stem}.pt"
+        check_writable(target)
         system = load_any(file)
         module = compile_system(system, mode, getattr(torch, dtype), layout=layout)
-        target = output or Path("build") / f"{file.stem}.pt"
         save_artifact(module, target)
         learnable, fixed = count_parameters(module)
         table = Table(title=f"{system.name or file.stem} ({mode}) -> {target}")
@@ -105,14 +104,32 @@ def _parse_sets(values: list[str], names: tuple[str, ...]) -> list[float]:
 
 def _read_points(path: Path, names: tuple[str, ...]) -> list[list[float]]:
     try:
-        text = path.read_text(encoding="utf-8")
+        data = path.read_bytes()
     except OSError as err:
         raise FuzzcError(f"--input {path}: cannot read: {err.strerror}") from None
+    try:
+        text = data.decode("utf-8-sig")  # Excel's "CSV UTF-8" starts with a byte-order mark
+    except UnicodeDecodeError as err:
+        line = data[: err.start].count(b"\n") + 1
+        raise FuzzcError(
+            f"--input {path}:{line}: not a UTF-8 text file (invalid byte at offset {err.start})",
+            hint="save the CSV as UTF-8",
+        ) from None
     reader = csv.reader(io.StringIO(text))
-    rows = [row for row in reader if row and any(cell.strip() for cell in row)]
+    try:
+        rows = [row for row in reader if row and any(cell.strip() for cell in row)]
+    except csv.Error as err:  # a NUL byte, a field over the size limit: not a CSV of numbers
+        raise FuzzcError(f"--input {path}:{reader.line_num}: not a CSV file ({err})") from None
     if not rows:
         raise FuzzcError(f"--input {path}: empty file; expected a header of input names")
     header = [h.strip() for h in rows[0]]
+    for later, name in enumerate(header):
+        if name in header[:later]:  # which copy a name means would be a guess
+            raise FuzzcError(
+                f"--input {path}:1: column {name!r} appears twice "
+                f"(columns {header.index(name) + 1} and {later + 1})",
+                hint="rename or drop one of them",
+            )
     unknown = [h for h in header if h not in names]
     if unknown:
         raise FuzzcError(
@@ -175,6 +192,8 @@ def eval_command(
             raise FuzzcError(
                 "nothing to evaluate", hint="add --set name=value or --input points.csv"
             )
+        if output is not None:
+            check_writable(output)
         system = load_any(file)
         if samples is not None:
             system = with_sampling(system, samples)
@@ -182,7 +201,7 @@ def eval_command(
         rows = [_parse_sets(sets, names)] if sets else _read_points(points, names)  # type: ignore[arg-type]
         module = compile_system(system, mode, torch.float64)
         x = torch.tensor(rows, dtype=torch.float64).reshape(len(rows), len(names))
-        with torch.no_grad():
+        with torch.no_grad(), notes_from_warnings():
             y = module(x)
         buffer = io.StringIO()
         writer = csv.writer(buffer, lineterminator="\n")
@@ -222,6 +241,7 @@ def plot_command(
     Before/after learning: fuzzc plot sinc.fz --compare sinc.learned.fz -o mf.png
     """
     with reporting(debug):
+        check_writable(output)
         system = load_any(file)
         if compare is not None:
             from fuzzc.learning.plot_compare import comparison_figure
@@ -302,6 +322,11 @@ def conform_command(
         with console.status("evaluating reference systems...") as status:
             results = conform_dir(
                 directory, rtol, rows, progress=lambda name: status.update(f"evaluating {name}")
+            )
+        if not results:
+            raise FuzzcError(
+                f"{directory}: no reference systems found",
+                hint="conform reads a folder of .fll/.fis/.fcl files, each with its .fld data",
             )
         table = Table(title=f"conformance with fuzzylite: {directory}")
         table.add_column("system", no_wrap=True)

@@ -12,7 +12,14 @@ import typer
 from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from fuzzc.commands.common import Debug, console, err_console, reporting, write_atomic
+from fuzzc.commands.common import (
+    Debug,
+    check_writable,
+    console,
+    err_console,
+    reporting,
+    write_atomic,
+)
 
 
 class Mode(str, Enum):
@@ -60,6 +67,8 @@ def run(
         from fuzzc.api import load_system, read_source
         from fuzzc.errors import FuzzcError
 
+        if output is not None:  # before the episodes, so that they are not run for nothing
+            check_writable(output)
         system = load_system(rules)
         try:
             columns = (SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn())

@@ -96,7 +96,7 @@ def train(
     ] = Shift.none,
     learn_fuzzy: Annotated[
         bool,
-        typer.Option("--learn-fuzzy/--no-learn-fuzzy", help="Train what the rules mark `learn`."),
+        flag("--learn-fuzzy/--no-learn-fuzzy", help="Train what the rules mark `learn`."),
     ] = True,
     beta: Annotated[float, typer.Option("--beta", help="Weight of L_reg on the sets.")] = 0.01,
     eta: Annotated[float, typer.Option("--eta", help="Weight of L_interp (rule weights).")] = 0.001,
@@ -115,7 +115,7 @@ def train(
     ] = 0,
     warm_start: Annotated[
         bool,
-        typer.Option("--warm-start/--no-warm-start", help="Rules as written, actor head at zero."),
+        flag("--warm-start/--no-warm-start", help="Rules as written, actor head at zero."),
     ] = True,
     init_from: Annotated[
         Path | None, typer.Option("--init-from", help="Start from an earlier run's networks.")
@@ -149,6 +149,10 @@ def train(
 
         if env is None and not resume:
             raise FuzzcError("--env is required (except with --resume)")
+        if rules is not None and not resume:
+            from fuzzc.api import load_system
+
+            load_system(rules)  # a bad rule file is refused before --out is created
         config = TrainConfig(
             env_id=env or "",
             out=out,

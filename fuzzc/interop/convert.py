@@ -49,6 +49,8 @@ def import_system(path: str | Path, fmt: str | None = None, samples: int | None 
     from fuzzc.language.check import check
     from fuzzc.language.printer import to_text
 
+    if fmt is not None and fmt.lower() not in FORMATS:
+        raise FuzzcError(f"--from {fmt!r}: not a format import reads", hint="use fll, fis or fcl")
     fmt = format_of(path, fmt)
     if fmt not in FORMATS:
         raise FuzzcError(f"{path}: import reads .fll, .fis or .fcl files, not .{fmt}")

@@ -54,6 +54,7 @@ from fuzzc.compiler.parameters import (
 )
 from fuzzc.compiler.smooth import SmoothInference
 from fuzzc.compiler.stacked import StackedExact
+from fuzzc.compiler.threads import threads
 from fuzzc.errors import FuzzcError
 from fuzzc.terms import TERM_KINDS
 
@@ -129,6 +130,7 @@ class FuzzyModule(nn.Module):
             self.stacked = StackedExact.build(self.engine)
         else:
             self.engine = SmoothInference(system, clamp=True if clamp is None else clamp)
+        self._cost_per_row = _cost_per_row(system)
         self._track()
 
     def _packs(
@@ -186,19 +188,21 @@ class FuzzyModule(nn.Module):
                 f"{', '.join(self.input_names)}, got {tuple(x.shape)}"
             )
         x = x.to(self.previous_outputs.dtype)
-        if self.mode == "exact":
-            if self.stacked is not None and not trace and not self._needs_graph(x):
-                # Nothing needs a gradient: the stacked plan, with the parameter-dependent part
-                # built once per set of parameter values.
+        with threads(x.shape[0] * self._cost_per_row):
+            if self.mode == "exact":
+                if self.stacked is not None and not trace and not self._needs_graph(x):
+                    # Nothing needs a gradient: the stacked plan, with the parameter-dependent
+                    # part built once per set of parameter values.
+                    with torch.no_grad():
+                        y, state = self.stacked(x, self._prepared(), self.previous_outputs)
+                        self.previous_outputs.copy_(state)
+                    return y
+                values, weights = self._term_values(), self.rules()
+                y, tr, state = self.engine(x, values, weights, self.previous_outputs)
                 with torch.no_grad():
-                    y, state = self.stacked(x, self._prepared(), self.previous_outputs)
-                    self.previous_outputs.copy_(state)
-                return y
-            y, tr, state = self.engine(x, self._term_values(), self.rules(), self.previous_outputs)
-            with torch.no_grad():
-                self.previous_outputs.copy_(state.detach())
-        else:
-            y, tr = self.engine(x, self, trace)
+                    self.previous_outputs.copy_(state.detach())
+            else:
+                y, tr = self.engine(x, self, trace)
         return (y, tr) if trace else y
 
     def _needs_graph(self, x: Tensor) -> bool:
@@ -281,6 +285,21 @@ class FuzzyModule(nn.Module):
 
     def extra_repr(self) -> str:
         return f"system={self.system.name!r}, mode={self.mode!r}"
+
+
+def _cost_per_row(system: ir.FuzzySystem) -> int:
+    """About how many element operations one row costs: what `threads` weighs a call by."""
+    terms = sum(len(v.terms) for v in system.inputs)
+    rules = sum(len(b.rules) for b in system.rule_blocks)
+    cost = 10 * terms + 8 * rules + 1
+    for out in system.outputs:
+        d = out.defuzzifier
+        if d is not None and d.kind in ir.INTEGRAL_DEFUZZIFIERS:
+            concluding = sum(
+                1 for _, rule in system.rules() for c in rule.consequents if c.variable == out.name
+            )
+            cost += 4 * d.resolution * max(concluding, 1)
+    return cost
 
 
 def _with_params(term: ir.Term, values: list[float]) -> ir.Term:

@@ -102,14 +102,28 @@ class _MembershipGroup:
     params: list[Tensor]
     height: Tensor | None  # None: every height is 1
     formula: expression.Node | None = None
-    all_inputs: bool = False  # reads every input in order: the columns themselves
+    # How the group reads the input columns: the columns [lo, hi) with `repeat` terms each, in
+    # order (a view, (hi - lo, 1, N) against (hi - lo, repeat, 1) parameters), or a selection.
+    span: tuple[int, int, int] | None = None
+
+
+@dataclass
+class _LeafRows:
+    """Membership rows of one leaf position of a rule group: a selection (one row per rule), or
+    for a grid of rules (every combination of the positions' rows, in order) the distinct rows,
+    a slice lo:hi where they are consecutive, viewed along the position's own axis."""
+
+    index: Tensor | None
+    lo: int
+    hi: int
+    view: tuple[int, ...] | None
 
 
 @dataclass
 class _RuleStep:
     shape: Shape
     block: ir.RuleBlock
-    leaves: list[Tensor]  # per leaf position: rows of the membership matrix, one per rule
+    leaves: list[_LeafRows]  # per leaf position
     weights: Tensor | None  # (rules, 1), None when every weight is 1
     count: int
 
@@ -118,13 +132,15 @@ class _RuleStep:
 class _WeightedOutput:
     first: Tensor  # activation rows that open each group
     contiguous: tuple[int, int] | None  # first is the range lo..hi and no group has more
-    steps: list[tuple[Tensor, Tensor]]  # (group positions, activation rows), in rule order
+    # (group positions, activation rows, (group, row) when there is one), in rule order
+    steps: list[tuple[Tensor, Tensor, tuple[int, int] | None]]
     snorm: Callable[[Tensor, Tensor], Tensor]
     parts: list[tuple[str, Tensor, object]]  # (kind, group positions, data)
     all_kind: str | None  # "constant" | "linear" when every group is of that kind
     constants: Tensor | None
     coefficients: Tensor | None
     weighted_sum: bool
+    used_inputs: list[int]  # inputs some linear consequent has a nonzero coefficient for
 
 
 @dataclass
@@ -141,6 +157,10 @@ class Prepared:
     upper: Tensor | None
     n_terms: int
     values: FloatValues = field(default_factory=dict)
+    # Every membership, hedge, norm and weight maps [0, 1] into [0, 1] for inputs that are not
+    # NaN: then rows whose inputs are all finite have finite degrees, and fuzzylite's
+    # nan_to_num of them changes nothing.
+    unit_safe: bool = False
 
 
 class StackedExact:
@@ -244,6 +264,7 @@ class StackedExact:
         self, values: FloatValues, weights: list[float], dtype: torch.dtype, device: torch.device
     ) -> Prepared:
         system = self.system
+        self.engine_values = values
 
         def tensor(data: object, kind: torch.dtype = dtype) -> Tensor:
             return torch.tensor(data, dtype=kind, device=device)
@@ -266,24 +287,33 @@ class StackedExact:
             params = [values[self._key(i, t)] for i, t in terms]
             columns = list(zip(*(p for p, _ in params), strict=True))
             heights = [h for _, h in params]
-            if form == "fused":  # a, b - a, c, c - b (triangle) / a, b - a, d, d - c (trapezoid)
+            if form == "fused" and kind != "gaussian":
+                # a, b - a, c, c - b (triangle) / a, b - a, d, d - c (trapezoid)
                 first, second = columns[0], columns[1]
                 last, before = columns[-1], columns[-2]
-                columns = [
-                    first,
-                    tuple(b - a for a, b in zip(first, second, strict=True)),
-                    last,
-                    tuple(d - c for c, d in zip(before, last, strict=True)),
-                ]
+                rise = tuple(b - a for a, b in zip(first, second, strict=True))
+                fall = tuple(d - c for c, d in zip(before, last, strict=True))
+                if all(_power_of_two(v) for v in (*rise, *fall)):
+                    # x / 2^k and x * 2^-k round the same exact value: the cheaper operation
+                    form = "fused_reciprocal"
+                    rise = tuple(1.0 / v for v in rise)
+                    fall = tuple(1.0 / v for v in fall)
+                columns = [first, rise, last, fall]
+            elif form == "fused" and kind == "gaussian":
+                # exp(-(x - mean)^2 / (2 sigma^2)), the quotient's sign moved to the divisor:
+                # (-a) / b == a / (-b) exactly; sigma ** 2 rounds like torch's sigma * sigma.
+                columns = [columns[0], tuple(-(2.0 * v**2) for v in columns[1])]
+            span = _span([i for i, _ in terms])
+            shape = (-1, 1) if span is None else (span[1] - span[0], span[2], 1)
             groups.append(
                 _MembershipGroup(
                     kind,
                     form,
                     terms,
                     tensor([i for i, _ in terms], torch.long),
-                    [tensor(c).reshape(-1, 1) for c in columns],
-                    None if all(h == 1.0 for h in heights) else tensor(heights).reshape(-1, 1),
-                    all_inputs=[i for i, _ in terms] == list(range(len(system.inputs))),
+                    [tensor(c).reshape(shape) for c in columns],
+                    None if all(h == 1.0 for h in heights) else tensor(heights).reshape(shape),
+                    span=span,
                 )
             )
             for term_ref in terms:
@@ -308,10 +338,12 @@ class StackedExact:
         rules = []
         for group in self.rule_groups:
             positions = len(group.leaves[0])
-            leaves = [
-                tensor([row_of[(ls[k].input, ls[k].term)] for ls in group.leaves], torch.long)
-                for k in range(positions)
+            rows = [
+                [row_of[(ls[k].input, ls[k].term)] for ls in group.leaves] for k in range(positions)
             ]
+            leaves = _grid_leaves(rows, tensor)
+            if leaves is None:
+                leaves = [_LeafRows(tensor(r, torch.long), 0, 0, None) for r in rows]
             w = [weights[r] for r in group.rules]
             rules.append(
                 _RuleStep(
@@ -376,7 +408,27 @@ class StackedExact:
             upper,
             len(row_of),
             values,
+            self._unit_safe(groups, weights),
         )
+
+    def _unit_safe(self, groups: list[_MembershipGroup], weights: list[float]) -> bool:
+        for group in groups:
+            if group.form not in ("fused", "fused_reciprocal") and group.kind != "gaussian":
+                return False
+            for term_ref in group.terms:
+                params, height = self.engine_values[self._key(*term_ref)]
+                if not 0.0 <= height <= 1.0:
+                    return False
+                if group.kind == "gaussian" and not (math.isfinite(params[0]) and params[1] > 0):
+                    return False
+        for group in self.rule_groups:
+            if not all(0.0 <= weights[r] <= 1.0 for r in group.rules):
+                return False
+            if _UNIT_NORMS.isdisjoint({group.block.conjunction}) and _uses(group.shape, "and"):
+                return False
+            if _UNIT_NORMS.isdisjoint({group.block.disjunction}) and _uses(group.shape, "or"):
+                return False
+        return True
 
     def _key(self, i: int, t: int) -> tuple[str, str]:
         variable = self.system.inputs[i]
@@ -399,7 +451,9 @@ class StackedExact:
         depth = max(len(m) for m in members)
         for s in range(depth):
             gs = [g for g, m in enumerate(members) if len(m) > s]
-            steps.append((tensor(gs, torch.long), tensor([members[g][s] for g in gs], torch.long)))
+            rs = [members[g][s] for g in gs]
+            single = (gs[0], rs[0]) if len(gs) == 1 else None
+            steps.append((tensor(gs, torch.long), tensor(rs, torch.long), single))
         contiguous = None
         if not steps and first_rows == list(range(first_rows[0], first_rows[0] + len(first_rows))):
             contiguous = (first_rows[0], first_rows[0] + len(first_rows))
@@ -415,6 +469,15 @@ class StackedExact:
             kinds.setdefault(kind, []).append(g)
         parts: list[tuple[str, Tensor, object]] = []
         constants = coefficients = None
+        used = sorted(
+            {
+                i
+                for term in terms
+                if term.kind == "linear"
+                for i, c in enumerate(values[(out.name, term.name)][0][:n_inputs])
+                if c != 0.0
+            }
+        )
         for kind, gs in kinds.items():
             index = tensor(gs, torch.long)
             if kind == "constant":
@@ -449,6 +512,7 @@ class StackedExact:
             constants,
             coefficients,
             d is not None and d.kind == "weighted_sum",
+            used,
         )
 
     # -- evaluation ------------------------------------------------------------------------------
@@ -464,42 +528,47 @@ class StackedExact:
         columns = _columns(x)
         if prepared.lower is not None:
             columns = torch.clamp(columns, prepared.lower, prepared.upper)
+        # One sum says whether every input is finite (a NaN or an infinity makes it NaN or
+        # infinite, as does an overflow: then the careful path, which is right either way).
+        finite = n == 0 or bool(torch.isfinite(columns.sum()))
         if n <= rows:
-            y, state = self._block(columns, prepared, previous)
+            y, state = self._block(columns, prepared, previous, finite)
         else:
             pieces, state = [], previous
             for start in range(0, n, rows):
-                y, state = self._block(columns[:, start : start + rows], prepared, state)
+                y, state = self._block(columns[:, start : start + rows], prepared, state, finite)
                 pieces.append(y)
             y = torch.cat(pieces)
-        if n:
+        locked = [j for j, o in enumerate(outputs) if o.lock_previous]
+        if n and locked:
             # Between calls fuzzylite carries the last value as stored (after default and range).
-            locked = [j for j, o in enumerate(outputs) if o.lock_previous]
             state = previous.clone()
-            if locked:
-                state[locked] = y[-1, locked]
+            state[locked] = y[-1, locked]
         else:
             state = previous
-        if self.engine.nan_policy == "default":
+        if self.engine.nan_policy == "default" and not finite:
             y = nan_rows_to_default(self.engine, x, y)
         return y, state
 
     def _block(
-        self, columns: Tensor, prepared: Prepared, previous: Tensor
+        self, columns: Tensor, prepared: Prepared, previous: Tensor, finite: bool
     ) -> tuple[Tensor, Tensor]:
         system = self.system
         n = columns.shape[1]
         memberships = self._memberships(columns, prepared)
         degrees = self._degrees(memberships, prepared, n, columns)
-        activated = torch.nan_to_num(degrees, nan=0.0, posinf=1.0, neginf=0.0)
-        if prepared.extra:
-            rows = []
-            for rule, hedges in prepared.extra:
-                d = degrees[rule]
-                for h in hedges:
-                    d = apply_hedges(h, d)
-                rows.append(torch.nan_to_num(d, nan=0.0, posinf=1.0, neginf=0.0)[None])
-            activated = torch.cat([activated, *rows])
+        rows = []
+        for rule, hedges in prepared.extra:  # conclusions' hedges act on the rule's raw degree
+            d = degrees[rule]
+            for h in hedges:
+                d = apply_hedges(h, d)
+            rows.append(d[None])
+        # fuzzylite's Activated.degree setter; degrees is this call's own tensor (or a slice of
+        # the memberships, which nothing reads after this), so in place.
+        activated = torch.cat([degrees, *rows]) if rows else degrees
+        safe = finite and prepared.unit_safe
+        if not safe:
+            activated.nan_to_num_(nan=0.0, posinf=1.0, neginf=0.0)
         results, states = [], []
         nan = None
         for j, out in enumerate(system.outputs):
@@ -511,7 +580,7 @@ class StackedExact:
             elif isinstance(plan, PreparedIntegral):
                 raw = plan(activated)
             else:
-                raw = self._weighted_value(plan, activated, columns)  # type: ignore[arg-type]
+                raw = self._weighted_value(plan, activated, columns, finite, safe)  # type: ignore[arg-type]
             value, last = finalise(out, raw, previous[j])
             results.append(value)
             states.append(last)
@@ -522,18 +591,28 @@ class StackedExact:
         pieces = []
         context = None
         for group in prepared.groups:
-            if group.all_inputs:
-                x = columns
-            elif group.form == "single":
+            if group.form == "single":
                 x = columns[group.terms[0][0] : group.terms[0][0] + 1]
+            elif group.span is not None:
+                x = columns[group.span[0] : group.span[1], None]
             else:
                 x = columns.index_select(0, group.inputs)
-            if group.form == "fused":
+            if group.kind == "gaussian" and group.form == "fused":
+                mean, divisor = group.params
+                y = x - mean
+                y.square_().div_(divisor).exp_()
+                if group.height is not None:
+                    y.mul_(group.height)
+            elif group.form in ("fused", "fused_reciprocal"):
                 a, rise, end, fall = group.params
                 y = x - a
-                y.div_(rise)
                 down = end - x
-                down.div_(fall)
+                if group.form == "fused":
+                    y.div_(rise)
+                    down.div_(fall)
+                else:
+                    y.mul_(rise)
+                    down.mul_(fall)
                 torch.minimum(y, down, out=y)
                 y.clamp_(0.0, 1.0)
                 if group.height is not None:
@@ -547,7 +626,7 @@ class StackedExact:
                 y = membership(
                     group.kind, x[0], group.params, group.height, group.formula, context
                 ).reshape(1, -1)
-            pieces.append(y)
+            pieces.append(y.reshape(-1, y.shape[-1]))
         if not pieces:
             return None
         return pieces[0] if len(pieces) == 1 else torch.cat(pieces)
@@ -558,37 +637,55 @@ class StackedExact:
         pieces = []
         for step in prepared.rules:
             d = _evaluate(step.shape, step.block, iter(step.leaves), memberships, columns)
+            if d.dim() > 2:  # a grid: (rows of position 1, ..., rows of position L, N)
+                d = d.reshape(step.count, n)
             if step.weights is not None:
                 d = step.weights * d
             if d.shape != (step.count, n):  # antecedents of constants only (any, disabled)
-                d = d.expand(step.count, n)
+                d = d.expand(step.count, n).clone()  # its own memory: nan_to_num_ writes it
             pieces.append(d)
         if not pieces:
             return columns.new_zeros((0, n))
         return pieces[0] if len(pieces) == 1 else torch.cat(pieces)
 
-    def _weighted_value(self, plan: _WeightedOutput, activated: Tensor, columns: Tensor) -> Tensor:
+    def _weighted_value(
+        self, plan: _WeightedOutput, activated: Tensor, columns: Tensor, finite: bool, safe: bool
+    ) -> Tensor:
+        """fuzzylite's WeightedAverage/WeightedSum over the grouped terms. `finite`: every input
+        is finite, so the inputs that only zero coefficients multiply add nothing (x * 0 is
+        +-0: at most the sign of an exact zero result differs); `safe`: degrees stay finite
+        when combined, so no nan_to_num is needed."""
         if plan.contiguous is not None:
             lo, hi = plan.contiguous
             w = activated[lo:hi]
         else:
             w = activated.index_select(0, plan.first)
-            for groups, rows in plan.steps:
+            for groups, rows, single in plan.steps:
+                if single is not None:  # one group: rows as views, no selections
+                    g, r = single
+                    combined = plan.snorm(w[g], activated[r])
+                    if not safe:
+                        combined.nan_to_num_(nan=0.0, posinf=1.0, neginf=0.0)
+                    w[g] = combined
+                    continue
                 combined = plan.snorm(w.index_select(0, groups), activated.index_select(0, rows))
-                w.index_copy_(0, groups, torch.nan_to_num(combined, nan=0.0, posinf=1.0,
-                                                          neginf=0.0))  # fmt: skip
+                if not safe:
+                    combined.nan_to_num_(nan=0.0, posinf=1.0, neginf=0.0)
+                w.index_copy_(0, groups, combined)
+        used = plan.used_inputs if finite else None
         if plan.all_kind == "constant":
             products = w * plan.constants
         elif plan.all_kind == "linear":
-            products = _linear(plan.coefficients, columns)  # type: ignore[arg-type]
-            products.mul_(w)
+            products = _linear(plan.coefficients, columns, used)  # type: ignore[arg-type]
+            products = products.mul_(w) if products.shape == w.shape else products * w
         else:
             z = torch.empty_like(w)
             for kind, groups, data in plan.parts:
                 if kind == "constant":
                     z.index_copy_(0, groups, data.expand(-1, w.shape[1]))  # type: ignore[attr-defined]
                 elif kind == "linear":
-                    z.index_copy_(0, groups, _linear(data, columns))  # type: ignore[arg-type]
+                    values = _linear(data, columns, used)  # type: ignore[arg-type]
+                    z.index_copy_(0, groups, values.expand(-1, w.shape[1]))
                 else:
                     context = _context(self.system, columns)
                     for g, (term, params, height, formula) in zip(
@@ -610,6 +707,8 @@ class StackedExact:
 
 
 def _fusable(kind: str, p: list[float]) -> bool:
+    if kind == "gaussian":  # NaN propagates through exp: fuzzylite's NaN guard changes nothing
+        return all(math.isfinite(v) for v in p) and p[1] != 0.0
     if kind == "triangle":
         a, b, c = p
         return all(math.isfinite(v) for v in p) and a < b < c
@@ -617,6 +716,64 @@ def _fusable(kind: str, p: list[float]) -> bool:
         a, b, c, d = p
         return all(math.isfinite(v) for v in p) and a < b <= c < d
     return False
+
+
+def _grid_leaves(rows: list[list[int]], tensor: Callable[..., Tensor]) -> list[_LeafRows] | None:
+    """Leaves as broadcast views when the rules are every combination of the positions' rows
+    in lexicographic order (a grid partition, ANFIS-style): each proposition is then evaluated
+    on its input's few terms instead of once per rule."""
+    if not rows:
+        return None
+    distinct = [list(dict.fromkeys(r)) for r in rows]
+    sizes = [len(d) for d in distinct]
+    if math.prod(sizes) != len(rows[0]):
+        return None
+    for r in range(len(rows[0])):
+        rest = r
+        for k in reversed(range(len(rows))):
+            if distinct[k][rest % sizes[k]] != rows[k][r]:
+                return None
+            rest //= sizes[k]
+    leaves = []
+    for k, d in enumerate(distinct):
+        view = tuple(size if j == k else 1 for j, size in enumerate(sizes))
+        if d == list(range(d[0], d[0] + len(d))):
+            leaves.append(_LeafRows(None, d[0], d[0] + len(d), view))
+        else:
+            leaves.append(_LeafRows(tensor(d, torch.long), 0, 0, view))
+    return leaves
+
+
+# Norms that map [0, 1] x [0, 1] into [0, 1] (so finite degrees stay finite): all but the sum.
+_UNIT_NORMS = frozenset((*ir.TNORMS, *ir.SNORMS)) - {"unbounded_sum"}
+
+
+def _uses(shape: Shape, operator: str) -> bool:
+    if shape[0] == operator:
+        return True
+    if shape[0] == "not":
+        return _uses(shape[1], operator)
+    if shape[0] in ("and", "or"):
+        return _uses(shape[1], operator) or _uses(shape[2], operator)
+    return False
+
+
+def _power_of_two(v: float) -> bool:
+    mantissa, exponent = math.frexp(v)
+    return mantissa == 0.5 and -1000 < exponent < 1000
+
+
+def _span(inputs: list[int]) -> tuple[int, int, int] | None:
+    """(lo, hi, repeat) when `inputs` is lo repeated `repeat` times, then lo + 1, ... hi - 1."""
+    if not inputs:
+        return None
+    lo = inputs[0]
+    repeat = inputs.count(lo)
+    if len(inputs) % repeat:
+        return None
+    hi = lo + len(inputs) // repeat
+    expected = [i for i in range(lo, hi) for _ in range(repeat)]
+    return (lo, hi, repeat) if inputs == expected else None
 
 
 def _one(x: Tensor) -> Tensor:
@@ -641,22 +798,33 @@ def _context(system: ir.FuzzySystem, columns: Tensor) -> Context:
     return Context(columns.t(), values)
 
 
-def _linear(coefficients: Tensor, columns: Tensor) -> Tensor:
-    """(terms, N) values of linear terms, each summed left to right as `membership.linear`."""
+def _linear(coefficients: Tensor, columns: Tensor, used: list[int] | None) -> Tensor:
+    """(terms, N) values of linear terms, each summed left to right as `membership.linear`;
+    `used`: the only inputs to read (the rest have zero coefficients and finite values), and
+    (terms, 1) constants when that is none."""
     n = columns.shape[0]
-    if n == 0:
-        return coefficients[:, -1:].expand(-1, columns.shape[1]).clone()
-    z = columns[0:1] * coefficients[:, 0:1]
-    for i in range(1, n):
+    inputs = range(n) if used is None else used
+    constant = coefficients[:, n : n + 1]
+    if not inputs:
+        return constant if used is not None else constant.expand(-1, columns.shape[1])
+    first, *rest = inputs
+    z = columns[first : first + 1] * coefficients[:, first : first + 1]
+    for i in rest:
         z.add_(columns[i : i + 1] * coefficients[:, i : i + 1])
-    z.add_(coefficients[:, n : n + 1])
+    z.add_(constant)
     return z
 
 
 def _evaluate(shape: Shape, block: ir.RuleBlock, leaves, memberships, columns) -> Tensor:  # type: ignore[no-untyped-def]
     kind = shape[0]
     if kind == "term":
-        d = memberships.index_select(0, next(leaves))
+        leaf = next(leaves)
+        if leaf.index is None:
+            d = memberships[leaf.lo : leaf.hi]
+        else:
+            d = memberships.index_select(0, leaf.index)
+        if leaf.view is not None:
+            d = d.view(*leaf.view, d.shape[-1])
         return apply_hedges(shape[1], d) if shape[1] else d
     if kind == "any":
         nan = columns.new_full((1, 1), math.nan)

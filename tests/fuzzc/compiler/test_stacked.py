@@ -61,10 +61,12 @@ def test_stacked_plan_equals_the_engine_on_every_reference_system() -> None:
         system = load(path)
         module = compile_system(system, "exact", torch.float64, nan_policy="propagate")
         stacked += module.stacked is not None
-        fast, slow = both(module, points(system, 700))
-        torch.testing.assert_close(
-            fast, slow, rtol=1e-13, atol=1e-13, equal_nan=True, msg=str(path)
-        )
+        x = points(system, 700)
+        for rows in (x, x[3:]):  # with NaN and infinite inputs, and all finite (fewer checks)
+            fast, slow = both(module, rows)
+            torch.testing.assert_close(
+                fast, slow, rtol=1e-13, atol=1e-13, equal_nan=True, msg=str(path)
+            )
     # the chained systems (outputs read by rules or formulas) keep the term-by-term engine
     assert stacked == 57
 
@@ -77,8 +79,10 @@ def test_stacked_plan_equals_the_engine_on_random_systems(
     system: ir.FuzzySystem, seed: int
 ) -> None:
     module = compile_system(system, "exact", torch.float64, nan_policy="propagate")
-    fast, slow = both(module, points(system, 64, seed))
-    torch.testing.assert_close(fast, slow, rtol=1e-12, atol=1e-12, equal_nan=True)
+    x = points(system, 64, seed)
+    for rows in (x, x[3:]):
+        fast, slow = both(module, rows)
+        torch.testing.assert_close(fast, slow, rtol=1e-12, atol=1e-12, equal_nan=True)
 
 
 @pytest.mark.parametrize("aggregation", ["none", "Maximum", "AlgebraicSum"])

@@ -1,0 +1,77 @@
+"""How many threads one evaluation uses, chosen per call from the work it holds.
+
+torch runs an operation on several threads when it holds more than 32,768 values, and between
+operations its OpenMP workers spin-wait for the next one unless `OMP_WAIT_POLICY=PASSIVE` is
+set before torch loads. A fuzzy system's batch is many short operations: on a quiet machine the
+second thread gains little on them, and when another process keeps a core busy the spinning
+worker and the main thread share the remaining core, so every call slows down several times
+(measured: 0.36x to 0.7x of the quiet speed on a 2-core machine; 9 ms instead of 0.8 ms per call
+for a 4-rule Takagi-Sugeno system at 16,384 rows with a test suite running beside it).
+
+So a call runs on one thread unless it holds at least `PARALLEL_WORK` element operations (then
+each operation is long enough for a fork and join to pay) and cores are idle right now: the
+runnable count of /proc/loadavg, read only for such calls, says how many. `torch.set_num_threads`
+is process-wide: the setting is changed for the call and restored after it, which costs well
+under a microsecond; a program that calls modules from several Python threads at once may see
+one of them run on one thread where it would have had two, nothing worse. `FUZZC_THREADS=N`
+fixes the count instead (N = 0: leave torch's setting alone).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import torch
+
+# Element operations (about one per float read or written) of a call below which one thread
+# wins: ~20 ms of arithmetic on one core, where a fork and join per operation is noise.
+PARALLEL_WORK = 1 << 25
+
+
+def _fixed() -> int | None:
+    value = os.environ.get("FUZZC_THREADS", "").strip()
+    if not value:
+        return None
+    try:
+        return max(0, int(value))
+    except ValueError:
+        return None
+
+
+def idle_cores() -> int:
+    """Cores with nothing to run right now (at least 1: the caller's own)."""
+    cores = os.cpu_count() or 1
+    try:
+        with open("/proc/loadavg", encoding="ascii") as f:
+            running = int(f.read().split()[3].split("/")[0])
+    except (OSError, ValueError, IndexError):
+        return cores
+    return max(1, cores - (running - 1))  # the count includes the thread reading it
+
+
+def threads_for(work: int) -> int:
+    """The thread count for a call of `work` element operations."""
+    configured = torch.get_num_threads()
+    fixed = _fixed()
+    if fixed is not None:
+        return configured if fixed == 0 else fixed
+    if work < PARALLEL_WORK or configured == 1:
+        return 1
+    return min(configured, idle_cores())
+
+
+@contextmanager
+def threads(work: int) -> Iterator[None]:
+    """Run the block on `threads_for(work)` threads, then restore torch's setting."""
+    configured = torch.get_num_threads()
+    wanted = threads_for(work)
+    if wanted == configured:
+        yield
+        return
+    torch.set_num_threads(wanted)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(configured)

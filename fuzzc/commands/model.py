@@ -241,6 +241,7 @@ def plot_command(
     Before/after learning: fuzzc plot sinc.fz --compare sinc.learned.fz -o mf.png
     """
     with reporting(debug):
+        image = _image_format(output)
         check_writable(output)
         system = load_any(file)
         if compare is not None:
@@ -250,9 +251,23 @@ def plot_command(
         else:
             figure = plot_system(system)
         buffer = io.BytesIO()
-        figure.savefig(buffer, format=output.suffix.lstrip(".") or "png", dpi=120)
+        figure.savefig(buffer, format=image, dpi=120)
         write_atomic(output, buffer.getvalue())
         console.print(f"wrote {output}")
+
+
+def _image_format(output: Path) -> str:
+    """The image format -o names by its extension (png without one); an error for others."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    image = output.suffix.lstrip(".").lower() or "png"
+    known = FigureCanvasAgg.get_supported_filetypes()
+    if image not in known:
+        raise FuzzcError(
+            f"-o {output}: matplotlib cannot write .{image} images",
+            hint=f"use one of .{', .'.join(sorted(known))}",
+        )
+    return image
 
 
 def plot_system(system):  # type: ignore[no-untyped-def]

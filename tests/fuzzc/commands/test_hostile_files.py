@@ -357,6 +357,15 @@ def test_diff_takes_any_format_import_takes(rules: Path, tmp_path: Path) -> None
     assert same.exit_code == 0 and "no rule added, removed or reweighted" in same.stdout
 
 
+def test_plot_names_an_image_format_it_cannot_write(rules: Path, tmp_path: Path) -> None:
+    result = invoke("plot", rules, "-o", tmp_path / "mf.xyz")
+    assert (
+        one_error(result) == f"error: -o {tmp_path / 'mf.xyz'}: matplotlib cannot write .xyz images"
+    )
+    assert ".png" in result.stderr and ".svg" in result.stderr
+    assert list(tmp_path.iterdir()) == [rules]
+
+
 def test_conform_on_a_folder_without_systems_says_so(tmp_path: Path) -> None:
     line = one_error(invoke("conform", tmp_path))
     assert line == f"error: {tmp_path}: no reference systems found"

@@ -184,12 +184,13 @@ class PPO:
         if critic is None:
             critic = ValueCritic(make_encoder(obs_space, cfg.hidden, cfg.activation))
         self.policy, self.critic = policy, critic
-        groups = (
-            policy.param_groups(cfg.learning_rate)
-            if hasattr(policy, "param_groups")
-            else [{"params": list(policy.parameters())}]
-        )
-        groups = [*groups, {"params": list(critic.parameters())}]
+        if hasattr(policy, "param_groups"):
+            groups = [
+                *policy.param_groups(cfg.learning_rate),
+                {"params": list(critic.parameters())},
+            ]
+        else:  # one group: each group costs the optimiser step a pass of Python bookkeeping
+            groups = [{"params": [*policy.parameters(), *critic.parameters()]}]
         # The fused kernel updates every parameter in one call: 4x faster than the loop over
         # parameters at these sizes, the same arithmetic.
         self.optimizer = torch.optim.Adam(
@@ -290,18 +291,20 @@ class PPO:
         whole = cfg.minibatch_size >= rows
         if whole:  # one minibatch is the whole rollout: no gathers, advantages normalised once
             data["advantages"] = self._normalised(data["advantages"])  # type: ignore[arg-type]
+        # Losses are reported for the last epoch only: measuring every minibatch of every
+        # epoch would add a tenth to the update's kernels for numbers nobody reads.
         stats = torch.zeros(5)
-        for _ in range(cfg.n_epochs):
-            stats.zero_()
+        last = cfg.n_epochs - 1
+        for epoch in range(cfg.n_epochs):
             if whole:
-                stats += self._minibatch_step(data, clip)
+                self._minibatch_step(data, clip, stats if epoch == last else None)
                 continue
             order = torch.randperm(rows)
             for start in range(0, rows, cfg.minibatch_size):
                 index = order[start : start + cfg.minibatch_size]
                 batch = {k: v[index] if v is not None else None for k, v in data.items()}
                 batch["advantages"] = self._normalised(batch["advantages"])  # type: ignore[arg-type]
-                stats += self._minibatch_step(batch, clip)
+                self._minibatch_step(batch, clip, stats if epoch == last else None)
         return stats / len(range(0, rows, cfg.minibatch_size))
 
     def _normalised(self, advantages: Tensor) -> Tensor:
@@ -309,7 +312,10 @@ class PPO:
             return advantages
         return (advantages - advantages.mean()) / (advantages.std() + 1e-8)
 
-    def _minibatch_step(self, batch: Mapping[str, Tensor | None], clip: float) -> Tensor:
+    def _minibatch_step(
+        self, batch: Mapping[str, Tensor | None], clip: float, stats: Tensor | None
+    ) -> None:
+        """One gradient step; adds (policy, value, entropy, approx. KL, clip share) to `stats`."""
         cfg = self.config
         obs, features = batch["obs"], batch["features"]
         dist = self.policy.distribution(obs, features)
@@ -330,12 +336,10 @@ class PPO:
             value_loss = value_loss.mean()
 
         loss = policy_loss + cfg.vf_coef * value_loss
+        entropy = None
         if cfg.ent_coef:
             entropy = dist.entropy().mean()
             loss = loss - cfg.ent_coef * entropy
-        else:  # no bonus: the entropy is only reported, so keep it out of the graph
-            with torch.no_grad():
-                entropy = dist.entropy().mean()
         if self._regularization is not None:
             loss = loss + self._regularization()
 
@@ -344,10 +348,14 @@ class PPO:
         loss.backward()
         clip_grad_norm(self.parameters, cfg.max_grad_norm)
         self.optimizer.step()
+        if stats is None:
+            return
         with torch.no_grad():
+            if entropy is None:  # no bonus: the entropy is only reported, outside the graph
+                entropy = dist.entropy().mean()
             approx_kl = ((ratio - 1.0) - log_ratio).mean()
             clipped_share = ((ratio - 1.0).abs() > clip).float().mean()
-            return torch.stack([policy_loss, value_loss, entropy, approx_kl, clipped_share])
+            stats += torch.stack([policy_loss, value_loss, entropy, approx_kl, clipped_share])
 
     def learn(
         self,

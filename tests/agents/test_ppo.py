@@ -21,7 +21,7 @@ from torch import Tensor, nn
 
 from fuzzc.agents.buffers import RolloutBuffer, compute_gae
 from fuzzc.agents.common import load_checkpoint
-from fuzzc.agents.networks import CategoricalPolicy, MLPEncoder
+from fuzzc.agents.networks import CategoricalPolicy, CNNEncoder, MLPEncoder
 from fuzzc.agents.ppo import PPO, PPOConfig
 
 # rl-baselines3-zoo's CartPole-v1 settings, the ones the benchmark uses.
@@ -79,6 +79,28 @@ class Target(gym.Env):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         reward = -float((np.asarray(action)[0] - self.target[0]) ** 2)
         return self.target, reward, True, False, {}
+
+
+class Sides(gym.Env):
+    """One-step task seen as a 24 x 24 image: the lit half (left or right) is the right action."""
+
+    observation_space = spaces.Box(0, 255, (24, 24, 1), np.uint8)
+    action_space = spaces.Discrete(2)
+
+    def reset(self, *, seed: int | None = None, options: Any = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        self.side = int(self.np_random.integers(2))
+        return lit(self.side), {}
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
+        reward = float(int(action) == self.side)
+        return self.reset()[0], reward, True, False, {}
+
+
+def lit(side: int) -> np.ndarray:
+    image = np.zeros((24, 24, 1), np.uint8)
+    image[:, side * 12 : (side + 1) * 12] = 255
+    return image
 
 
 class ConstantCritic(nn.Module):
@@ -178,6 +200,26 @@ def test_ppo_learns_a_continuous_action() -> None:
     assert untrained < -0.2
     assert trained > -0.02
     assert agent.policy.log_std.exp().item() < 0.6  # the spread shrank from 1
+    agent.close()
+
+
+def test_ppo_learns_from_pixels_through_the_cnn() -> None:
+    cfg = PPOConfig(
+        total_steps=1_024, n_envs=4, n_steps=32, n_epochs=4, minibatch_size=64,
+        learning_rate=1e-3, hidden=(32,), seed=0,
+    )  # fmt: skip
+    agent = PPO(Sides, cfg)
+    assert isinstance(agent.policy.encoder, CNNEncoder)
+    assert agent.buffer.obs.dtype == torch.uint8
+    images = torch.from_numpy(np.stack([lit(0), lit(1)]))
+
+    def right_action_probability() -> Tensor:
+        with torch.no_grad():
+            return agent.policy.distribution(images).probs[[0, 1], [0, 1]]
+
+    assert torch.allclose(right_action_probability(), torch.tensor(0.5), atol=0.01)
+    agent.learn()
+    assert torch.all(right_action_probability() > 0.95)  # measured 0.998 to 1.0 at seeds 0-2
     agent.close()
 
 

@@ -1,7 +1,8 @@
 """What PPO and SAC really share: environments, seeding, evaluation, checkpoints, metrics.
 
 Vector environments: `make_vector_env` builds Gymnasium's SyncVectorEnv (or AsyncVectorEnv)
-with autoreset mode SAME_STEP (Gymnasium >= 1.1): when a sub-environment's episode ends, the
+with autoreset mode SAME_STEP (Gymnasium >= 1.1, which added the modes; written against
+1.4.0, whose default is NEXT_STEP): when a sub-environment's episode ends, the
 observation returned is already the next episode's first one, and the final observation and
 info are in `info["final_obs"]` / `info["final_info"]` (masks `_final_obs` / `_final_info`).
 The learners bootstrap a truncated episode from that final observation. (The default mode,

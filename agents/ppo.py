@@ -151,6 +151,8 @@ class PPOConfig:
 
 
 class PPO:
+    """A PPO learner on its own vector environment; see the module docstring."""
+
     def __init__(
         self,
         env: EnvSpec,

@@ -146,6 +146,8 @@ class SACConfig:
 
 
 class SAC:
+    """A SAC learner on its own vector environment; see the module docstring."""
+
     def __init__(
         self,
         env: EnvSpec,

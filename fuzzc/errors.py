@@ -12,6 +12,7 @@ the CLI prints it as above and exits 1 without a traceback.
 from __future__ import annotations
 
 import difflib
+import functools
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -81,17 +82,51 @@ def suggest(name: str, candidates: Iterable[str]) -> str | None:
     return f"did you mean {matches[0]!r}?" if matches else None
 
 
+@functools.lru_cache(maxsize=4)
+def _line_starts(source: str) -> list[int]:
+    """Where each line of `source` starts. Cached: a file's thousands of diagnostics share one
+    scan (splitting a 5 MB file again for each of 7,800 warnings took 54 s); the cache key is
+    the string itself, whose hash Python keeps, and the same object compares by identity."""
+    starts = [0]
+    find = source.find
+    position = find("\n")
+    while position != -1:
+        starts.append(position + 1)
+        position = find("\n", position + 1)
+    return starts
+
+
+def source_line(source: str, number: int) -> str | None:
+    """Line `number` (1-based) of `source`, lines ending at "\n" as the lexers count them."""
+    starts = _line_starts(source)
+    if not 1 <= number <= len(starts):
+        return None
+    start = starts[number - 1]
+    if start == len(source):
+        return None  # past the final newline: no line there
+    end = starts[number] - 1 if number < len(starts) else len(source)
+    return source[start:end].rstrip("\r")
+
+
 def _excerpt(source: str, span: Span) -> list[str]:
-    lines = source.splitlines()
-    if not 1 <= span.line <= len(lines):
+    text = source_line(source, span.line)
+    if text is None:
         return []
-    text = lines[span.line - 1]
-    if len(text) > 200:  # keep messages readable for minified or binary input
-        text = text[:200] + "..."
+    column = max(span.column, 1)
+    if len(text) > _EXCERPT_WIDTH:
+        # keep messages readable for minified or binary input: a window around the column
+        first = max(0, min(column - 1 - _EXCERPT_WIDTH // 2, len(text) - _EXCERPT_WIDTH))
+        shown = text[first : first + _EXCERPT_WIDTH]
+        prefix = "..." if first else ""
+        text = prefix + shown + ("..." if first + _EXCERPT_WIDTH < len(text) else "")
+        column = column - first + len(prefix)
     width = 1
     if span.end_line == span.line and span.end_column and span.end_column > span.column:
         width = span.end_column - span.column
     number = str(span.line)
     gutter = " " * len(number)
-    caret = " " * max(span.column - 1, 0) + "^" * min(width, max(len(text) - span.column + 1, 1))
+    caret = " " * (column - 1) + "^" * min(width, max(len(text) - column + 1, 1))
     return [f"  {number} | {text}", f"  {gutter} | {caret}"]
+
+
+_EXCERPT_WIDTH = 200

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from fuzzc import ir
 from fuzzc.errors import FuzzcError
+from fuzzc.language.numbers import parse_number as strict_number
 
 # Linear, Constant and Function terms make an output Takagi-Sugeno: it cannot be integrated.
 TAKAGI_SUGENO_KINDS = frozenset({"constant", "linear", "function"})
@@ -72,8 +73,9 @@ def fmt_number(value: float) -> str:
 
 
 def parse_number(text: str) -> float:
-    """A float as MATLAB, Octave and fuzzylite write them (`nan`, `NaN`, `Inf`, `-inf`, `1e-3`)."""
-    return ir.canonical_float(float(text))
+    """A float as MATLAB, Octave and fuzzylite write them (`nan`, `NaN`, `Inf`, `-inf`, `1e-3`);
+    ValueError for what only Python reads as one (`1_0`, see fuzzc.language.numbers)."""
+    return ir.canonical_float(strict_number(text))
 
 
 def inferred_ts_type(output: ir.OutputVariable) -> str:

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 from fuzzc import ir
 from fuzzc.errors import FuzzcError, suggest
 from fuzzc.interop.common import name_from_file
+from fuzzc.language.numbers import parse_number as strict_number
 from fuzzc.terms import FLL_NAMES, TERM_KINDS
 
 # --------------------------------------------------------------------------------- names
@@ -76,6 +77,13 @@ _SECTIONS = ("Engine", "InputVariable", "OutputVariable", "RuleBlock")
 _RULE_NAME = re.compile(r"name:\s*([^\s#]+)")
 # Operators fuzzylite's Function.format_infix spaces apart in antecedents (besides and/or).
 _INFIX = re.compile(r"(\*\*|\.-|\.\+|[!~^*/%+\-(),])")
+
+
+def _count(text: str) -> int:
+    """A rule count: digits only (`int()` would also take `1_0` and ` 2`)."""
+    if not re.fullmatch(r"[0-9]+", text):
+        raise ValueError(text)
+    return int(text)
 
 
 def as_identifier(name: str) -> str:
@@ -366,7 +374,7 @@ class _Reader:
     # values -----------------------------------------------------------------------------------
     def number(self, line: _Line, token: str, column: int) -> float:
         try:
-            return float(token)
+            return strict_number(token)
         except ValueError:
             raise self.error(
                 f"expected a number, found {token!r}", line, column, len(token)
@@ -441,7 +449,7 @@ class _Reader:
         resolution = 1000
         if parameter:
             try:
-                resolution = int(parameter)
+                resolution = _count(parameter)
             except ValueError:
                 raise self.error(
                     f"expected a resolution (an integer), found {parameter!r}",
@@ -483,18 +491,18 @@ class _Reader:
                     return ir.Activation(kind, comparison=">", threshold=0.0)
                 if len(args) != 2 or args[0] not in _COMPARATORS:
                     raise bad("expected a comparison and a threshold, e.g. `Threshold >= 0.5`")
-                return ir.Activation(kind, comparison=args[0], threshold=float(args[1]))
+                return ir.Activation(kind, comparison=args[0], threshold=strict_number(args[1]))
             if kind in ("first", "last"):
                 if not args:
                     return ir.Activation(kind, count=1, threshold=0.0)
                 if len(args) != 2:
                     raise bad(f"expected a rule count and a threshold, e.g. `{parts[0]} 2 0.1`")
-                return ir.Activation(kind, count=int(args[0]), threshold=float(args[1]))
+                return ir.Activation(kind, count=_count(args[0]), threshold=strict_number(args[1]))
             if not args:
                 return ir.Activation(kind, count=1)
             if len(args) != 1:
                 raise bad(f"expected a rule count, e.g. `{parts[0]} 2`")
-            return ir.Activation(kind, count=int(args[0]))
+            return ir.Activation(kind, count=_count(args[0]))
         except ValueError:
             raise bad(f"invalid parameters for {parts[0]}: {' '.join(args)!r}") from None
 
@@ -586,7 +594,7 @@ class _RuleParser:
             if len(rest) > 1:
                 raise self.error(f"unexpected {rest[1].text!r} after the weight", rest[1])
             try:
-                weight = float(rest[0].text)
+                weight = strict_number(rest[0].text)
             except ValueError:
                 raise self.error(
                     f"expected a number as weight, found {rest[0].text!r}", rest[0]

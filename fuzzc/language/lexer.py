@@ -20,6 +20,8 @@ from lark.exceptions import UnexpectedCharacters, UnexpectedToken
 from lark.lexer import Lexer, LexerState, Token
 from lark.parsers.lalr_analysis import Shift
 
+from fuzzc.errors import FuzzcError
+from fuzzc.ir import Span
 from fuzzc.language.rule_scanner import scan_rule
 
 # Words that structure rules and blocks are never names unless backquoted: `if x is then`
@@ -34,7 +36,7 @@ _MASTER = re.compile(
   | (?P<QUOTED_NAME>`(?:[^`\\\n]|\\.)*`)
   | (?P<STRING>"(?:[^"\\\n]|\\.)*")
   | (?P<SIGNED_SPECIAL>[+-](?i:inf(?:inity)?|nan)(?!\w))
-  | (?P<NUMBER>[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?)
+  | (?P<NUMBER>[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?)
   | (?P<WORD>(?!\d)\w+(?:\.\w+)*)
   | (?P<SYMBOL><=|>=|==|!=|[<>\[\](),:=])
     """,
@@ -122,6 +124,16 @@ class FzLexer(Lexer):
         line, line_start = 1, 0
         match_at = _MASTER.match
         comments = self.comments
+        # LALR shifts a right-nested condition, `(a and (b and (c ...)))`, whole before it
+        # reduces (and the parser checks the depth of) anything, and each ambiguous word on the
+        # way copies the parser's stack for a trial parse: 20,000 levels took 30 s to reach the
+        # error at level 201. So the lexer counts, for each open parenthesis, the levels that
+        # provably nest the expression: a group opened after an `and`, `or` or `not` at its own
+        # level is an operand of that operator, one level down. That count is a lower bound of
+        # the depth the parser will find, so stopping at it is never wrong, and parentheses
+        # around one proposition (`((a is x))`) still cost nothing.
+        nesting: list[int] = []  # per open parenthesis: the proven depth of its contents
+        operator_seen = [False]  # per level (0: outside parentheses): and/or/not met there
         while position < end:
             match = match_at(text, position)
             if match is None:
@@ -158,6 +170,26 @@ class FzLexer(Lexer):
                         )
                     )
                 continue
+            if group == "SYMBOL" and value in "()":
+                if value == "(":
+                    proven = (nesting[-1] if nesting else 0) + operator_seen[-1]
+                    if proven >= self.max_depth:  # its contents add one more level at least
+                        raise FuzzcError(
+                            f"this condition nests more than {self.max_depth} levels deep",
+                            Span(self.file, line, column, line, column + 1),
+                            hint="split it into several rules",
+                        )
+                    nesting.append(proven)
+                    operator_seen.append(False)
+                elif nesting:
+                    nesting.pop()
+                    operator_seen.pop()
+            elif group == "WORD":
+                word = value.lower()
+                if word in ("and", "or", "not"):
+                    operator_seen[-1] = True
+                elif word in ("if", "then") and not nesting:
+                    operator_seen[0] = False  # a new condition (or the conclusions) begins
             kind = _FIXED_TYPES.get(group)  # type: ignore[arg-type]
             if (
                 group == "WORD"

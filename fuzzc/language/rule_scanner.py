@@ -23,7 +23,7 @@ KEYWORDS = QUOTED_WORDS
 HEDGE_WORDS = ("very", "somewhat", "extremely", "seldom", "not")
 
 _NAME = r"(?!\d)\w+(?:\.\w+)*"
-_NUMBER = r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?"
+_NUMBER = r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
 # One line: [rule NAME:] if CONDITIONS then CONCLUSIONS [with NUMBER] [learn|fixed] [# ...]
 _RULE_LINE = re.compile(
     rf"""

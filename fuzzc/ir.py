@@ -127,7 +127,8 @@ class InputVariable:
 
     `lock_range` clamps values into the universe before fuzzification (fuzzc's default;
     fuzzylite's files say `lock-range: false`, i.e. unclamped). `feature` binds the input to a
-    named environment feature for the agents.
+    named environment feature for the agents; `observation` (exclusive with it) to an element of
+    the observation itself, by index (`from obs[2]`: (2,); `from obs[1, 3]`: (1, 3)).
     """
 
     name: str
@@ -140,6 +141,7 @@ class InputVariable:
     lock_range: bool = True
     feature: str | None = None
     learn: Learn | None = None
+    observation: tuple[int, ...] | None = None
     span: Span | None = _span()
 
     def term(self, name: str) -> Term:

@@ -160,6 +160,8 @@ def dropped_metadata(system: ir.FuzzySystem, fmt: str = "fis") -> list[str]:
             note(f"learn settings of terms of {variable.name!r}", variable.span)
         if isinstance(variable, ir.InputVariable) and variable.feature:
             note(f"feature binding of {variable.name!r}", variable.span)
+        if isinstance(variable, ir.InputVariable) and variable.observation is not None:
+            note(f"observation binding of {variable.name!r}", variable.span)
         if isinstance(variable, ir.OutputVariable) and variable.action is not None:
             note(f"action binding of {variable.name!r}", variable.span)
     for block in system.rule_blocks:

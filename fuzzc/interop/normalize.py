@@ -5,8 +5,9 @@ without changing any output value; round-trip tests compare `canonical(read(writ
 `canonical(s)`. Every rewrite here is listed in docs/interchange.md:
 
 - both formats: repeated term names get suffixes (`out1mf`, `out1mf_2`); metadata dropped
-  (descriptions, units, learn settings, feature and action bindings, environment); a weighted
-  defuzzifier's `automatic` type resolved the way fuzzylite infers it from the terms.
+  (descriptions, units, learn settings, feature, observation and action bindings,
+  environment); a weighted defuzzifier's `automatic` type resolved the way fuzzylite infers it
+  from the terms.
 - FIS only: rule names dropped; antecedents flattened into one connective over the inputs in
   declaration order, `not (x is a)` written as the hedge `not`; consequents in output order; one
   set of operators for all blocks (the first block's that is set); a single block's name dropped;
@@ -46,7 +47,7 @@ def _without_metadata(system: ir.FuzzySystem) -> ir.FuzzySystem:
     )
 
     inputs = tuple(
-        replace(v, description="", unit=None, feature=None, learn=None,
+        replace(v, description="", unit=None, feature=None, observation=None, learn=None,
                 terms=tuple(term(t) for t in v.terms))
         for v in system.inputs
     )  # fmt: skip

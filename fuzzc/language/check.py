@@ -365,6 +365,23 @@ def _check_output(v: ir.OutputVariable, report: _Report) -> None:
 
 
 def _check_bindings(system: ir.FuzzySystem, report: _Report) -> None:
+    for v in system.inputs:
+        if v.observation is None:
+            continue
+        shown = f"obs[{', '.join(str(i) for i in v.observation)}]"
+        if v.feature is not None:
+            report.error(
+                f"input {v.name!r} reads both feature {v.feature!r} and {shown}",
+                v.span,
+                hint="an input reads one thing: a named feature or an observation element",
+            )
+        if not v.observation or not all(
+            isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in v.observation
+        ):
+            report.error(
+                f"input {v.name!r} reads {shown}: an observation index is a whole number >= 0",
+                v.span,
+            )
     actions: dict[int, ir.OutputVariable] = {}
     for v in system.outputs:
         if v.action is None:
@@ -380,12 +397,26 @@ def _check_bindings(system: ir.FuzzySystem, report: _Report) -> None:
     if system.environment is None:
         return
     features = environments.FEATURES
+    named = any(v.feature is not None for v in system.inputs)
+    if (
+        system.environment not in features
+        and not system.environment.startswith("fuzzc/")
+        and not named
+    ):
+        # Any Gymnasium id (CartPole-v1, a user's own): its inputs read `obs[...]`, whose
+        # indices `fuzzc train` checks against the observation space (it has the environment).
+        return
     if system.environment not in features:
+        hint = suggest(system.environment, features)
+        if hint is None and not system.environment.startswith("fuzzc/"):
+            hint = (
+                "named features (`from NAME`) exist on fuzzc's environments only; other "
+                "environments' inputs read the observation: `from obs[2]`"
+            )
         report.error(
             f"unknown environment {system.environment!r}",
             system.span,
-            hint=suggest(system.environment, features)
-            or "known environments: " + ", ".join(features),
+            hint=hint or "known environments: " + ", ".join(features),
         )
         return
     available = features[system.environment]

@@ -39,6 +39,9 @@ GRAMMAR_PATH = Path(__file__).with_name("grammar.lark")
 # (equality, printing, compiling) walks expressions recursively, and Python's stack is finite.
 MAX_EXPRESSION_DEPTH = 200
 
+# `from obs[2]`: the observation itself, as opposed to a named feature
+OBSERVATION = "obs"
+
 # Files larger than this are refused before parsing, so a stray multi-gigabyte file cannot
 # exhaust memory. 10,000-rule files are about 0.5 MB.
 MAX_SOURCE_CHARS = 64 * 1024 * 1024
@@ -236,6 +239,7 @@ class _ToIR(Transformer):  # type: ignore[type-arg]
         name = self._name(name_token)
         settings, decls = self._variable_settings(items, _INPUT_SETTINGS, "input", name)
         value = _values(settings)
+        binding = value.get("feature")  # a feature's name, or observation indices
         terms = tuple(_resolve_linear_term(d, None) for d in decls)
         return ir.InputVariable(
             name=name,
@@ -246,7 +250,8 @@ class _ToIR(Transformer):  # type: ignore[type-arg]
             unit=value.get("unit"),
             enabled=value.get("enabled", True),
             lock_range=value.get("clamp", True),
-            feature=value.get("feature"),
+            feature=binding if isinstance(binding, str) else None,
+            observation=binding if isinstance(binding, tuple) else None,
             learn=value.get("learn"),
             span=join_spans(self._span(keyword), self._span(end)),
         )
@@ -290,6 +295,20 @@ class _ToIR(Transformer):  # type: ignore[type-arg]
         (token,) = children
         text = self._string(token) if token.type == "STRING" else self._name(token)
         return _Setting("feature", text, self._span(token))
+
+    def observation(self, children: list[Any]) -> _Setting:
+        name_token, *numbers = children
+        if self._name(name_token) != OBSERVATION:
+            raise FuzzcError(
+                f"only `{OBSERVATION}[...]` takes an index, not {self._name(name_token)!r}",
+                self._span(name_token),
+                hint=f"`from {OBSERVATION}[2]` reads element 2 of the observation; "
+                "`from NAME` reads a named feature",
+            )
+        indices = tuple(self._integer(n, "an observation index") for n in numbers)
+        span = join_spans(self._span(name_token), numbers[-1].span)
+        # the same setting as `from FEATURE`: giving both is "'from' is given twice"
+        return _Setting("feature", indices, span)
 
     def action(self, children: list[_Number]) -> _Setting:
         (number,) = children

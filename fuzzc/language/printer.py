@@ -191,6 +191,8 @@ def _input_lines(v: ir.InputVariable) -> list[_Line]:
         header += f" unit {format_string(v.unit)}"
     if v.feature is not None:
         header += f" from {format_name(v.feature)}"
+    if v.observation is not None:
+        header += f" from obs[{', '.join(str(i) for i in v.observation)}]"
     header += _learn(v.learn)
     lines: list[_Line] = [(header, v.span)]
     if v.description:

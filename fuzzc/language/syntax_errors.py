@@ -361,7 +361,16 @@ def _in_variable(stack: list[object], expected: set[str], token: Token, found: s
             f"expected the universe [lowest, highest] after '{keyword} {name}', found {found}",
             f"e.g. `{keyword} {name} [0, 10]`",
         )
-    if _unclosed(stack, "LSQB", "RSQB", at) is not None:  # inside the universe
+    bracket = _unclosed(stack, "LSQB", "RSQB", at)
+    if bracket is not None and any(
+        not isinstance(v, Token) for v in stack[at : stack.index(bracket)]
+    ):  # after the (reduced) universe: the indices of `from obs[...]`
+        return (
+            f"expected {_describe_expected(expected)} in the index obs[...] of '{name}', "
+            f"found {found}",
+            "an observation element is `from obs[2]`, or `from obs[1, 3]` for a matrix",
+        )
+    if bracket is not None:  # inside the universe
         if expected == {"COMMA"}:
             message = f"expected ',' between the bounds of the universe of '{name}', found {found}"
         elif expected == {"RSQB"}:

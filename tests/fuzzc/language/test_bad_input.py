@@ -1,7 +1,7 @@
 """Bad input never crashes or hangs: a located FuzzcError, or a correct result.
 
-The corpus in tests/fuzzc/language/corpus/ holds broken files, each with the location and words of the
-one error it must give. A hypothesis fuzz test feeds random text and random edits of a valid
+The corpus in tests/fuzzc/language/corpus/ holds broken files, each with the location and words
+of the one error it must give. A hypothesis fuzz test feeds random text and random edits of a valid
 file through parse() + check() and accepts nothing but located FuzzcErrors.
 """
 

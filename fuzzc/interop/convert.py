@@ -44,8 +44,17 @@ def with_samples(system: ir.FuzzySystem, samples: int) -> ir.FuzzySystem:
     return replace(system, outputs=tuple(outputs))
 
 
-def import_system(path: str | Path, fmt: str | None = None, samples: int | None = None) -> Imported:
-    """Read an FLL, FIS or FCL file and print it as .fz."""
+def import_system(
+    path: str | Path,
+    fmt: str | None = None,
+    samples: int | None = None,
+    *,
+    block: str | None = None,
+) -> Imported:
+    """Read an FLL, FIS or FCL file and print it as .fz; `block` names an FCL function block.
+
+    The diagnostics start with the reader's warnings (an encoding guessed, FIS counts that
+    disagree with what the file lists), then the checker's."""
     from fuzzc.language.check import check
     from fuzzc.language.printer import to_text
 
@@ -54,10 +63,11 @@ def import_system(path: str | Path, fmt: str | None = None, samples: int | None 
     fmt = format_of(path, fmt)
     if fmt not in FORMATS:
         raise FuzzcError(f"{path}: import reads .fll, .fis or .fcl files, not .{fmt}")
-    system = load(path, fmt)
+    notes: list[Diagnostic] = []
+    system = load(path, fmt, block=block, notes=notes)
     if samples is not None:
         system = with_samples(system, samples)
-    return Imported(system, to_text(system), tuple(check(system)))
+    return Imported(system, to_text(system), (*notes, *check(system)))
 
 
 def export_system(

@@ -127,3 +127,21 @@ def test_fll_names_that_would_become_one_identifier_are_an_error() -> None:
     )
     with pytest.raises(FuzzcError, match="term names 'lo.w' .* and 'low' both become"):
         fll.read(terms, "e.fll")
+
+
+def test_import_reports_the_readers_warnings_and_takes_a_block(tmp_path: Path) -> None:
+    from fuzzc.interop.convert import import_system
+    from tests.fuzzc.interop.test_fcl_jfuzzylogic import TIPPER
+
+    path = _write(tmp_path, "gorjeta.fis", PORTUGUESE.encode("cp1252"))
+    imported = import_system(path)
+    assert "input Atendimento_Posição [0, 10]" in imported.text
+    first = imported.diagnostics[0]
+    assert (first.severity, first.message) == (
+        "warning",
+        "not UTF-8 (byte 0xe7); read as Windows-1252 (cp1252)",
+    )
+    both = _write(tmp_path, "two.fcl", (TIPPER + TIPPER.replace("tipper", "other")).encode())
+    with pytest.raises(FuzzcError, match="2 function blocks"):
+        import_system(both)
+    assert import_system(both, block="other").system.name == "other"

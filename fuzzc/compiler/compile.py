@@ -41,6 +41,7 @@ from fuzzc.allocation import no_gc
 from fuzzc.compiler import serialize
 from fuzzc.compiler.inference import ExactInference, Trace
 from fuzzc.compiler.membership import MONOTONIC
+from fuzzc.compiler.onerow import build_exact
 from fuzzc.compiler.parameters import (
     Namespace,
     PackedParameters,
@@ -188,15 +189,11 @@ class FuzzyModule(nn.Module):
                 f"{', '.join(self.input_names)}, got {tuple(x.shape)}"
             )
         x = x.to(self.previous_outputs.dtype)
+        stacked = self.mode == "exact" and self.stacked is not None and not trace
+        if stacked and not self._needs_graph(x):
+            return self._stacked(x)
         with threads(x.shape[0] * self._cost_per_row):
             if self.mode == "exact":
-                if self.stacked is not None and not trace and not self._needs_graph(x):
-                    # Nothing needs a gradient: the stacked plan, with the parameter-dependent
-                    # part built once per set of parameter values.
-                    with torch.no_grad():
-                        y, state = self.stacked(x, self._prepared(), self.previous_outputs)
-                        self.previous_outputs.copy_(state)
-                    return y
                 values, weights = self._term_values(), self.rules()
                 y, tr, state = self.engine(x, values, weights, self.previous_outputs)
                 with torch.no_grad():
@@ -204,6 +201,26 @@ class FuzzyModule(nn.Module):
             else:
                 y, tr = self.engine(x, self, trace)
         return (y, tr) if trace else y
+
+    def _stacked(self, x: Tensor) -> Tensor:
+        """Nothing needs a gradient: the stacked plan, its parameter-dependent part built once
+        per set of parameter values; one row on Python floats."""
+        assert self.stacked is not None
+        prepared, row = self._prepared()
+        if row is not None and x.shape[0] == 1 and x.device.type == "cpu":
+            return self._one_row(row, x)
+        with threads(x.shape[0] * self._cost_per_row), torch.no_grad():
+            y, state = self.stacked(x, prepared, self.previous_outputs)
+            if state is not self.previous_outputs:
+                self.previous_outputs.copy_(state)
+        return y
+
+    def _one_row(self, row: Any, x: Tensor) -> Tensor:
+        y, state = row(x[0].tolist(), self.previous_outputs.tolist())
+        if row.locked:
+            with torch.no_grad():
+                self.previous_outputs.copy_(torch.tensor(state, dtype=x.dtype))
+        return torch.tensor([y], dtype=x.dtype)
 
     def _needs_graph(self, x: Tensor) -> bool:
         if not torch.is_grad_enabled():
@@ -214,10 +231,11 @@ class FuzzyModule(nn.Module):
         """What the cached plan depends on: every stored parameter and buffer of the terms and
         rules (their version counters tell when an optimiser or load_state_dict changes them)."""
         self._parameters_list = list(self.parameters())
+        # The stored values: parameters and the persistent buffers (the state dict's); heights
+        # and bounds are buffers that only .to() replaces, which calls this again.
+        stored = set(self.state_dict(keep_vars=True)) - {"previous_outputs"}
         self._tracked = [
-            t
-            for name, t in (*self.named_parameters(), *self.named_buffers())
-            if name != "previous_outputs"
+            t for name, t in (*self.named_parameters(), *self.named_buffers()) if name in stored
         ]
         self._snapshot: tuple[tuple[Any, ...], Any] | None = None
 
@@ -240,7 +258,9 @@ class FuzzyModule(nn.Module):
             }
             return values, self.rules().tolist()
 
-    def _prepared(self) -> Any:
+    def _prepared(self) -> tuple[Any, Any]:
+        """The stacked plan's parameter-dependent part and the one-row plan (None where it
+        does not apply), rebuilt when a parameter's version counter moves."""
         key = self._values_key()
         if self._snapshot is None or self._snapshot[0] != key:
             assert self.stacked is not None

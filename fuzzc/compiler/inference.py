@@ -1031,14 +1031,14 @@ def finalise(out: ir.OutputVariable, raw: Tensor, previous: Tensor) -> tuple[Ten
     return value, state
 
 
-def nan_rows_to_default(engine: ExactInference, x: Tensor, y: Tensor) -> Tensor:
+def nan_rows_to_default(engine: ExactInference, x: Tensor, y: Tensor, stacklevel: int) -> Tensor:
     """nan_policy "default": outputs of rows whose inputs (those the output reads) hold NaN take
-    the output's declared default, with a warning."""
-    return _nan_rows(engine, x, y)[0]
+    the output's declared default, with a warning `stacklevel` frames up from here."""
+    return _nan_rows(engine, x, y, stacklevel + 1)[0]
 
 
 def _nan_rows(
-    engine: ExactInference, x: Tensor, y: Tensor
+    engine: ExactInference, x: Tensor, y: Tensor, stacklevel: int = 7
 ) -> tuple[Tensor, dict[int, Tensor] | None]:
     nan_rows = torch.isnan(x)
     if not bool(nan_rows.any()):
@@ -1061,7 +1061,7 @@ def _nan_rows(
             f"{count} input row(s) hold NaN: {', '.join(sorted(affected_names))} set to "
             "the declared default there",
             RuntimeWarning,
-            stacklevel=7,  # the caller of module(x), past torch's Module.__call__
+            stacklevel=stacklevel,  # the caller of module(x), past torch's Module.__call__
         )
     return torch.stack(columns, dim=1), hits
 

@@ -547,7 +547,7 @@ class StackedExact:
         else:
             state = previous
         if self.engine.nan_policy == "default" and not finite:
-            y = nan_rows_to_default(self.engine, x, y)
+            y = nan_rows_to_default(self.engine, x, y, stacklevel=7)
         return y, state
 
     def _block(

@@ -1,0 +1,304 @@
+"""One row on Python floats: the stacked plan's (and smooth mode's) semantics without tensors.
+
+An agent's step, `fuzzc run` and `fuzzc explain` evaluate one row at a time, where a tensor
+operation's few microseconds of dispatch are the whole cost: the stacked plan takes some
+hundreds of microseconds per row for the shipped rules. `RowExact` and `RowSmooth` are built
+once per set of parameter values (alongside `stacked.Prepared`) into closures over floats:
+memberships from `scalar.py`, rules as nested calls, outputs summed in the same order as the
+tensor paths. A module uses them for a batch of one row on the CPU when nothing needs a
+gradient and no trace is asked for. Results are computed in float64 and returned in the
+module's dtype: for float64 they agree with the tensor paths to the last bit or two (C library
+and torch round exp, log and sqrt differently); for float32 they are the float64 result
+rounded, where the tensor paths round every operation.
+
+What they do not cover they decline at build time (None), and the tensor path runs instead:
+function terms, integral outputs other than a centroid over disjoint supports with the
+maximum (those take the prepared integral on a one-row tensor), discrete terms with unsorted
+knots.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from bisect import bisect_left
+from collections.abc import Callable
+
+from fuzzc import ir
+from fuzzc.compiler import scalar
+from fuzzc.compiler.inference import PreparedIntegral
+from fuzzc.compiler.scalar import NAN, clamp, maximum, nan_to_num
+from fuzzc.compiler.stacked import FloatValues, Shape, StackedExact
+
+Rule = Callable[[list[float]], float]
+
+
+class Unsupported(Exception):
+    """Something this path does not evaluate: the tensor path takes the row."""
+
+
+def _tree(shape: Shape, block: ir.RuleBlock, leaves, index: dict[tuple[int, int], int]) -> Rule:  # type: ignore[no-untyped-def]
+    kind = shape[0]
+    if kind == "term":
+        leaf = next(leaves)
+        k = index[(leaf.input, leaf.term)]
+        hedges = shape[1]
+        if hedges:
+            return lambda m: scalar.apply_hedges(hedges, m[k])
+        return lambda m: m[k]
+    if kind == "any":
+        value = scalar.apply_hedges(shape[1], NAN)
+        return lambda m: value
+    if kind == "zero":
+        return lambda m: 0.0
+    if kind == "not":
+        inner = _tree(shape[1], block, leaves, index)
+        return lambda m: 1 - inner(m)
+    left = _tree(shape[1], block, leaves, index)
+    right = _tree(shape[2], block, leaves, index)
+    norm = (scalar.TNORMS if kind == "and" else scalar.SNORMS)[
+        (block.conjunction if kind == "and" else block.disjunction) or ""
+    ]
+    return lambda m: norm(left(m), right(m))
+
+
+def _weighted_rule(tree: Rule, weight: float) -> Rule:
+    if weight == 1.0:  # 1.0 * d is d, NaN included
+        return tree
+    return lambda m: weight * tree(m)
+
+
+class RowExact:
+    """`StackedExact` for one row (see the module docstring)."""
+
+    def __init__(
+        self, stacked: StackedExact, values: FloatValues, weights: list[float], prepared: object
+    ) -> None:
+        engine = stacked.engine
+        system = self.system = stacked.system
+        self.engine = engine
+        self.n_inputs = len(system.inputs)
+        clamp_all = engine.clamp
+        self.bounds = [
+            (v.minimum, v.maximum) if (v.lock_range if clamp_all is None else clamp_all) else None
+            for v in system.inputs
+        ]
+        index: dict[tuple[int, int], int] = {}
+        self.terms: list[tuple[int, Callable[[float], float]]] = []
+        for i, t in stacked.read_terms:
+            variable = system.inputs[i]
+            params, height = values[(variable.name, variable.terms[t].name)]
+            f = scalar.membership_function(variable.terms[t].kind, params, height)
+            if f is None:
+                raise Unsupported(variable.terms[t].kind)
+            index[(i, t)] = len(self.terms)
+            self.terms.append((i, f))
+        self.rules: list[Rule] = []
+        for group in stacked.rule_groups:
+            for leaves, r in zip(group.leaves, group.rules, strict=True):
+                tree = _tree(group.shape, group.block, iter(leaves), index)
+                self.rules.append(_weighted_rule(tree, weights[r]))
+        self.extra = [(a.rule, a.hedges) for a in stacked.activations if a.hedges]
+        rows: list[int] = []
+        extra_row = len(self.rules)
+        for a in stacked.activations:
+            rows.append(extra_row if a.hedges else a.rule)
+            extra_row += bool(a.hedges)
+        self.outputs: list[Callable[[list[float], list[float]], float] | None] = []
+        plans = prepared.outputs  # type: ignore[attr-defined]
+        for j, out in enumerate(system.outputs):
+            mine = [(rows[k], a) for k, a in enumerate(stacked.activations) if a.output == j]
+            if plans[j] is None:
+                self.outputs.append(None)
+            elif isinstance(plans[j], PreparedIntegral):
+                self.outputs.append(_integral(plans[j]))
+            else:
+                self.outputs.append(self._weighted(out, mine, values))
+        self.locked = [j for j, o in enumerate(system.outputs) if o.lock_previous]
+        self.reads = [
+            [i for i, v in enumerate(system.inputs) if v.name in engine.dependencies[o.name]]
+            for o in system.outputs
+        ]
+
+    def _weighted(self, out: ir.OutputVariable, mine, values: FloatValues):  # type: ignore[no-untyped-def]
+        order: dict[str, int] = {}
+        members: list[list[int]] = []
+        terms: list[ir.Term] = []
+        for row, a in mine:
+            if a.term.name not in order:
+                order[a.term.name] = len(members)
+                members.append([])
+                terms.append(a.term)
+            members[order[a.term.name]].append(row)
+        snorm = scalar.SNORMS[out.aggregation or "unbounded_sum"]
+        ts_type = self.engine.weighted_types[out.name]
+        n = self.n_inputs
+        consequents: list[Callable[[float, list[float]], float]] = []
+        for term in terms:
+            params, height = values[(out.name, term.name)]
+            consequents.append(_consequent(term.kind, ts_type, list(params), height, n))
+        weighted_sum = out.defuzzifier is not None and out.defuzzifier.kind == "weighted_sum"
+        groups = list(zip(members, consequents, strict=True))
+
+        def value(activated: list[float], x: list[float]) -> float:
+            if not groups:
+                return NAN
+            total = weights = 0.0
+            for rows, z in groups:
+                w = activated[rows[0]]
+                for r in rows[1:]:
+                    w = nan_to_num(snorm(w, activated[r]))
+                total = total + w * z(w, x)
+                weights = weights + w
+            y = scalar.div(total, weights)
+            return y * weights if weighted_sum else y
+
+        return value
+
+    def __call__(self, row: list[float], previous: list[float]) -> tuple[list[float], list[float]]:
+        x = [
+            value if bounds is None else clamp(value, bounds[0], bounds[1])
+            for value, bounds in zip(row, self.bounds, strict=True)
+        ]
+        m = [f(x[i]) for i, f in self.terms]
+        degrees = [rule(m) for rule in self.rules]
+        for r, hedges in self.extra:
+            d = degrees[r]
+            for h in hedges:
+                d = scalar.apply_hedges(h, d)
+            degrees.append(d)
+        activated = [nan_to_num(d) for d in degrees]
+        y, state = [], list(previous)
+        for j, out in enumerate(self.system.outputs):
+            plan = self.outputs[j]
+            raw = NAN if plan is None else plan(activated, x)
+            y.append(finalise(out, raw, previous[j]))
+        for j in self.locked:
+            state[j] = y[j]  # what fuzzylite carries to the next call: after default and range
+        if self.engine.nan_policy == "default" and any(v != v for v in row):
+            y = self._nan_inputs(row, y)
+        return y, state
+
+    def _nan_inputs(self, row: list[float], y: list[float]) -> list[float]:
+        affected = []
+        for j, out in enumerate(self.system.outputs):
+            if any(row[i] != row[i] for i in self.reads[j]):
+                y[j] = out.default
+                affected.append(out.name)
+        if affected:
+            warnings.warn(
+                f"1 input row(s) hold NaN: {', '.join(sorted(affected))} set to the declared "
+                "default there",
+                RuntimeWarning,
+                stacklevel=8,  # the caller of module(x), past torch's Module.__call__
+            )
+        return y
+
+
+def finalise(out: ir.OutputVariable, raw: float, previous: float) -> float:
+    """`inference.finalise` for one row: lock-previous, default, lock-range."""
+    value = raw
+    if out.lock_previous and value != value:
+        value = previous
+    if value != value and not math.isnan(out.default):
+        value = out.default
+    if out.lock_range:
+        value = clamp(value, out.minimum, out.maximum)
+    return value
+
+
+def _consequent(kind: str, ts_type: str, params: list[float], height: float, n: int):  # type: ignore[no-untyped-def]
+    """z(w, x) of a weighted defuzzifier's term, as `stacked._weighted_value` computes it."""
+    if ts_type == "tsukamoto":
+        if scalar.tsukamoto(kind, 0.5, params, height) is None:
+            raise Unsupported(kind)
+        return lambda w, x: scalar.tsukamoto(kind, w, params, height)
+    if kind == "constant":
+        value = params[0]
+        return lambda w, x: 1.0 * value
+    if kind == "linear":
+        if len(params) != n + 1:
+            raise Unsupported("linear terms with a coefficient count other than inputs + 1")
+        coefficients, constant = params[:-1], params[-1]
+        if n == 0:
+            return lambda w, x: constant
+
+        def linear(w: float, x: list[float]) -> float:
+            y = x[0] * coefficients[0]
+            for i in range(1, n):
+                y = y + x[i] * coefficients[i]
+            return y + constant
+
+        return linear
+    f = scalar.membership_function(kind, params, height)
+    if f is None:
+        raise Unsupported(kind)
+    return lambda w, x: f(w)
+
+
+def _integral(plan: PreparedIntegral):  # type: ignore[no-untyped-def]
+    """The centroid over disjoint supports from the plan's prefix sums (bisect on floats);
+    any other integral through the prepared tensors, on a one-row matrix."""
+    import torch
+
+    support = plan.plan
+    if plan.d.kind == "centroid" and support is not None and support.disjoint():
+        first = plan.first.tolist()
+        steps = [(g.tolist(), r.tolist()) for g, r in plan.steps]
+        windows = []
+        for k, minimum, data in support._prefix_sums():
+            if minimum:
+                sorted_mu, below_mu, below_xmu, above_x, width = data
+                windows.append(
+                    (
+                        k,
+                        True,
+                        (
+                            sorted_mu.tolist(),
+                            below_mu.tolist(),
+                            below_xmu.tolist(),
+                            above_x.tolist(),
+                            float(width),
+                        ),
+                    )  # fmt: skip
+                )
+            else:
+                windows.append((k, False, tuple(float(v) for v in data)))
+
+        def centroid(activated: list[float], x: list[float]) -> float:
+            degrees = [activated[r] for r in first]
+            for groups, rows in steps:
+                for g, r in zip(groups, rows, strict=True):
+                    degrees[g] = maximum(degrees[g], activated[r])
+            numerator = denominator = 0.0
+            for k, minimum, data in windows:
+                d = degrees[k]
+                d = 0.0 if d < 0.0 else d  # clamp_min(0); degrees are never NaN here
+                if not minimum:
+                    sum_xmu, sum_mu = data
+                    numerator += d * sum_xmu
+                    denominator += d * sum_mu
+                    continue
+                sorted_mu, below_mu, below_xmu, above_x, width = data
+                i = bisect_left(sorted_mu, d)
+                denominator += below_mu[i] + d * (width - i)
+                numerator += below_xmu[i] + d * above_x[i]
+            return scalar.div(numerator, denominator)
+
+        return centroid
+    dtype = plan.x.dtype
+
+    def through_tensors(activated: list[float], x: list[float]) -> float:
+        column = torch.tensor(activated, dtype=dtype).reshape(-1, 1)
+        return float(plan(column)[0])
+
+    return through_tensors
+
+
+def build_exact(
+    stacked: StackedExact, values: FloatValues, weights: list[float], prepared: object
+) -> RowExact | None:
+    try:
+        return RowExact(stacked, values, weights, prepared)
+    except Unsupported:
+        return None

@@ -268,7 +268,8 @@ class FuzzyModule(nn.Module):
             prepared = self.stacked.prepare(
                 values, weights, self.previous_outputs.dtype, self.previous_outputs.device
             )
-            self._snapshot = (key, prepared)
+            row = build_exact(self.stacked, values, weights, prepared)
+            self._snapshot = (key, (prepared, row))
         return self._snapshot[1]
 
     # -- back to the IR ------------------------------------------------------------------------

@@ -214,6 +214,18 @@ def fis_expressible(system: ir.FuzzySystem) -> ir.FuzzySystem:
     return replace(system, outputs=tuple(outputs), rule_blocks=blocks)
 
 
+def reads_a_function_name(system: ir.FuzzySystem) -> bool:
+    """A formula that reads a variable named like a formula function (`ge`): fuzzylite would
+    take it for the function, so the FLL and FCL writers refuse it."""
+    from fuzzc.language.formula import parse_formula, shadowed_names
+
+    return any(
+        t.kind == "function" and shadowed_names(parse_formula(t.formula or "0"))
+        for v in system.outputs
+        for t in v.terms
+    )
+
+
 def no_fcl_keywords(system: ir.FuzzySystem) -> bool:
     names = [system.name, *(b.name for b in system.rule_blocks)]
     for v in (*system.inputs, *system.outputs):
@@ -228,7 +240,7 @@ def test_generated_systems_round_trip(system: ir.FuzzySystem, fmt: str) -> None:
     module = MODULES[fmt]
     system = expressible(system, fmt)
     if fmt == "fcl":
-        assume(no_fcl_keywords(system))
+        assume(no_fcl_keywords(system) and not reads_a_function_name(system))
     again = module.read(module.write(system), "generated." + fmt)
     assert canonical(again, fmt) == canonical(system, fmt)
     # and a second trip changes nothing at all

@@ -41,7 +41,7 @@ from fuzzc.allocation import no_gc
 from fuzzc.compiler import serialize
 from fuzzc.compiler.inference import ExactInference, Trace
 from fuzzc.compiler.membership import MONOTONIC
-from fuzzc.compiler.onerow import build_exact
+from fuzzc.compiler.onerow import build_exact, build_smooth
 from fuzzc.compiler.parameters import (
     Namespace,
     PackedParameters,
@@ -192,6 +192,11 @@ class FuzzyModule(nn.Module):
         stacked = self.mode == "exact" and self.stacked is not None and not trace
         if stacked and not self._needs_graph(x):
             return self._stacked(x)
+        one_row = self.mode == "smooth" and not trace and x.shape[0] == 1 and x.device.type == "cpu"
+        if one_row and not self._needs_graph(x):
+            row = self._prepared()[1]
+            if row is not None:
+                return self._one_row(row, x)
         with threads(x.shape[0] * self._cost_per_row):
             if self.mode == "exact":
                 values, weights = self._term_values(), self.rules()
@@ -217,7 +222,7 @@ class FuzzyModule(nn.Module):
 
     def _one_row(self, row: Any, x: Tensor) -> Tensor:
         y, state = row(x[0].tolist(), self.previous_outputs.tolist())
-        if row.locked:
+        if getattr(row, "locked", None):
             with torch.no_grad():
                 self.previous_outputs.copy_(torch.tensor(state, dtype=x.dtype))
         return torch.tensor([y], dtype=x.dtype)
@@ -263,6 +268,9 @@ class FuzzyModule(nn.Module):
         does not apply), rebuilt when a parameter's version counter moves."""
         key = self._values_key()
         if self._snapshot is None or self._snapshot[0] != key:
+            if self.mode == "smooth":
+                self._snapshot = (key, (None, build_smooth(self.engine, self)))
+                return self._snapshot[1]
             assert self.stacked is not None
             values, weights = self.float_values()
             prepared = self.stacked.prepare(

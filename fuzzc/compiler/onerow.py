@@ -302,3 +302,283 @@ def build_exact(
         return RowExact(stacked, values, weights, prepared)
     except Unsupported:
         return None
+
+
+# ------------------------------------------------------------------------------ smooth mode
+
+
+def _safe_log(mu: float) -> float:
+    return (
+        math.log(mu) if mu > 0.0 and mu != math.inf else (math.inf if mu == math.inf else _LOG_ZERO)
+    )
+
+
+def _log1m(log_mu: float) -> float:
+    try:
+        one_minus = -math.expm1(log_mu)
+    except OverflowError:
+        one_minus = -math.inf
+    return _safe_log(one_minus)
+
+
+def _log_hedges(hedges: tuple[str, ...], log_mu: float) -> float:
+    for hedge in reversed(hedges):
+        if hedge == "very":
+            log_mu = 2.0 * log_mu
+        elif hedge == "somewhat":
+            log_mu = 0.5 * log_mu
+        elif hedge == "not":
+            log_mu = _log1m(log_mu)
+        elif hedge == "any":
+            log_mu = 0.0
+        else:
+            log_mu = _safe_log(scalar.HEDGES[hedge](scalar.exp(log_mu)))
+    return log_mu
+
+
+def _softplus(z: float) -> float:
+    return z if z > 20.0 else math.log1p(scalar.exp(z))  # torch's threshold of 20
+
+
+def _log_membership(kind: str, params: list[float], height: float) -> Callable[[float], float]:
+    """`smooth._log_membership` on floats."""
+    log_h = _safe_log(height)
+    if kind == "gaussian":
+        mean, sigma = params
+        divisor = 2.0 * (sigma * sigma)
+
+        def gaussian(x: float) -> float:
+            d = x - mean
+            return log_h - scalar.div(d * d, divisor)
+
+        return gaussian
+    if kind == "bell":
+        center, width, slope = params
+        return lambda x: (
+            log_h - scalar.log1p(scalar.power(abs(scalar.div(x - center, width)), 2.0 * slope))
+        )
+    if kind == "sigmoid":
+        inflection, slope = params
+        return lambda x: log_h - _softplus(-slope * (x - inflection))
+    f = scalar.membership_function(kind, params, height)
+    if f is None:
+        raise Unsupported(kind)
+    return lambda x: _safe_log(f(x))
+
+
+class RowSmooth:
+    """`SmoothInference` for one row (see the module docstring)."""
+
+    def __init__(self, engine, module) -> None:  # type: ignore[no-untyped-def]
+        import torch
+
+        system = self.system = engine.system
+        self.n_inputs = len(system.inputs)
+        if engine.formulas:
+            raise Unsupported("function terms")
+        self.clamp = engine.clamp
+        self.lower = engine.lower.to(module.dtype).tolist()
+        self.upper = engine.upper.to(module.dtype).tolist()
+        values, _ = module.float_values()
+        self.base: list[tuple[int, Callable[[float], float] | None]] = [(0, None)] * engine.n_base
+        linear_inputs: list[tuple[int, list[float]]] = []
+        for group in engine.groups:
+            for key, column, i in zip(group.keys, group.columns, group.inputs, strict=True):
+                params, height = values[key]
+                if group.kind == "linear":
+                    if len(params) != self.n_inputs + 1:
+                        raise Unsupported("linear terms with a coefficient count other than n + 1")
+                    linear_inputs.append((column, list(params)))
+                    self.base[column] = (i, None)
+                    continue
+                self.base[column] = (i, _log_membership(group.kind, list(params), height))
+        self.linear_inputs = linear_inputs
+        self.literals = []  # extra literal columns: (kind, column or value, hedges)
+        for literal in engine.extras:
+            if literal.term < 0:
+                value = 0.0
+                if literal.hedges[:-1]:
+                    value = _safe_log(scalar.apply_hedges(literal.hedges[:-1], scalar.exp(value)))
+                self.literals.append((None, value, ()))
+            else:
+                column = engine.base_columns[(literal.input, literal.term)]
+                self.literals.append((column, 0.0, literal.hedges))
+        incidence = engine.incidence.tolist()
+        self.fast = []
+        for j, (r, _) in enumerate(engine.fast):
+            row = [(c, incidence[c][j]) for c in range(len(incidence)) if incidence[c][j] != 0.0]
+            self.fast.append((r, row))
+        self.slow = [(r, self._compile_slow(node, engine)) for r, node in engine.slow]
+        self.n_rules = engine.n_rules
+        log_weights = module.rules.log_weights()
+        self.log_weights = None if log_weights is None else log_weights.tolist()
+        self.outputs = []
+        dummy = torch.zeros((1, self.n_inputs), dtype=module.dtype)
+        with torch.no_grad():
+            for j, out in enumerate(system.outputs):
+                self.outputs.append(self._output(engine, module, j, out, dummy))
+
+    def _compile_slow(self, node: ir.Expression, engine) -> Callable[[list[float]], float]:  # type: ignore[no-untyped-def]
+        if isinstance(node, ir.Proposition):
+            i = next(k for k, v in enumerate(self.system.inputs) if v.name == node.variable)
+            literal = engine._literal(node, {node.variable: i})
+            hedges = node.hedges
+            if literal.term < 0:
+                value = _safe_log(scalar.apply_hedges(hedges, 0.0))
+                return lambda base: value
+            column = engine.base_columns[(i, literal.term)]
+            return lambda base: _log_hedges(hedges, base[column])
+        if isinstance(node, ir.Not):
+            inner = self._compile_slow(node.operand, engine)
+            return lambda base: _log1m(inner(base))
+        left = self._compile_slow(node.left, engine)
+        right = self._compile_slow(node.right, engine)
+        if isinstance(node, ir.And):
+            return lambda base: left(base) + right(base)
+        return lambda base: _log1m(_log1m(left(base)) + _log1m(right(base)))
+
+    def _output(self, engine, module, j, out, dummy):  # type: ignore[no-untyped-def]
+        rules = engine.outputs_rules[j]
+        if not rules or not out.enabled:
+            return None
+        picks = [r for r, _ in rules]
+        hedges = [p.hedges for _, p in rules]
+        term_list = engine.term_lists[j]
+        d = out.defuzzifier
+        integral = d is None or d.kind in ir.INTEGRAL_DEFUZZIFIERS
+        terms = module._terms
+        plan: dict[str, object] = {"picks": picks, "hedges": hedges, "integral": integral}
+        if integral:
+            centroids, log_areas = engine._centroids(out, term_list, terms, dummy)
+            plan["centroids"] = centroids.tolist()
+            plan["log_areas"] = log_areas.tolist()
+            return plan
+        ts_type = d.ts_type
+        kinds = {t.kind for t in term_list}
+        if ts_type is None or ts_type == "automatic":
+            ts_type = "tsukamoto" if kinds <= _MONOTONIC else "takagi_sugeno"
+        plan["weighted_sum"] = d.kind == "weighted_sum"
+        if kinds <= {"linear", "constant"} and ts_type == "takagi_sugeno":
+            if kinds == {"constant"}:
+                plan["constants"] = engine._constant_vector(out, term_list, terms).tolist()
+            else:
+                inputs = dummy
+                plan["coefficients"] = engine._consequent_matrix(
+                    out, term_list, terms, inputs
+                ).tolist()
+            return plan
+        values, _ = module.float_values()
+        functions = []
+        for term in term_list:
+            params, height = values[(out.name, term.name)]
+            if ts_type == "tsukamoto":
+                if scalar.tsukamoto(term.kind, 0.5, params, height) is None:
+                    raise Unsupported(term.kind)
+                functions.append(
+                    lambda w, p=list(params), h=height, k=term.kind: scalar.tsukamoto(k, w, p, h)
+                )
+            else:
+                f = scalar.membership_function(term.kind, params, height)
+                if f is None:
+                    raise Unsupported(term.kind)
+                functions.append(lambda w, f=f: f(w))
+        plan["functions"] = functions
+        return plan
+
+    def __call__(self, row: list[float], previous: list[float]) -> tuple[list[float], list[float]]:
+        if self.clamp:
+            x = [
+                maximum(scalar.minimum(v, hi), lo)
+                for v, lo, hi in zip(row, self.lower, self.upper, strict=True)
+            ]
+        else:
+            x = list(row)
+        base = [f(x[i]) if f is not None else 0.0 for i, f in self.base]
+        for column, params in self.linear_inputs:
+            y = x[0] * params[0] if self.n_inputs else params[-1]
+            for i in range(1, self.n_inputs):
+                y = y + x[i] * params[i]
+            base[column] = _safe_log(y + params[-1] if self.n_inputs else y)
+        literals = base + [
+            value if column is None else _log_hedges(hedges, base[column])
+            for column, value, hedges in self.literals
+        ]
+        firing = [_LOG_ZERO] * self.n_rules
+        for r, row_ in self.fast:
+            total = 0.0
+            for c, count in row_:
+                total += count * literals[c]
+            firing[r] = total
+        for r, f in self.slow:
+            firing[r] = f(base)
+        if self.log_weights is not None:
+            firing = [f + w for f, w in zip(firing, self.log_weights, strict=True)]
+        y = []
+        for out, plan in zip(self.system.outputs, self.outputs, strict=True):
+            y.append(self._value(out, plan, firing, x))
+        if any(v != v for v in x):
+            y = [o.default for o in self.system.outputs]
+            warnings.warn(
+                "1 input row(s) hold NaN: outputs set to the declared default there",
+                RuntimeWarning,
+                stacklevel=6,  # the caller of module(x), past torch's Module.__call__
+            )
+        return y, previous
+
+    def _value(self, out: ir.OutputVariable, plan, firing: list[float], x: list[float]) -> float:  # type: ignore[no-untyped-def]
+        if plan is None:
+            return out.default
+        logits = [firing[r] for r in plan["picks"]]
+        for k, hedges in enumerate(plan["hedges"]):
+            if hedges:
+                logits[k] = _log_hedges(hedges, logits[k])
+        if plan["integral"]:
+            logits = [v + a for v, a in zip(logits, plan["log_areas"], strict=True)]
+        top = max(logits) if all(v == v for v in logits) else math.nan
+        none_fired = top <= _FIRED
+        weights = [scalar.exp(v - top) for v in logits]
+        total = sum_weights = 0.0
+        if plan["integral"]:
+            for w, c in zip(weights, plan["centroids"], strict=True):
+                total += w * c
+            for w in weights:
+                sum_weights += w
+            y = scalar.div(total, sum_weights)
+        else:
+            if "constants" in plan:
+                for w, c in zip(weights, plan["constants"], strict=True):
+                    total += w * c
+            elif "coefficients" in plan:
+                rows = plan["coefficients"]
+                augmented = [*x, 1.0]
+                for i, xi in enumerate(augmented):
+                    a = 0.0
+                    for w, coefficients in zip(weights, rows, strict=True):
+                        a += w * coefficients[i]
+                    total += a * xi
+            else:
+                for v, w, f in zip(logits, weights, plan["functions"], strict=True):
+                    total += w * f(scalar.exp(v))
+            if plan["weighted_sum"]:
+                y = total * scalar.exp(top)
+            else:
+                for w in weights:
+                    sum_weights += w
+                y = scalar.div(total, sum_weights)
+        if none_fired or y != y:
+            y = out.default
+        if out.lock_range:
+            y = clamp(y, out.minimum, out.maximum)
+        return y
+
+
+def build_smooth(engine, module) -> RowSmooth | None:  # type: ignore[no-untyped-def]
+    try:
+        return RowSmooth(engine, module)
+    except Unsupported:
+        return None
+
+
+_LOG_ZERO = -1e30
+_FIRED = _LOG_ZERO / 1e3
+_MONOTONIC = frozenset({"arc", "concave", "ramp", "sigmoid", "s_shape", "z_shape"})

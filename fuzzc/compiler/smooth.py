@@ -488,7 +488,7 @@ class SmoothInference(nn.Module):
         warnings.warn(
             f"{int(rows.sum())} input row(s) hold NaN: outputs set to the declared default there",
             RuntimeWarning,
-            stacklevel=6,  # the caller of module(x), past torch's Module.__call__
+            stacklevel=8,  # the caller of module(x), past both modules' __call__
         )
         return torch.where(rows[:, None], defaults, y), fell | rows[:, None]
 

@@ -200,3 +200,69 @@ def test_ieee_results_where_python_would_raise() -> None:
     assert scalar.power(0.0, -1.0) == math.inf and scalar.power(1e300, 2.0) == math.inf
     assert math.isnan(scalar.minimum(math.nan, 1.0)) and math.isnan(scalar.maximum(1.0, math.nan))
     assert math.isnan(scalar.clamp(math.nan, 0.0, 1.0)) and scalar.clamp(2.0, 0.0, 1.0) == 1.0
+
+
+# ------------------------------------------------------------------------------ smooth mode
+
+
+def smooth_modules(dtype: torch.dtype):  # type: ignore[no-untyped-def]
+    from fuzzc.errors import FuzzcError
+
+    files = sorted(REFERENCE.rglob("*.fll")) + sorted((ROOT / "rules").glob("*.fz"))
+    for path in files:
+        system = load(path)
+        try:
+            yield path, system, compile_system(system, "smooth", dtype)
+        except FuzzcError:  # chained systems: smooth mode refuses them
+            continue
+
+
+@pytest.mark.skipif(not REFERENCE.is_dir(), reason=f"reference data not found at {REFERENCE}")
+def test_smooth_one_row_equals_the_batch() -> None:
+    float_path = 0
+    for path, system, module in smooth_modules(torch.float64):
+        float_path += module._prepared()[1] is not None
+        one, batch = rows_and_batch(module, points(system, 40))
+        torch.testing.assert_close(
+            one, batch, rtol=1e-12, atol=1e-12, equal_nan=True, msg=str(path)
+        )
+    assert float_path >= 60  # all but function terms
+
+
+def test_smooth_one_row_in_float32_is_the_float64_result_rounded() -> None:
+    for name in ("nav.fz", "tipper.fz", "control.fz"):
+        system = load(ROOT / "rules" / name)
+        module = compile_system(system, "smooth")  # float32, the default
+        one, batch = rows_and_batch(module, points(system, 30)[3:].float())
+        assert one.dtype == torch.float32
+        torch.testing.assert_close(one, batch, rtol=1e-5, atol=1e-5)
+
+
+def test_smooth_nan_warning_names_the_caller_on_both_paths() -> None:
+    module = compile_system(load(ROOT / "rules" / "tipper.fz"), "smooth", torch.float64)
+    for x in ([[math.nan, 5.0]], [[math.nan, 5.0], [1.0, 2.0]]):
+        with pytest.warns(RuntimeWarning, match="1 input row") as record, torch.no_grad():
+            y = module(torch.tensor(x, dtype=torch.float64))
+        assert y[0].tolist() == [15.0]
+        assert record[0].filename == __file__
+
+
+def test_smooth_gradients_skip_the_float_path() -> None:
+    from dataclasses import replace
+
+    system = load(ROOT / "rules" / "tipper.fz")
+    module = compile_system(replace(system, learn=ir.Learn()), "smooth", torch.float64)
+    y = module(torch.tensor([[3.0, 4.0]], dtype=torch.float64))
+    assert y.requires_grad
+
+
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None
+)
+@given(system=random_system(), seed=st.integers(0, 2**16))
+def test_smooth_one_row_equals_the_batch_on_random_systems(
+    system: ir.FuzzySystem, seed: int
+) -> None:
+    module = compile_system(system, "smooth", torch.float64)
+    one, batch = rows_and_batch(module, points(system, 12, seed))
+    torch.testing.assert_close(one, batch, rtol=1e-12, atol=1e-12, equal_nan=True)

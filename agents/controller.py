@@ -52,22 +52,108 @@ class Limit(NamedTuple):
 
 @dataclass(frozen=True)
 class Binding:
-    """Which feature feeds each input (in system order) and which action each output drives."""
+    """Where each input (in system order) reads its value, and which action each output drives.
+
+    `features` are the distinct named features the system reads (what a learner takes from
+    `info["features"]`), in order of first use; `sources[i]` is ("feature", k) for input i reading
+    `features[k]`, or ("obs", j) for input i reading element j of the flattened observation. An
+    empty `sources` means input i reads `features[i]`.
+    """
 
     features: tuple[str, ...]
     actions: tuple[int | None, ...]
+    sources: tuple[tuple[str, int], ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.sources:
+            sources = tuple(("feature", k) for k in range(len(self.features)))
+            object.__setattr__(self, "sources", sources)
+
+    @property
+    def reads_observation(self) -> bool:
+        return any(kind == "obs" for kind, _ in self.sources)
+
+    def gather(self, obs: torch.Tensor | None, features: torch.Tensor | None) -> torch.Tensor:
+        """The (N, inputs) matrix the rules read, from a batch of observations and features."""
+        if not self.reads_observation and features is not None and self._identity():
+            return features
+        columns = []
+        flat = obs.reshape(obs.shape[0], -1).float() if obs is not None else None
+        for kind, index in self.sources:
+            source = flat if kind == "obs" else features
+            if source is None:
+                raise FuzzcError(f"the rules read {kind} values, and none were given")
+            columns.append(source[:, index].float())
+        return torch.stack(columns, dim=1)
+
+    def _identity(self) -> bool:
+        return all(s == ("feature", k) for k, s in enumerate(self.sources)) and len(
+            self.sources
+        ) == len(self.features)
 
 
-def bind(system: ir.FuzzySystem, env_id: str) -> Binding:
-    """Resolve a system's `from` and `to action` bindings against an environment's catalogue."""
-    if env_id not in FEATURES:
+def _observation_index(variable: ir.InputVariable, env_id: str, space: Any) -> int:
+    shown = f"obs[{', '.join(str(i) for i in variable.observation or ())}]"
+    shape = tuple(getattr(space, "shape", None) or ())
+    if space is None or not shape:
         raise FuzzcError(
-            f"unknown environment {env_id!r}",
-            hint=suggest(env_id, FEATURES) or f"known: {', '.join(FEATURES)}",
+            f"input {variable.name!r} reads {shown}, but {env_id}'s observations are not an array",
+            variable.span,
         )
-    names, dims = FEATURES[env_id], ACTIONS[env_id]
-    features = []
+    index = tuple(variable.observation or ())
+    if len(index) != len(shape) or any(not 0 <= i < n for i, n in zip(index, shape, strict=False)):
+        raise FuzzcError(
+            f"input {variable.name!r} reads {shown}, but {env_id}'s observations have shape "
+            f"{shape}",
+            variable.span,
+            hint=f"indices run from obs[{', '.join('0' for _ in shape)}] to "
+            f"obs[{', '.join(str(n - 1) for n in shape)}]",
+        )
+    return int(np.ravel_multi_index(index, shape))
+
+
+def _action_dims(env_id: str, action_space: Any) -> tuple[str, ...]:
+    if env_id in ACTIONS:
+        return ACTIONS[env_id]
+    if action_space is None:
+        raise FuzzcError(f"{env_id}: the action space is needed to bind `to action N`")
+    if hasattr(action_space, "n"):
+        return ("action",)
+    count = int(np.prod(action_space.shape))
+    return tuple(f"action {i}" for i in range(count))
+
+
+def bind(
+    system: ir.FuzzySystem,
+    env_id: str,
+    observation_space: Any = None,
+    action_space: Any = None,
+) -> Binding:
+    """Resolve a system's `from` and `to action` bindings against an environment.
+
+    Named features need a fuzzc environment (its catalogue); `from obs[...]` inputs and
+    `to action N` outputs work on any Gymnasium environment whose spaces are given.
+    """
+    observed = all(v.observation is not None for v in system.inputs)
+    if env_id not in FEATURES and not observed:
+        feature = next(v for v in system.inputs if v.observation is None)
+        if env_id.startswith("fuzzc/") or observation_space is None:
+            raise FuzzcError(
+                f"unknown environment {env_id!r}",
+                hint=suggest(env_id, FEATURES) or f"known: {', '.join(FEATURES)}",
+            )
+        raise FuzzcError(
+            f"input {feature.name!r} reads a named feature, and {env_id} has none",
+            feature.span,
+            hint="read the observation instead: `from obs[I]`",
+        )
+    names = FEATURES.get(env_id, ())
+    features: list[str] = []
+    sources: list[tuple[str, int]] = []
     for variable in system.inputs:
+        if variable.observation is not None:
+            sources.append(("obs", _observation_index(variable, env_id, observation_space)))
+            continue
         feature = variable.feature or variable.name
         if feature not in names:
             raise FuzzcError(
@@ -75,7 +161,10 @@ def bind(system: ir.FuzzySystem, env_id: str) -> Binding:
                 variable.span,
                 hint=suggest(feature, names) or f"features: {', '.join(names)}",
             )
-        features.append(feature)
+        if feature not in features:
+            features.append(feature)
+        sources.append(("feature", features.index(feature)))
+    dims = _action_dims(env_id, action_space)
     actions: list[int | None] = []
     for variable in system.outputs:
         index = variable.action
@@ -94,7 +183,7 @@ def bind(system: ir.FuzzySystem, env_id: str) -> Binding:
             system.span,
             hint=f"add `to action N` to an output (actions: {', '.join(dims)})",
         )
-    return Binding(tuple(features), tuple(actions))
+    return Binding(tuple(features), tuple(actions), tuple(sources))
 
 
 def with_conditions(system: ir.FuzzySystem) -> ir.FuzzySystem:
@@ -180,18 +269,21 @@ class RuleController:
         env_id: str,
         action_space: Any = None,
         mode: str = "exact",
+        observation_space: Any = None,
     ) -> RuleController:
         from fuzzc.compiler.compile import compile_system
 
-        binding = bind(system, env_id)
-        if action_space is None:
+        observed = any(v.observation is not None for v in system.inputs)
+        if action_space is None or (observed and observation_space is None):
             import gymnasium as gym
 
             import fuzzc.agents.envs  # noqa: F401  (registers fuzzc/)
 
             env = gym.make(env_id)
-            action_space = env.action_space
+            action_space = action_space or env.action_space
+            observation_space = observation_space or env.observation_space
             env.close()
+        binding = bind(system, env_id, observation_space, action_space)
         outputs = [v.name for v in system.outputs]
         limits: list[Limit] = []
         conditional = 0
@@ -215,9 +307,16 @@ class RuleController:
         return cls(system, env_id, binding, module, action_space, limits)
 
     # ------------------------------------------------------------------------------- acting
-    def features_matrix(self, features: Sequence[Mapping[str, float]]) -> torch.Tensor:
+    def features_matrix(
+        self, features: Sequence[Mapping[str, float]], obs: Sequence[Any] | None = None
+    ) -> torch.Tensor:
+        """The rules' inputs for a batch: named features (dicts) and, where read, observations."""
         rows = [[row[name] for name in self.binding.features] for row in features]
-        return torch.tensor(rows, dtype=torch.float32)
+        named = torch.tensor(rows, dtype=torch.float32).reshape(len(rows), -1)
+        observed = None
+        if obs is not None:
+            observed = torch.as_tensor(np.stack([np.asarray(o) for o in obs]), dtype=torch.float32)
+        return self.binding.gather(observed, named)
 
     @torch.no_grad()
     def outputs(self, x: torch.Tensor) -> torch.Tensor:
@@ -226,17 +325,23 @@ class RuleController:
         count = len(self.system.outputs)
         return apply_safety(full[:, :count], full[:, count:], self.limits)
 
-    def actions(self, features: Sequence[Mapping[str, float]]) -> list[Any]:
-        """One action per feature dict, in the action space's own type."""
-        y = self.outputs(self.features_matrix(features)).numpy().astype(np.float64)
+    def actions(
+        self, features: Sequence[Mapping[str, float]], obs: Sequence[Any] | None = None
+    ) -> list[Any]:
+        """One action per feature dict (and observation), in the action space's own type."""
+        y = self.outputs(self.features_matrix(features, obs)).numpy().astype(np.float64)
         return [self._to_action(row) for row in y]
 
-    def act(self, features: Mapping[str, float]) -> Any:
-        return self.actions([features])[0]
+    def act(self, features: Mapping[str, float], obs: Any = None) -> Any:
+        return self.actions([features], None if obs is None else [obs])[0]
 
-    def act_vector(self, features: Mapping[str, np.ndarray]) -> np.ndarray:
+    def act_vector(
+        self, features: Mapping[str, np.ndarray], obs: np.ndarray | None = None
+    ) -> np.ndarray:
         """Actions for every sub-environment of a vector env, from its `info["features"]`."""
-        x = torch.from_numpy(feature_matrix(features, self.binding.features))
+        named = torch.from_numpy(feature_matrix(features, self.binding.features))
+        observed = None if obs is None else torch.as_tensor(obs, dtype=torch.float32)
+        x = self.binding.gather(observed, named)
         y = self.outputs(x).numpy().astype(np.float64)
         return np.stack([np.asarray(self._to_action(row)) for row in y])
 
@@ -354,9 +459,12 @@ def run_rules(
         )
     if episodes < 1:
         raise FuzzcError("--episodes must be at least 1")
-    bind(system, env_id)  # fail on bindings before making any environment
+    if env_id in FEATURES:  # fail on bindings before making any environment
+        bind(system, env_id, action_space=_catalogued_space(env_id))
     envs = [gym.make(env_id, shift=shift, **dict(env_kwargs or {})) for _ in range(episodes)]
-    controller = RuleController.build(system, env_id, envs[0].action_space, mode=mode)
+    controller = RuleController.build(
+        system, env_id, envs[0].action_space, mode=mode, observation_space=envs[0].observation_space
+    )
     # One batch of a few rows per step: threads only add overhead. Restored afterwards so a
     # caller's own torch work keeps its setting.
     threads = torch.get_num_threads()
@@ -372,6 +480,15 @@ def run_rules(
     return RunReport(env_id, shift, seed, results)
 
 
+def _catalogued_space(env_id: str) -> Any:
+    """A stand-in action space with the catalogue's number of dimensions (for early checks)."""
+
+    class _Dims:
+        shape = (len(ACTIONS[env_id]),)
+
+    return _Dims()
+
+
 def _run_side_by_side(
     controller: RuleController,
     envs: list[Any],
@@ -380,16 +497,20 @@ def _run_side_by_side(
     on_step: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, float]]:
     """Every env from reset (seed + i) to the end of its episode; their final metrics."""
-    features = [env.reset(seed=seed + i)[1]["features"] for i, env in enumerate(envs)]
+    starts = [env.reset(seed=seed + i) for i, env in enumerate(envs)]
+    obs = [o for o, _ in starts]
+    features = [info["features"] for _, info in starts]
     results: list[dict[str, float]] = [{} for _ in envs]
     splits = [ShiftSplit() for _ in envs]
     running = list(range(len(envs)))
+    observed = controller.binding.reads_observation
     step = 0
     while running:
-        actions = controller.actions([features[i] for i in running])
+        batch_obs = [obs[i] for i in running] if observed else None
+        actions = controller.actions([features[i] for i in running], batch_obs)
         still = []
         for i, action in zip(running, actions, strict=True):
-            _, reward, terminated, truncated, info = envs[i].step(action)
+            obs[i], reward, terminated, truncated, info = envs[i].step(action)
             features[i] = info["features"]
             splits[i].add(float(reward), info)
             if terminated or truncated:

@@ -325,8 +325,10 @@ class FuzzyLayer(nn.Module):
         env_id: str,
         action_space: Any,
         config: FusionConfig | None = None,
+        observation_space: Any = None,
     ) -> FuzzyLayer:
-        return cls(system, bind(system, env_id), action_space, config)
+        binding = bind(system, env_id, observation_space, action_space)
+        return cls(system, binding, action_space, config)
 
     # ---------------------------------------------------------------------- parameters
     def fuzzy_parameters(self) -> list[nn.Parameter]:

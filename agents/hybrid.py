@@ -73,18 +73,17 @@ class FusedPolicy(nn.Module):
         # How far the rules move the action the actor proposes (mean |fused - proposal| per
         # action dimension, over acting calls): the size of the fuzzy contribution.
         self.contribution = torch.zeros(2, dtype=torch.float64)
-        self._advice: tuple[Tensor, Advice] | None = None
+        self._advice: tuple[Tensor, Tensor | None, Advice] | None = None
 
     # ------------------------------------------------------------------ the learner's side
-    def advise(self, features: Tensor | None) -> Advice:
-        if features is None:
-            raise ValueError("a fused policy needs the environment's features")
+    def advise(self, obs: Tensor, features: Tensor | None) -> Advice:
         # The rollout asks for the distribution, then executes the sample: one fuzzy forward.
-        if self._advice is not None and self._advice[0] is features:
-            return self._advice[1]
-        advice = self.layer.advise(features)
+        cached = self._advice
+        if cached is not None and cached[0] is obs and cached[1] is features:
+            return cached[2]
+        advice = self.layer.advise(self.layer.binding.gather(obs, features))
         if not torch.is_grad_enabled():
-            self._advice = (features, advice)
+            self._advice = (obs, features, advice)
         return advice
 
     def forward(self, obs: Tensor, features: Tensor | None = None) -> Tensor:
@@ -92,12 +91,12 @@ class FusedPolicy(nn.Module):
 
     # SAC's actor (a squashed Gaussian): a fused reparameterised draw, and the mean action.
     def sample(self, obs: Tensor, features: Tensor | None = None) -> tuple[Tensor, Tensor]:
-        advice = self.advise(features)
+        advice = self.advise(obs, features)
         action, log_prob = self.actor.sample(obs, features)
         return self.layer.fuse_sample(action, log_prob, advice, self.actor.action_bias)
 
     def deterministic(self, obs: Tensor, features: Tensor | None = None) -> Tensor:
-        advice = self.advise(features)
+        advice = self.advise(obs, features)
         action = self.actor.deterministic(obs, features)
         zeros = action.new_zeros(action.shape[0])
         fused = self.layer.fuse_sample(action, zeros, advice, self.actor.action_bias)[0]
@@ -106,7 +105,7 @@ class FusedPolicy(nn.Module):
         return fused
 
     def distribution(self, obs: Tensor, features: Tensor | None = None) -> Distribution:
-        advice = self.advise(features)
+        advice = self.advise(obs, features)
         proposal = self.actor(obs, features)
         if self.layer.discrete:
             dist = self.layer.fuse_logits(proposal, advice)
@@ -132,7 +131,7 @@ class FusedPolicy(nn.Module):
     def execute(
         self, action: Tensor, obs: Tensor, features: Tensor | None
     ) -> tuple[Tensor, Tensor | None]:
-        advice = self.advise(features)
+        advice = self.advise(obs, features)
         sample = action.reshape(-1, 1).float() if self.layer.discrete else action
         shield = self.layer.shield(sample, advice)
         for record in shield.interventions:

@@ -194,7 +194,7 @@ def build_agent(config: TrainConfig, system: ir.FuzzySystem | None) -> Agent:
         )
         torch.manual_seed(config.seed)
         layer = FuzzyLayer.build(
-            with_role(system, config.role), config.env_id, action_space, fusion
+            with_role(system, config.role), config.env_id, action_space, fusion, obs_space
         )
         if not config.warm_start:
             perturb(layer, config.seed)
@@ -222,7 +222,7 @@ def build_agent(config: TrainConfig, system: ir.FuzzySystem | None) -> Agent:
             intervention_penalty=config.intervention_penalty,
             residual=config.warm_start,
         )
-        feature_names = layer.binding.features
+        feature_names = layer.binding.features or None
     learner = (SAC if sac else PPO)(
         config.env_id,
         learner_config,
@@ -316,6 +316,14 @@ def prepare_run_dir(config: TrainConfig, resume: bool, force: bool = False) -> N
             f"--out {out}: already holds a run",
             hint="continue it with --resume, replace it with --force, or choose another --out",
         )
+    from fuzzc.files import check_writable
+
+    check_writable(out / "config.json")  # the nearest existing folder is tried for real
+
+
+def create_run_dir(config: TrainConfig, force: bool) -> None:
+    """Make the run directory (after every check has passed), emptied of an old run's files."""
+    out = config.out
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".fuzzc-write-test"
@@ -345,7 +353,9 @@ def train(
     if resume:
         config = load_config(out)
     system, source = _read_rules(config, resume)
-    agent = build_agent(config, system)
+    agent = build_agent(config, system)  # bindings and settings fail here, before any file
+    if not resume:
+        create_run_dir(config, force)
     learner, policy = agent.learner, agent.policy
     checkpoint = out / "checkpoint.pt"
     if resume:

@@ -275,3 +275,53 @@ def test_init_from_an_earlier_run(tmp_path: Path) -> None:
     agent.learner.close()
     with pytest.raises(FuzzcError, match="no checkpoint.pt"):
         train(small(tmp_path / "third", init_from=tmp_path / "nowhere"))
+
+
+def test_any_gymnasium_environment_through_observation_bindings(tmp_path: Path) -> None:
+    # rules/cartpole_obs.fz reads obs[2] and obs[3] of CartPole-v1: the rules alone balance it.
+    config = small(tmp_path / "run", env_id="CartPole-v1", rules=RULES / "cartpole_obs.fz")
+    agent = build_agent(config, load_system(RULES / "cartpole_obs.fz"))
+    assert agent.feature_names is None
+    assert agent.layer is not None and agent.layer.binding.sources == (("obs", 2), ("obs", 3))
+    evaluation = evaluate_agent(agent, config, episodes=2, seed=0)
+    assert evaluation["metrics"]["return"]["mean"] == 500.0
+    agent.learner.close()
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ("from obs[3]", "reads obs[7], but CartPole-v1's observations have shape (4,)"),
+        ("from obs[3, 0]", "reads obs[3, 0], but CartPole-v1's observations have shape (4,)"),
+    ],
+)
+def test_an_observation_binding_that_does_not_fit(
+    tmp_path: Path, change: str, message: str
+) -> None:
+    text = (RULES / "cartpole_obs.fz").read_text()
+    text = text.replace("from obs[3]", "from obs[7]" if change == "from obs[3]" else change)
+    path = tmp_path / "bad.fz"
+    path.write_text(text)
+    result = runner.invoke(
+        app, ["train", "--env", "CartPole-v1", "--rules", str(path), "-o", str(tmp_path / "r")]
+    )
+    assert result.exit_code == 1 and message in result.output, result.output
+    assert "bad.fz:" in result.output  # located at the input's line
+    assert not (tmp_path / "r").exists()  # refused before any work
+
+
+def test_named_features_need_a_fuzzc_environment(tmp_path: Path) -> None:
+    result = runner.invoke(
+        app,
+        [
+            "train",
+            "--env",
+            "Pendulum-v1",
+            "--rules",
+            str(RULES / "pendulum.fz"),
+            "-o",
+            str(tmp_path / "r"),
+        ],
+    )
+    assert result.exit_code == 1
+    assert "reads a named feature, and Pendulum-v1 has none" in result.output

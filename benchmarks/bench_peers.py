@@ -1,7 +1,25 @@
 """fuzzc against its peers: the same systems, points and centroid resolution, one run.
 
     python benchmarks/bench_peers.py [--sizes 10000 1000000] [--budget 8] [--loop-points 200]
-                                     [--resolution 1000]
+                                     [--resolution 1000] [--busy] [--sections ...]
+
+Sections (`--sections peers grid reference latency`, all by default):
+
+- peers: the systems below against pyfuzzylite, scikit-fuzzy and simpful;
+- grid: grid-partitioned first-order Takagi-Sugeno systems (2 to 4 inputs, 2 to 5 gaussian sets
+  each, every rule, product conjunction: ANFIS's shape), fuzzc exact f64 against pyfuzzylite;
+- reference: every system of the reference set (../shared/reference/fuzzylite) at
+  --reference-points uniform points, fuzzc exact f64 against pyfuzzylite: the median and the
+  worst ratio, and the five slowest;
+- latency: one row per call (an agent's step, `fuzzc run`), rules/nav.fz, rules/tipper.fz and
+  rules/control.fz in exact (float64) and smooth (float32 and float64) mode, the median over
+  --latency-calls calls; pyfuzzylite's one point for comparison.
+
+`--busy` starts a process that spins on one core for the whole run (the situation of a machine
+shared with other work), and first measures fuzzc exact f64 on the peers systems without it, so
+a last table shows the busy speed as a fraction of the quiet one. The run ends with the issue's
+targets, each marked met or not with the figure measured. The header gives the load average
+before and after: on a shared machine compare ratios from the same run only.
 
 Systems: the MATLAB tipper (reference mamdani/matlab/tipper.fll: 2 inputs, Mamdani), a 3-input
 Mamdani tipper written below (the reference set has no Mamdani system with more than 2 inputs),
@@ -30,6 +48,9 @@ import contextlib
 import io
 import math
 import os
+import statistics
+import subprocess
+import sys
 import time
 import warnings
 from collections.abc import Callable
@@ -113,7 +134,19 @@ def cases() -> list[Case]:
     found.append(Case("tipper3 (3-in Mamdani)", TIPPER3))
     ts = REFERENCE / "takagi_sugeno/octave/linear_tip_calculator.fll"
     found.append(Case("linear_tip (Takagi-Sugeno)", ts.read_text()))
+    portfolio = REFERENCE / "mamdani/octave/investment_portfolio.fll"
+    found.append(Case("investment_portfolio (Einstein)", portfolio.read_text()))
     return found
+
+
+def grid_case(n_inputs: int, n_sets: int) -> Case:
+    """All n_sets ** n_inputs rules over gaussian sets, first-order consequents (bench_eval's
+    generator), written as FLL so that both libraries read the same text."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_eval import grid_tsk
+
+    system = grid_tsk(n_inputs, n_sets)
+    return Case(f"grid {n_inputs} in x {n_sets} sets ({n_sets**n_inputs} rules)", fll.write(system))
 
 
 def points(system: ir.FuzzySystem, n: int) -> np.ndarray:
@@ -323,26 +356,24 @@ def fmt_rate(rate: float) -> str:
     return f"{rate:,.0f}"
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=[10_000, 1_000_000])
-    parser.add_argument("--budget", type=float, default=8.0, help="seconds per measurement")
-    parser.add_argument("--batch", type=int, default=16_384, help="points per fuzzc call")
-    parser.add_argument("--loop-points", type=int, default=200, help="per-point peers' subset")
-    parser.add_argument("--resolution", type=int, default=1000, help="integration samples")
-    args = parser.parse_args()
+@dataclass
+class Target:
+    what: str
+    measured: str
+    met: bool
 
-    console = Console(width=170)
-    console.print(
-        f"torch {torch.__version__}, {torch.get_num_threads()} threads; budget {args.budget} s "
-        f"per measurement; centroid resolution {args.resolution} everywhere"
-    )
+
+def load_text() -> str:
+    one, five, fifteen = os.getloadavg()
+    return f"load average {one:.2f} {five:.2f} {fifteen:.2f}"
+
+
+def peers_section(args, console: Console, targets: list[Target]) -> None:  # type: ignore[no-untyped-def]
     table = Table(title="fuzzc vs peers: evaluations per second (higher is better)")
     columns = ("system", "points", "library", "evals/s", "measured on", "fuzzc exact f64 / this",
                "max |diff| vs pyfuzzylite")  # fmt: skip
     for column in columns:
         table.add_column(column, justify="left" if column in ("system", "library") else "right")
-
     for case in cases():
         system = case.system(args.resolution)
         for size in args.sizes:
@@ -376,9 +407,6 @@ def main() -> None:
                 if isinstance(m, str):
                     table.add_row(case.name, f"{size:,}", label, m, "", "", "")
                     continue
-                shared = min(len(m.outputs), len(reference.outputs))
-                diff = np.abs(m.outputs[:shared] - reference.outputs[:shared])
-                worst = float(np.nanmax(diff)) if shared and not np.isnan(diff).all() else math.nan
                 table.add_row(
                     case.name,
                     f"{size:,}",
@@ -386,9 +414,240 @@ def main() -> None:
                     fmt_rate(m.rate),
                     f"{m.measured:,}",
                     f"{base.rate / m.rate:.2f}x" if label != rows[0][0] else "1",
-                    f"{worst:.1e}",
+                    f"{max_diff(m, reference):.1e}",
                 )
             table.add_section()
+            ratio = base.rate / reference.rate
+            need = 100.0 if case.name.startswith("tipper") else 10.0
+            if case.name.startswith("tipper") and size < 1_000_000:
+                continue  # the Mamdani targets are at 1M points
+            targets.append(
+                Target(
+                    f"{case.name} at {size:,} points: >= {need:.0f}x pyfuzzylite",
+                    f"{ratio:.1f}x",
+                    ratio >= need,
+                )  # fmt: skip
+            )
+    console.print(table)
+
+
+def max_diff(m: Measurement, reference: Measurement) -> float:
+    shared = min(len(m.outputs), len(reference.outputs))
+    diff = np.abs(m.outputs[:shared] - reference.outputs[:shared])
+    return float(np.nanmax(diff)) if shared and not np.isnan(diff).all() else math.nan
+
+
+def grid_section(args, console: Console, targets: list[Target]) -> None:  # type: ignore[no-untyped-def]
+    table = Table(title="grid-partitioned Takagi-Sugeno (gaussian sets, product, linear "
+                  "consequents): evaluations per second")  # fmt: skip
+    for column in ("system", "points", "fuzzc exact f64", "pyfuzzylite", "measured on",
+                   "ratio", "max |diff|"):  # fmt: skip
+        table.add_column(column, justify="left" if column == "system" else "right")
+    worst: tuple[float, str] = (math.inf, "")
+    for n_inputs in (2, 3, 4):
+        for n_sets in (2, 3, 4, 5):
+            case = grid_case(n_inputs, n_sets)
+            system = case.system(args.resolution)
+            for size in args.sizes:
+                x = points(system, size)
+                reference = timed(pyfuzzylite_evaluator(case, args.resolution), x,
+                                  min(size, 20_000), args.budget)  # fmt: skip
+                fuzzc = timed(fuzzc_evaluator(system, "exact", torch.float64), x, args.batch,
+                              args.budget)  # fmt: skip
+                ratio = fuzzc.rate / reference.rate
+                worst = min(worst, (ratio, f"{case.name} at {size:,}"))
+                table.add_row(
+                    case.name,
+                    f"{size:,}",
+                    fmt_rate(fuzzc.rate),
+                    fmt_rate(reference.rate),
+                    f"{reference.measured:,}",
+                    f"{ratio:.1f}x",
+                    f"{max_diff(fuzzc, reference):.1e}",
+                )
+            table.add_section()
+    console.print(table)
+    targets.append(Target("every grid system (2-4 inputs x 2-5 sets), every size: >= 10x",
+                          f"worst {worst[0]:.1f}x ({worst[1]})", worst[0] >= 10.0))  # fmt: skip
+
+
+def reference_section(args, console: Console, targets: list[Target]) -> None:  # type: ignore[no-untyped-def]
+    import fuzzylite as fl
+
+    ratios: list[tuple[float, str, float, float]] = []
+    n = args.reference_points
+    for path in sorted(REFERENCE.rglob("*.fll")):
+        text = path.read_text()
+        system = fll.read(text, path.stem)
+        x = points(system, n)
+        module = compile_system(system, "exact", torch.float64)
+        xt = torch.as_tensor(x)
+        engine = fl.FllImporter().from_string(text)
+
+        def peer(engine=engine, x=x) -> None:  # type: ignore[no-untyped-def]
+            engine.input_values = x
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                engine.process()
+
+        def ours(module=module, xt=xt) -> None:  # type: ignore[no-untyped-def]
+            with torch.no_grad(), warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                module(xt)
+
+        peer_s = median_seconds(peer, 3)
+        ours_s = median_seconds(ours, 7)
+        ratios.append((peer_s / ours_s, str(path.relative_to(REFERENCE)), n / ours_s, n / peer_s))
+    ratios.sort()
+    median = statistics.median(r for r, *_ in ratios)
+    table = Table(title=f"the reference set: {len(ratios)} systems at {n:,} uniform points, fuzzc "
+                  "exact f64 / pyfuzzylite (median of repeated calls each)")  # fmt: skip
+    for column in ("", "system", "fuzzc evals/s", "pyfuzzylite evals/s", "ratio"):
+        table.add_column(column, justify="left" if column in ("", "system") else "right")
+    table.add_row("median", "", "", "", f"{median:.1f}x")
+    for i, (ratio, name, ours_rate, peer_rate) in enumerate(ratios[:5]):
+        label = "worst" if i == 0 else f"{i + 1}th slowest" if i > 2 else f"{i + 1}nd slowest"
+        table.add_row(label if i else "worst", name, fmt_rate(ours_rate), fmt_rate(peer_rate),
+                      f"{ratio:.1f}x")  # fmt: skip
+    table.add_row("best", ratios[-1][1], fmt_rate(ratios[-1][2]), fmt_rate(ratios[-1][3]),
+                  f"{ratios[-1][0]:.1f}x")  # fmt: skip
+    console.print(table)
+    targets.append(Target(f"reference set median at {n:,} points: >= 10x",
+                          f"{median:.1f}x (worst {ratios[0][0]:.1f}x: {ratios[0][1]})",
+                          median >= 10.0))  # fmt: skip
+
+
+def median_seconds(f: Callable[[], None], repeats: int) -> float:
+    f()  # warm-up: compiled plans, allocations
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        f()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def latency_section(args, console: Console, targets: list[Target]) -> None:  # type: ignore[no-untyped-def]
+    import fuzzylite as fl
+
+    from fuzzc.interop import load
+
+    table = Table(title=f"one row per call: microseconds (median of {args.latency_calls:,} calls, "
+                  "a new row each; lower is better)")  # fmt: skip
+    for column in ("rules", "fuzzc exact f64", "fuzzc smooth f32", "fuzzc smooth f64",
+                   "pyfuzzylite (one point)"):  # fmt: skip
+        table.add_column(column, justify="left" if column == "rules" else "right")
+    worst = 0.0
+    for name in ("nav.fz", "tipper.fz", "control.fz"):
+        system = load(ROOT / "rules" / name)
+        rows = points(system, args.latency_calls)
+        cells = []
+        for mode, dtype in (("exact", torch.float64), ("smooth", torch.float32),
+                            ("smooth", torch.float64)):  # fmt: skip
+            module = compile_system(system, mode, dtype)
+            tensors = [torch.tensor(row, dtype=dtype)[None] for row in rows]
+            with torch.no_grad():
+                for t in tensors[:50]:
+                    module(t)
+                times = []
+                for t in tensors:
+                    start = time.perf_counter()
+                    module(t)
+                    times.append(time.perf_counter() - start)
+            micro = statistics.median(times) * 1e6
+            if name in ("nav.fz", "tipper.fz"):
+                worst = max(worst, micro)
+            cells.append(f"{micro:.1f}")
+        engine = fl.FllImporter().from_string(fll.write(replace(system, safety=())))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            times = []
+            for row in rows[: min(len(rows), 500)]:
+                start = time.perf_counter()
+                for variable, value in zip(engine.input_variables, row, strict=True):
+                    variable.value = value
+                engine.process()
+                times.append(time.perf_counter() - start)
+        cells.append(f"{statistics.median(times) * 1e6:.1f}")
+        table.add_row(f"rules/{name}", *cells)
+    console.print(table)
+    targets.append(Target("one row, rules/nav.fz and rules/tipper.fz, exact and smooth: <= 50 us",
+                          f"slowest {worst:.1f} us", worst <= 50.0))  # fmt: skip
+
+
+def spinner() -> subprocess.Popen[bytes]:
+    """A process that keeps one core busy until terminated."""
+    return subprocess.Popen([sys.executable, "-c", "while True: pass"])
+
+
+def quiet_rates(args) -> dict[tuple[str, int], float]:  # type: ignore[no-untyped-def]
+    """fuzzc exact f64 on the peers systems, median of three passes."""
+    rates = {}
+    for case in cases():
+        system = case.system(args.resolution)
+        evaluate = fuzzc_evaluator(system, "exact", torch.float64)
+        for size in args.sizes:
+            x = points(system, size)
+            runs = [timed(evaluate, x, args.batch, args.budget).rate for _ in range(3)]
+            rates[(case.name, size)] = statistics.median(runs)
+    return rates
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[10_000, 1_000_000])
+    parser.add_argument("--budget", type=float, default=8.0, help="seconds per measurement")
+    parser.add_argument("--batch", type=int, default=16_384, help="points per fuzzc call")
+    parser.add_argument("--loop-points", type=int, default=200, help="per-point peers' subset")
+    parser.add_argument("--resolution", type=int, default=1000, help="integration samples")
+    parser.add_argument("--busy", action="store_true", help="a spinning process beside the run")
+    parser.add_argument("--sections", nargs="+", default=["peers", "grid", "reference", "latency"],
+                        choices=["peers", "grid", "reference", "latency"])  # fmt: skip
+    parser.add_argument("--reference-points", type=int, default=2_000)
+    parser.add_argument("--latency-calls", type=int, default=2_000)
+    args = parser.parse_args()
+
+    console = Console(width=170)
+    console.print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads (fuzzc picks per call, "
+        f"see fuzzc/compiler/threads.py), OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}; "
+        f"budget {args.budget} s per measurement; centroid resolution {args.resolution} "
+        f"everywhere; {os.cpu_count()} cores; {load_text()}"
+    )
+    targets: list[Target] = []
+    quiet = quiet_rates(args) if args.busy else {}
+    busy = spinner() if args.busy else None
+    try:
+        if busy is not None:
+            console.print(f"busy: process {busy.pid} spins on a core for the whole run")
+        sections = {"peers": peers_section, "grid": grid_section,
+                    "reference": reference_section, "latency": latency_section}  # fmt: skip
+        for name, section in sections.items():
+            if name in args.sections:
+                section(args, console, targets)
+        if busy is not None:
+            loaded = quiet_rates(args)
+            table = Table(title="fuzzc exact f64 with a core kept busy, against the same without")
+            for column in ("system", "points", "quiet evals/s", "busy evals/s", "busy / quiet"):
+                table.add_column(column, justify="left" if column == "system" else "right")
+            lowest = math.inf
+            for (name, size), rate in quiet.items():
+                fraction = loaded[(name, size)] / rate
+                lowest = min(lowest, fraction)
+                table.add_row(name, f"{size:,}", fmt_rate(rate), fmt_rate(loaded[(name, size)]),
+                              f"{fraction:.0%}")  # fmt: skip
+            console.print(table)
+            targets.append(Target("busy machine: >= 80% of the quiet speed", f"lowest {lowest:.0%}",
+                                  lowest >= 0.8))  # fmt: skip
+    finally:
+        if busy is not None:
+            busy.terminate()
+            busy.wait()
+    table = Table(title=f"targets (issue 10); {load_text()} at the end")
+    for column in ("target", "measured", "met"):
+        table.add_column(column)
+    for t in targets:
+        table.add_row(t.what, t.measured, "yes" if t.met else "NO")
     console.print(table)
 
 

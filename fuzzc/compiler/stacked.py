@@ -287,22 +287,8 @@ class StackedExact:
             params = [values[self._key(i, t)] for i, t in terms]
             columns = list(zip(*(p for p, _ in params), strict=True))
             heights = [h for _, h in params]
-            if form == "fused" and kind != "gaussian":
-                # a, b - a, c, c - b (triangle) / a, b - a, d, d - c (trapezoid)
-                first, second = columns[0], columns[1]
-                last, before = columns[-1], columns[-2]
-                rise = tuple(b - a for a, b in zip(first, second, strict=True))
-                fall = tuple(d - c for c, d in zip(before, last, strict=True))
-                if all(_power_of_two(v) for v in (*rise, *fall)):
-                    # x / 2^k and x * 2^-k round the same exact value: the cheaper operation
-                    form = "fused_reciprocal"
-                    rise = tuple(1.0 / v for v in rise)
-                    fall = tuple(1.0 / v for v in fall)
-                columns = [first, rise, last, fall]
-            elif form == "fused" and kind == "gaussian":
-                # exp(-(x - mean)^2 / (2 sigma^2)), the quotient's sign moved to the divisor:
-                # (-a) / b == a / (-b) exactly; sigma ** 2 rounds like torch's sigma * sigma.
-                columns = [columns[0], tuple(-(2.0 * v**2) for v in columns[1])]
+            if form == "fused":
+                form, columns = _fused_parameters(kind, columns)
             span = _span([i for i, _ in terms])
             shape = (-1, 1) if span is None else (span[1] - span[0], span[2], 1)
             groups.append(
@@ -413,14 +399,13 @@ class StackedExact:
 
     def _unit_safe(self, groups: list[_MembershipGroup], weights: list[float]) -> bool:
         for group in groups:
-            if group.form not in ("fused", "fused_reciprocal") and group.kind != "gaussian":
+            if not group.form.startswith("fused"):
                 return False
             for term_ref in group.terms:
                 params, height = self.engine_values[self._key(*term_ref)]
                 if not 0.0 <= height <= 1.0:
                     return False
-                if group.kind == "gaussian" and not (math.isfinite(params[0]) and params[1] > 0):
-                    return False
+
         for group in self.rule_groups:
             if not all(0.0 <= weights[r] <= 1.0 for r in group.rules):
                 return False
@@ -530,7 +515,7 @@ class StackedExact:
             columns = torch.clamp(columns, prepared.lower, prepared.upper)
         # One sum says whether every input is finite (a NaN or an infinity makes it NaN or
         # infinite, as does an overflow: then the careful path, which is right either way).
-        finite = n == 0 or bool(torch.isfinite(columns.sum()))
+        finite = n == 0 or math.isfinite(float(columns.sum()))
         if n <= rows:
             y, state = self._block(columns, prepared, previous, finite)
         else:
@@ -597,24 +582,8 @@ class StackedExact:
                 x = columns[group.span[0] : group.span[1], None]
             else:
                 x = columns.index_select(0, group.inputs)
-            if group.kind == "gaussian" and group.form == "fused":
-                mean, divisor = group.params
-                y = x - mean
-                y.square_().div_(divisor).exp_()
-                if group.height is not None:
-                    y.mul_(group.height)
-            elif group.form in ("fused", "fused_reciprocal"):
-                a, rise, end, fall = group.params
-                y = x - a
-                down = end - x
-                if group.form == "fused":
-                    y.div_(rise)
-                    down.div_(fall)
-                else:
-                    y.mul_(rise)
-                    down.mul_(fall)
-                torch.minimum(y, down, out=y)
-                y.clamp_(0.0, 1.0)
+            if group.form.startswith("fused"):
+                y = _fused(group.kind, group.form, x, group.params)
                 if group.height is not None:
                     y.mul_(group.height)
             elif group.form == "general":
@@ -707,15 +676,113 @@ class StackedExact:
 
 
 def _fusable(kind: str, p: list[float]) -> bool:
-    if kind == "gaussian":  # NaN propagates through exp: fuzzylite's NaN guard changes nothing
-        return all(math.isfinite(v) for v in p) and p[1] != 0.0
+    """Whether a term has a short form that computes fuzzylite's value exactly (see `_fused`)."""
+    if not all(math.isfinite(v) for v in p):
+        return False
+    if kind == "gaussian":
+        return p[1] != 0.0
     if kind == "triangle":
-        a, b, c = p
-        return all(math.isfinite(v) for v in p) and a < b < c
+        return p[0] < p[1] < p[2]
     if kind == "trapezoid":
-        a, b, c, d = p
-        return all(math.isfinite(v) for v in p) and a < b <= c < d
+        return p[0] < p[1] <= p[2] < p[3]
+    if kind == "ramp":
+        return p[0] != p[1]
+    if kind == "sigmoid":
+        return True
+    if kind == "bell":
+        return p[1] != 0.0 and p[2] != 0.0
+    if kind in ("s_shape", "z_shape"):
+        return p[0] < p[1]
     return False
+
+
+def _fused_parameters(
+    kind: str, columns: list[tuple[float, ...]]
+) -> tuple[str, list[tuple[float, ...]]]:
+    """The parameters `_fused` reads, computed once: the same floats fuzzylite's formula
+    computes on the way (b - a, 2 sigma^2, ...), and reciprocals where they are exact."""
+    if kind == "gaussian":
+        # exp(-(x - mean)^2 / (2 sigma^2)), the quotient's sign moved to the divisor:
+        # (-a) / b == a / (-b) exactly; sigma ** 2 rounds like torch's sigma * sigma.
+        return "fused", [columns[0], tuple(-(2.0 * v**2) for v in columns[1])]
+    if kind == "sigmoid":
+        return "fused", [columns[0], tuple(-v for v in columns[1])]
+    if kind == "bell":
+        return "fused", [columns[0], columns[1], tuple(2.0 * v for v in columns[2])]
+    if kind in ("s_shape", "z_shape"):
+        starts, ends = columns
+        pairs = list(zip(starts, ends, strict=True))
+        spans = tuple(e - s for s, e in pairs)
+        return "fused", [starts, ends, spans, tuple(0.5 * (s + e) for s, e in pairs)]
+    if kind == "ramp":
+        # (s - x) / (s - e) is (x - s) / (e - s) exactly: both signs flip. One formula for
+        # both directions, clamped to [0, 1] where fuzzylite has its 0 and 1 branches.
+        spans = [tuple(e - s for s, e in zip(columns[0], columns[1], strict=True))]
+        if all(_power_of_two(abs(v)) for v in spans[0]):
+            return "fused_reciprocal", [columns[0], tuple(1.0 / v for v in spans[0])]
+        return "fused", [columns[0], spans[0]]
+    # triangle (a, b, c) / trapezoid (a, b, c, d): a, b - a, last, last - before
+    first, second = columns[0], columns[1]
+    last, before = columns[-1], columns[-2]
+    rise = tuple(b - a for a, b in zip(first, second, strict=True))
+    fall = tuple(d - c for c, d in zip(before, last, strict=True))
+    if all(_power_of_two(v) for v in (*rise, *fall)):
+        # x / 2^k and x * 2^-k round the same exact value: the cheaper operation
+        return "fused_reciprocal", [first, tuple(1.0 / v for v in rise), last,
+                                    tuple(1.0 / v for v in fall)]  # fmt: skip
+    return "fused", [first, rise, last, fall]
+
+
+def _fused(kind: str, form: str, x: Tensor, params: list[Tensor]) -> Tensor:
+    """Memberships of terms with `_fusable` parameters (heights apart), bit for bit fuzzylite's.
+
+    NaN inputs propagate through each formula, which is what fuzzylite's NaN guard gives;
+    infinite inputs reach the same 0 or 1.
+    """
+    reciprocal = form == "fused_reciprocal"
+    if kind == "gaussian":
+        mean, divisor = params
+        y = x - mean
+        return y.square_().div_(divisor).exp_()
+    if kind == "sigmoid":  # 1 / (1 + exp(-slope (x - inflection)))
+        inflection, negative_slope = params
+        y = x - inflection
+        y.mul_(negative_slope).exp_().add_(1.0)
+        return torch.div(1.0, y, out=y)
+    if kind == "bell":  # 1 / (1 + |(x - c) / w| ^ 2s)
+        center, width, exponent = params
+        y = x - center
+        y.div_(width).abs_().pow_(exponent).add_(1.0)
+        return torch.div(1.0, y, out=y)
+    if kind in ("s_shape", "z_shape"):
+        # fuzzylite's branches: 0 (1) up to s, 2 r^2 (1 - 2 r^2) up to the middle with
+        # r = (x - s) / (e - s), then 1 - 2 r^2 (2 r^2) with r = (x - e) / (e - s), 1 (0) from e
+        # on. Clamping r to its side of 0 gives the outer branches' 0 and 1 exactly.
+        start, end, span, middle = params
+        low = x - start
+        low.div_(span).clamp_(min=0.0).square_().mul_(2.0)
+        high = x - end
+        high.div_(span).clamp_(max=0.0).square_().mul_(2.0)
+        if kind == "s_shape":
+            return torch.where(x <= middle, low, high.neg_().add_(1.0))
+        return torch.where(x < middle, low.neg_().add_(1.0), high)
+    if kind == "ramp":  # clamp((x - s) / (e - s), 0, 1)
+        start, span = params
+        y = x - start
+        (y.mul_ if reciprocal else y.div_)(span)
+        return y.clamp_(0.0, 1.0)
+    # triangle, trapezoid: min((x - a) / (b - a), (last - x) / (last - before)) in [0, 1]
+    a, rise, end, fall = params
+    y = x - a
+    down = end - x
+    if reciprocal:
+        y.mul_(rise)
+        down.mul_(fall)
+    else:
+        y.div_(rise)
+        down.div_(fall)
+    torch.minimum(y, down, out=y)
+    return y.clamp_(0.0, 1.0)
 
 
 def _grid_leaves(rows: list[list[int]], tensor: Callable[..., Tensor]) -> list[_LeafRows] | None:

@@ -163,3 +163,37 @@ def test_lock_previous_is_carried_across_calls_and_row_blocks() -> None:
     torch.testing.assert_close(
         fast_module.previous_outputs, slow_module.previous_outputs, equal_nan=True
     )
+
+
+@pytest.mark.parametrize(
+    "kind", ["triangle", "trapezoid", "gaussian", "ramp", "sigmoid", "bell", "s_shape", "z_shape"]
+)
+def test_fused_memberships_are_fuzzylites_bit_for_bit(kind: str) -> None:
+    from fuzzc.compiler.membership import membership
+    from fuzzc.compiler.stacked import _fusable, _fused, _fused_parameters
+    from fuzzc.terms import TERM_KINDS
+
+    generator = np.random.default_rng(len(kind))
+    count = len(TERM_KINDS[kind].params)
+    checked = 0
+    for _ in range(200):
+        params = np.round(generator.uniform(-1, 2, count), int(generator.integers(1, 4))).tolist()
+        if kind in ("triangle", "trapezoid", "s_shape", "z_shape"):
+            params.sort()
+        if not _fusable(kind, params):
+            continue
+        x = torch.tensor(
+            [*generator.uniform(-1.5, 2.5, 40), *params, math.nan, math.inf, -math.inf],
+            dtype=torch.float64,
+        )[None]
+        form, columns = _fused_parameters(kind, [(p,) for p in params])
+        fused = _fused(
+            kind, form, x, [torch.tensor(c, dtype=torch.float64)[:, None] for c in columns]
+        )
+        tensors = [torch.tensor(p, dtype=torch.float64) for p in params]
+        expected = membership(kind, x, tensors, torch.tensor(1.0, dtype=torch.float64))
+        assert torch.equal(torch.isnan(fused), torch.isnan(expected)), (kind, params)
+        same = (fused == expected) | torch.isnan(expected)
+        assert bool(same.all()), (kind, params, x[~same], fused[~same], expected[~same])
+        checked += 1
+    assert checked > 100

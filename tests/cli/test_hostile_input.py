@@ -109,6 +109,9 @@ ROWS: list[Row] = [
         skip=frozenset({"crlf", "bom", "symlink", "directory-out", "symlink-out", "kept-mode"}),
     ),
     Row("evaluate", ("evaluate", IN), "dir"),
+    Row("explain", ("explain", IN, *SETS), "fz"),
+    Row("explain", ("explain", IN, *SETS, "--html", OUT), "fz", out="report.html"),
+    Row("explain", ("explain", IN, "--episode", "0", "--step", "0"), "dir"),
 ]
 
 # ------------------------------------------------------------------------------------ corpus

@@ -25,9 +25,20 @@ ALLOWED: dict[str, set[str]] = {
     "compiler": {CORE, "language", "compiler"},
     "interop": {CORE, "language", "compiler", "interop"},
     "learning": {CORE, "language", "compiler", "learning"},
-    "api": {CORE, "language", "compiler", "interop", "learning", "api"},
-    "agents": {CORE, "language", "compiler", "interop", "learning", "api", "agents"},
-    "commands": {CORE, "language", "compiler", "interop", "learning", "api", "agents", "commands"},
+    "analysis": {CORE, "language", "compiler", "analysis"},
+    "api": {CORE, "language", "compiler", "interop", "learning", "analysis", "api"},
+    "agents": {CORE, "language", "compiler", "interop", "learning", "analysis", "api", "agents"},
+    "commands": {
+        CORE,
+        "language",
+        "compiler",
+        "interop",
+        "learning",
+        "analysis",
+        "api",
+        "agents",
+        "commands",
+    },
 }
 
 
@@ -39,7 +50,7 @@ def stage(module: str) -> str:
         return "commands"
     if module == "fuzzc.api":
         return "api"
-    if len(parts) > 1 and parts[1] in ("language", "compiler", "interop", "learning"):
+    if len(parts) > 1 and parts[1] in ("language", "compiler", "interop", "learning", "analysis"):
         return parts[1]
     return CORE
 

@@ -459,8 +459,13 @@ def run_rules(
         )
     if episodes < 1:
         raise FuzzcError("--episodes must be at least 1")
-    if env_id in FEATURES:  # fail on bindings before making any environment
-        bind(system, env_id, action_space=_catalogued_space(env_id))
+    if env_id not in FEATURES:  # its episodes report the fuzzc environments' metrics
+        raise FuzzcError(
+            f"unknown environment {env_id!r}",
+            hint=suggest(env_id, FEATURES) or f"known: {', '.join(FEATURES)}",
+        )
+    # Fail on bindings before making any environment.
+    bind(system, env_id, action_space=_catalogued_space(env_id))
     envs = [gym.make(env_id, shift=shift, **dict(env_kwargs or {})) for _ in range(episodes)]
     controller = RuleController.build(
         system, env_id, envs[0].action_space, mode=mode, observation_space=envs[0].observation_space

@@ -36,6 +36,10 @@ def import_command(
             "uses 101) instead of fuzzylite's 1000 midpoints.",
         ),
     ] = None,
+    block: Annotated[
+        str | None,
+        typer.Option("--block", help="The FCL FUNCTION_BLOCK to read, when a file has several."),
+    ] = None,
     force: Annotated[
         bool,
         flag("--force", help="Write the .fz even if `fuzzc check` finds errors (to fix by hand)."),
@@ -53,7 +57,7 @@ def import_command(
     with reporting(debug):
         if output is not None:
             check_writable(output)
-        imported = import_system(file, source, samples)
+        imported = import_system(file, source, samples, block=block)
         # The conversion succeeded; what `fuzzc check` says about the result is news too (e.g. a
         # Sugeno output whose MATLAB range is [0 0]), located in the file it came from.
         for diagnostic in imported.diagnostics:

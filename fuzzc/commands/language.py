@@ -20,7 +20,7 @@ from fuzzc.commands.common import (
     system_suffix,
     write_atomic,
 )
-from fuzzc.errors import FuzzcError
+from fuzzc.errors import Diagnostic, FuzzcError
 
 Files = Annotated[
     list[Path], typer.Argument(metavar="FILE", help="Rule files (.fz; .fll/.fis/.fcl for check).")
@@ -28,19 +28,21 @@ Files = Annotated[
 _STYLE = {"error": "red", "warning": "yellow", "note": "cyan"}
 
 
-def _load(path: Path) -> tuple[ir.FuzzySystem, str]:
-    """Parse any supported file; the source text comes back for excerpts in diagnostics."""
-    from fuzzc.api import read_source
-
+def _load(path: Path) -> tuple[ir.FuzzySystem, str, list[Diagnostic]]:
+    """Parse any supported file; the source text comes back for excerpts in diagnostics, and
+    what the reader noticed on the way (an encoding guessed, a count that does not match)."""
     suffix = system_suffix(path)
-    text = read_source(path)
     if suffix == ".fz":
+        from fuzzc.api import read_source
         from fuzzc.language.parser import parse
 
-        return parse(text, str(path)), text
-    from fuzzc.interop import read_text
+        text = read_source(path)
+        return parse(text, str(path)), text, []
+    from fuzzc.interop import read_file
 
-    return read_text(text, suffix.lstrip("."), str(path)), text
+    notes: list[Diagnostic] = []
+    system, text = read_file(path, suffix.lstrip("."), notes=notes)
+    return system, text, notes
 
 
 def check_files(paths: list[Path]) -> tuple[int, int]:
@@ -50,8 +52,8 @@ def check_files(paths: list[Path]) -> tuple[int, int]:
     n_errors = n_warnings = 0
     for path in paths:
         try:
-            system, text = _load(path)
-            diagnostics = check(system)
+            system, text, notes = _load(path)
+            diagnostics = [*notes, *check(system)]
         except FuzzcError as err:
             err_console.print(err.render(), style="red", markup=False)
             n_errors += 1
@@ -256,7 +258,7 @@ def show_command(
     Example: fuzzc show rules/tipper.fz
     """
     with reporting(debug):
-        system, _ = _load(file)
+        system, _, _ = _load(file)
         if system.description:
             console.print(Text(f"{system.name}: {system.description}", style="bold"))
         if system.environment:

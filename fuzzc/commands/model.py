@@ -22,6 +22,7 @@ from fuzzc.commands.common import (
     write_atomic,
 )
 from fuzzc.errors import FuzzcError
+from fuzzc.language.numbers import parse_number
 
 FILE_HELP = "A .fz rule file, or .fll / .fis / .fcl, or a compiled .pt artifact."
 
@@ -90,7 +91,7 @@ def _parse_sets(values: list[str], names: tuple[str, ...]) -> list[float]:
                 hint=suggest(name, names) or f"inputs: {', '.join(names)}",
             )
         try:
-            given[name] = float(text)
+            given[name] = parse_number(text.strip())
         except ValueError:
             raise FuzzcError(f"--set {name}={text}: {text!r} is not a number") from None
     missing = [n for n in names if n not in given]
@@ -146,7 +147,7 @@ def _read_points(path: Path, names: tuple[str, ...]) -> list[list[float]]:
                 f"--input {path}:{number}: {len(row)} values for {len(header)} columns"
             )
         try:
-            values = dict(zip(header, (float(cell) for cell in row), strict=True))
+            values = dict(zip(header, (parse_number(cell.strip()) for cell in row), strict=True))
         except ValueError:
             raise FuzzcError(f"--input {path}:{number}: not a number in {row!r}") from None
         points.append([values[n] for n in names])

@@ -1,10 +1,11 @@
 """CLI commands: learning from data and reading the result back as rules.
 
+    fuzzc init DATA.csv --target COL -o START.fz                a starting rule file from data
     fuzzc fit RULES.fz DATA.csv --target COL -o LEARNED.fz     train, write the learned rules
     fuzzc export-learned RUN/last.pt -o LEARNED.fz [--digits N] [--simplify]
     fuzzc diff BEFORE.fz AFTER.fz                               how the sets and rules moved
 
-Thin wrappers: the work is in `fuzzc.learning` (fit, export, simplify and diff).
+Thin wrappers: the work is in `fuzzc.learning` (init, fit, export, simplify and diff).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from fuzzc.errors import FuzzcError
 
 def register(app: typer.Typer) -> None:
     """Add this group's commands to the app."""
+    app.command("init")(init_command)
     app.command("fit")(fit_command)
     app.command("export-learned")(export_learned_command)
     app.command("diff")(diff_command)
@@ -56,8 +58,17 @@ def fit_command(
     resume: Annotated[
         bool, flag("--resume", help="Continue from the run's last checkpoint.")
     ] = False,
+    method: Annotated[
+        str,
+        typer.Option(
+            help="auto (hybrid for Takagi-Sugeno outputs, else adam), hybrid, adam or lbfgs."
+        ),
+    ] = "auto",
     epochs: Annotated[int, typer.Option(help="Most epochs to run.")] = 2000,
-    lr: Annotated[float, typer.Option(help="Adam learning rate.")] = 0.01,
+    lr: Annotated[float, typer.Option(help="Adam learning rate (start of its schedule).")] = 0.01,
+    lr_final: Annotated[
+        float, typer.Option(help="The cosine schedule ends at lr * this (1: constant).")
+    ] = 0.01,
     batch_size: Annotated[int, typer.Option(help="Rows per step; 0 = all training rows.")] = 0,
     beta: Annotated[float, typer.Option(help="Weight of L_reg (set width/order/universe).")] = 0.01,
     eta: Annotated[float, typer.Option(help="Weight of L_interp (L1 on rule weights).")] = 0.001,
@@ -95,6 +106,8 @@ def fit_command(
         config = FitConfig(
             epochs=epochs,
             lr=lr,
+            method=method,
+            lr_final=lr_final,
             batch_size=batch_size,
             beta=beta,
             eta=eta,
@@ -123,10 +136,61 @@ def fit_command(
         val = f"{result.val_rmse:.6g}" if result.val_rmse is not None else "-"
         stop = "early stop" if result.stopped_early else "epoch budget"
         err_console.print(
-            f"fit: {result.epochs} epochs ({stop}), best at epoch {result.best_epoch}; "
+            f"fit ({result.method}): {result.epochs} epochs ({stop}), "
+            f"best at epoch {result.best_epoch}; "
             f"RMSE train {result.train_rmse:.6g}, validation {val}; "
             f"wrote {output} (checkpoints in {run})"
         )
+
+
+def init_command(
+    data: Annotated[Path, typer.Argument(help="CSV with a header row: inputs and the target.")],
+    target: Annotated[
+        str, typer.Option("--target", "-t", metavar="COLUMN", help="The column to predict.")
+    ],
+    output: Annotated[Path, typer.Option("--output", "-o", help="Where to write the .fz.")],
+    inputs: Annotated[
+        str | None,
+        typer.Option(metavar="A,B,...", help="Input columns (default: every other column)."),
+    ] = None,
+    terms: Annotated[int, typer.Option(help="Sets per input (grid) or clusters.")] = 3,
+    method: Annotated[
+        str, typer.Option(help="grid (evenly spaced, genfis1) or cluster (fuzzy c-means).")
+    ] = "grid",
+    margin: Annotated[float, typer.Option(help="Universe margin, a fraction of the range.")] = 0.05,
+    name: Annotated[str, typer.Option(help="The system's name.")] = "learned",
+    seed: Annotated[int, typer.Option(help="Seed of the clustering's start.")] = 0,
+    debug: Debug = False,
+) -> None:
+    """Write a starting rule file from data: Gaussian sets, first-order rules, all `learn`.
+
+    Example: fuzzc init train.csv --target y --terms 3 -o start.fz && fuzzc fit start.fz ...
+    """
+    from fuzzc.learning.fit import read_table
+    from fuzzc.learning.init import initial_rules
+
+    with reporting(debug):
+        check_writable(output)
+        try:
+            header, rows = read_table(data)
+        except csv.Error as err:
+            raise FuzzcError(f"{data}: not a CSV file ({err})") from None
+        chosen = [c.strip() for c in inputs.split(",")] if inputs is not None else None
+        text = initial_rules(
+            header,
+            rows,
+            target,
+            inputs=chosen,
+            terms=terms,
+            method=method,
+            margin=margin,
+            name=name,
+            source=str(data),
+            seed=seed,
+        )
+        write_atomic(output, text)
+        rules = sum(line.lstrip().startswith("if ") for line in text.splitlines())
+        err_console.print(f"init: {rules} rules; wrote {output}")
 
 
 def export_learned_command(

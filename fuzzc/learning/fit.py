@@ -1,6 +1,16 @@
-"""Fitting a fuzzy system to data: Adam on the composite objective, in smooth mode.
+"""Fitting a fuzzy system to data on the composite objective, in smooth mode.
 
     L = task MSE + beta * L_reg (membership complexity) + eta * L_interp (L1 on rule weights)
+
+Methods (`FitConfig.method`):
+- `hybrid` (Jang 1993): each epoch the learnable Takagi-Sugeno consequents are solved by ridge
+  least squares given the current firing strengths (`fuzzc.learning.lstsq`), then the premises
+  (membership parameters, rule weights) take Adam steps on L. The default ("auto") for
+  zero- and first-order Takagi-Sugeno outputs;
+- `adam`: Adam on every learnable parameter (the default, via "auto", for other outputs);
+- `lbfgs`: torch's L-BFGS with a strong-Wolfe line search on the full batch, for small data.
+The Adam step size follows a cosine schedule from `lr` down to `lr * lr_final` over `epochs`
+(a function of the epoch alone, so resuming needs no scheduler state).
 
 Read `_fit()` top to bottom: data split, module and optimizer, (resume), the epoch loop with
 early stopping and checkpoints, then the best parameters back as IR. Only the parameters the
@@ -46,6 +56,9 @@ from fuzzc.learning.losses import (
     membership_complexity,
     rule_sparsity,
 )
+from fuzzc.learning.lstsq import DEFAULT_RIDGE, ConsequentSolver
+
+METHODS = ("auto", "hybrid", "adam", "lbfgs")
 
 
 @dataclass(frozen=True)
@@ -53,7 +66,11 @@ class FitConfig:
     """Every setting of a fit, with its default (the CLI's flags mirror these)."""
 
     epochs: int = 2000  # upper bound; early stopping usually ends sooner
-    lr: float = 0.01  # Adam step size
+    lr: float = 0.01  # Adam step size at the start of the schedule
+    method: str = "auto"  # auto | hybrid | adam | lbfgs (auto: hybrid where it applies)
+    lr_final: float = 0.01  # the cosine schedule ends at lr * lr_final (1: a constant lr)
+    ridge: float = DEFAULT_RIDGE  # hybrid: Tikhonov term of the consequents' least squares
+    lbfgs_iterations: int = 20  # lbfgs: inner iterations per epoch
     batch_size: int = 0  # 0: the whole training set in every step
     beta: float = 0.01  # weight of L_reg, the membership-complexity hinges
     eta: float = 0.001  # weight of L_interp, L1 on learnable rule weights
@@ -71,6 +88,10 @@ class FitConfig:
         checks = {
             "epochs": self.epochs >= 1,
             "lr": self.lr > 0 and math.isfinite(self.lr),
+            "method": self.method in METHODS,
+            "lr-final": 0 < self.lr_final <= 1,
+            "ridge": self.ridge >= 0 and math.isfinite(self.ridge),
+            "lbfgs-iterations": self.lbfgs_iterations >= 1,
             "batch-size": self.batch_size >= 0,
             "beta": self.beta >= 0,
             "eta": self.eta >= 0,
@@ -329,6 +350,7 @@ class FitResult:
     train_rmse: float
     val_rmse: float | None
     history: list[dict[str, float]] = field(default_factory=list)
+    method: str = "adam"  # the method that ran ("auto" resolved)
 
 
 class FitInterrupted(FuzzcError):
@@ -401,8 +423,11 @@ def _fit(
             f"system {system.name!r} has nothing to learn",
             hint="mark variables, terms or rule weights `learn` in the .fz file",
         )
-    # foreach: one fused update over all the (many, small) parameter tensors of a fuzzy system.
-    optimizer = torch.optim.Adam(learnable, lr=config.lr, foreach=True)
+    method, solver = _method(config, module, system, data.outputs)
+    if solver is not None:  # the least squares owns the consequents: the gradient step not
+        owned = {id(p) for p in solver.parameters()}
+        learnable = [p for p in learnable if id(p) not in owned]
+    optimizer = _optimizer(method, learnable, config)
     order = initial_order(system)
     geometry = SetGeometry(module, system)
     batches = torch.Generator().manual_seed(config.seed + 1)
@@ -414,6 +439,22 @@ def _fit(
     def task_loss(x: Tensor, y: Tensor) -> Tensor:
         return torch.mean((module(x)[:, output_columns] - y) ** 2)
 
+    def objective(x: Tensor, y: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        task = task_loss(x, y)
+        reg = interp = torch.zeros((), dtype=dtype)
+        if config.beta > 0:
+            sets = geometry.table(module)
+            reg = membership_complexity(sets, order, config.min_width, config.max_width)
+        if config.eta > 0:
+            interp = rule_sparsity(learnable_weights(module))
+        loss = task + config.beta * reg + config.eta * interp
+        if not torch.isfinite(loss):
+            raise FuzzcError(
+                f"the loss became {loss.item()} in epoch {state['epoch'] + 1}",
+                hint="try a smaller --lr, or check the data for extreme values",
+            )
+        return loss, reg, interp
+
     def save(finished: bool = False) -> None:
         if checkpoint_path is None:
             return
@@ -421,7 +462,7 @@ def _fit(
             system=system,
             config=dataclasses.asdict(config),
             model_state=_copy(module.state_dict()),
-            optimizer_state=optimizer.state_dict(),
+            optimizer_state=optimizer.state_dict() if optimizer is not None else {},
             rng_state=batches.get_state(),
             epoch=state["epoch"],
             best_state=state["best_state"],
@@ -439,25 +480,21 @@ def _fit(
     with _stop_requests() as stop_requested:
         while state["epoch"] < config.epochs and not state["finished"]:
             module.train()
-            order_of_rows = torch.randperm(len(train_rows), generator=batches)
-            for start in range(0, len(train_rows), batch_size):
-                rows = order_of_rows[start : start + batch_size]
-                task = task_loss(x_train[rows], y_train[rows])
-                reg = interp = torch.zeros((), dtype=dtype)
-                if config.beta > 0:
-                    sets = geometry.table(module)
-                    reg = membership_complexity(sets, order, config.min_width, config.max_width)
-                if config.eta > 0:
-                    interp = rule_sparsity(learnable_weights(module))
-                loss = task + config.beta * reg + config.eta * interp
-                if not torch.isfinite(loss):
-                    raise FuzzcError(
-                        f"the loss became {loss.item()} in epoch {state['epoch'] + 1}",
-                        hint="try a smaller --lr, or check the data for extreme values",
-                    )
-                optimizer.zero_grad()
-                loss.backward()
-                optimizer.step()
+            if solver is not None:  # Jang's forward pass: consequents by least squares
+                solver.solve(module, x_train, y_train, output_columns)
+            reg = interp = torch.zeros((), dtype=dtype)
+            if isinstance(optimizer, torch.optim.LBFGS):
+                reg, interp = _lbfgs_epoch(optimizer, objective, x_train, y_train)
+            elif optimizer is not None:
+                for group in optimizer.param_groups:
+                    group["lr"] = _scheduled_lr(config, state["epoch"])
+                order_of_rows = torch.randperm(len(train_rows), generator=batches)
+                for start in range(0, len(train_rows), batch_size):
+                    rows = order_of_rows[start : start + batch_size]
+                    loss, reg, interp = objective(x_train[rows], y_train[rows])
+                    optimizer.zero_grad()
+                    loss.backward()
+                    optimizer.step()
 
             # Early stopping on the validation MSE (the task alone: that is what we report).
             module.eval()
@@ -508,7 +545,70 @@ def _fit(
         train_rmse=train_rmse,
         val_rmse=val_rmse,
         history=state["history"],
+        method=method,
     )
+
+
+def _method(
+    config: FitConfig, module: Any, system: FuzzySystem, outputs: tuple[str, ...]
+) -> tuple[str, ConsequentSolver | None]:
+    """The method that runs, and the least-squares solver where it is hybrid."""
+    if config.method in ("adam", "lbfgs"):
+        return config.method, None
+    solver = ConsequentSolver.build(module, system, outputs, config.ridge)
+    if solver.solves:
+        return "hybrid", solver
+    if config.method == "hybrid":
+        raise FuzzcError(
+            "--method hybrid: no targeted output has learnable Takagi-Sugeno consequents "
+            "(constant or linear terms marked learn, weighted average or sum)",
+            hint="use --method adam for Mamdani outputs",
+        )
+    return "adam", None
+
+
+def _optimizer(
+    method: str, parameters: list[Tensor], config: FitConfig
+) -> torch.optim.Optimizer | None:
+    if not parameters:  # hybrid with fixed premises: the least squares is the whole fit
+        return None
+    if method == "lbfgs":
+        return torch.optim.LBFGS(
+            parameters,
+            lr=1.0,
+            max_iter=config.lbfgs_iterations,
+            history_size=20,
+            line_search_fn="strong_wolfe",
+        )
+    # foreach: one fused update over all the (many, small) parameter tensors of a fuzzy system.
+    return torch.optim.Adam(parameters, lr=config.lr, foreach=True)
+
+
+def _lbfgs_epoch(
+    optimizer: torch.optim.LBFGS,
+    objective: Callable[[Tensor, Tensor], tuple[Tensor, Tensor, Tensor]],
+    x: Tensor,
+    y: Tensor,
+) -> tuple[Tensor, Tensor]:
+    """One L-BFGS step (its inner iterations and line search) on the full batch."""
+    last: list[Tensor] = []
+
+    def closure() -> Tensor:
+        optimizer.zero_grad()
+        loss, reg, interp = objective(x, y)
+        loss.backward()
+        last[:] = [reg.detach(), interp.detach()]
+        return loss
+
+    optimizer.step(closure)  # type: ignore[no-untyped-call]
+    return last[0], last[1]
+
+
+def _scheduled_lr(config: FitConfig, epoch: int) -> float:
+    """Cosine from lr (epoch 0) to lr * lr_final (the last epoch of the budget)."""
+    progress = epoch / max(config.epochs - 1, 1)
+    factor = config.lr_final + (1 - config.lr_final) * 0.5 * (1 + math.cos(math.pi * progress))
+    return config.lr * factor
 
 
 def _fresh_state(module: Any) -> dict[str, Any]:
@@ -529,7 +629,7 @@ def _resume(
     config: FitConfig,
     data: Dataset,
     module: Any,
-    optimizer: torch.optim.Optimizer,
+    optimizer: torch.optim.Optimizer | None,
     batches: torch.Generator,
 ) -> dict[str, Any]:
     """Restore a fit from its last checkpoint, refusing one from a different run."""
@@ -557,7 +657,8 @@ def _resume(
             hint="resume with the same flags, or start a new run",
         )
     module.load_state_dict(checkpoint.model_state)
-    optimizer.load_state_dict(checkpoint.optimizer_state)
+    if optimizer is not None:
+        optimizer.load_state_dict(checkpoint.optimizer_state)
     batches.set_state(checkpoint.rng_state)
     return {
         "epoch": checkpoint.epoch,

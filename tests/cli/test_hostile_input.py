@@ -94,6 +94,7 @@ ROWS: list[Row] = [
     Row("export", ("export", IN, "--to", "fll", "-o", OUT), "fll", out="out.fll"),
     Row("fit", ("fit", IN, CSV, *FIT, "-o", OUT), "fz", out="learned.fz"),
     Row("fit", ("fit", RULES, IN, *FIT, "-o", OUT, "--seed", "1"), "csv", out="learned.fz"),
+    Row("init", ("init", IN, "-t", "tip", "-o", OUT), "csv", out="start.fz"),
     Row("export-learned", ("export-learned", IN, "-o", OUT), "checkpoint", out="learned.fz"),
     Row("diff", ("diff", IN, RULES), "fz"),
     Row("diff", ("diff", RULES, IN), "fll"),

@@ -55,8 +55,9 @@ def _fit(tmp_path: Path | None = None, **settings):  # type: ignore[no-untyped-d
 
 
 def test_fit_lowers_the_error_and_moves_only_learnable_parameters() -> None:
-    before = _fit(epochs=1)
-    after = _fit()
+    # Adam: hybrid (the default here) solves the constants in its first epoch (test_hybrid.py)
+    before = _fit(epochs=1, method="adam")
+    after = _fit(method="adam")
     assert after.train_rmse < 0.5 * before.train_rmse
     assert after.learned.input("x").term("high") == parse(RULES).input("x").term("high")
     assert after.learned.input("x").term("medium") != parse(RULES).input("x").term("medium")

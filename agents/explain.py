@@ -440,3 +440,86 @@ def global_blocks(view: GlobalView, rules: Any) -> list[Any]:
         ),
         Image("membership functions (learned)", membership_png(rules)),
     ]
+
+
+# ------------------------------------------------------------------------------ recording
+
+
+def annotate(frame: np.ndarray, lines: list[str]) -> np.ndarray:
+    """The frame with `lines` written in its top-left corner, on a light band for contrast."""
+    from PIL import Image, ImageDraw
+
+    image = Image.fromarray(np.ascontiguousarray(frame[..., :3]).astype(np.uint8))
+    draw = ImageDraw.Draw(image)
+    height = 12 * len(lines) + 6
+    draw.rectangle((0, 0, image.width, height), fill=(255, 255, 255))
+    for k, line in enumerate(lines):
+        draw.text((4, 3 + 12 * k), line, fill=(0, 0, 0))
+    return np.asarray(image)
+
+
+def caption(step: Step, top: int = 2) -> list[str]:
+    """What a frame says: where it is, the action, and the rules firing most at that step."""
+    d = step.decision
+    actions = ", ".join(f"{a.output or a.action}={a.executed:.3g}" for a in d.actions)
+    lines = [f"episode {step.episode} step {step.step}: {actions}"]
+    for r in d.rules.fired[:top]:
+        lines.append(f"{r.strength:.2f} {r.text}"[:100])
+    for record in d.interventions:
+        lines.append(f"{record['by']}: {float(record['change']):+.3g}"[:100])
+    return lines
+
+
+def record_frames(
+    agent: Any,
+    config: Any,
+    episodes: int,
+    seed: int,
+    *,
+    max_steps: int | None = None,
+    every: int = 1,
+    top: int = 2,
+) -> list[np.ndarray]:
+    """Frames of the evaluation episodes (`rgb_array`), each captioned with its top rules."""
+    if every < 1:
+        raise FuzzcError("--every must be at least 1")
+    frames = []
+    for step in rollout(agent, config, episodes, seed, max_steps=max_steps, frames=True):
+        if step.step % every:
+            continue
+        if step.frame is None:
+            raise FuzzcError(f"{config.env_id} draws no rgb_array frames")
+        frames.append(annotate(step.frame, caption(step, top)))
+    return frames
+
+
+def encode(frames: list[np.ndarray], suffix: str, fps: int) -> bytes:
+    """GIF (Pillow) or MP4 (imageio's ffmpeg plugin, where it is installed) bytes."""
+    import io
+
+    if not frames:
+        raise FuzzcError("no frames to write")
+    if suffix == ".gif":
+        from PIL import Image
+
+        images = [Image.fromarray(f) for f in frames]
+        buffer = io.BytesIO()
+        images[0].save(
+            buffer,
+            format="GIF",
+            save_all=True,
+            append_images=images[1:],
+            duration=max(int(1000 / fps), 20),
+            loop=0,
+        )
+        return buffer.getvalue()
+    if suffix == ".mp4":
+        try:
+            import imageio.v3 as iio
+        except ImportError:
+            raise FuzzcError(
+                "writing .mp4 needs imageio with its ffmpeg plugin",
+                hint="pip install 'imageio[ffmpeg]', or write a .gif",
+            ) from None
+        return bytes(iio.imwrite("<bytes>", np.stack(frames), extension=".mp4", fps=fps))
+    raise FuzzcError(f"cannot write {suffix or 'a file without extension'}: use .gif or .mp4")

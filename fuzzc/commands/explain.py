@@ -314,6 +314,47 @@ def _pairs(items: list[str]) -> dict[str, float]:
     return values
 
 
+def record_command(
+    run: Annotated[Path, typer.Argument(help="A run directory (from fuzzc train).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="The .gif (or .mp4) to write.")],
+    episodes: Annotated[int, typer.Option("--episodes", help="Evaluation episodes.")] = 1,
+    max_steps: Annotated[
+        int | None, typer.Option("--max-steps", help="At most N steps an episode.")
+    ] = None,
+    every: Annotated[int, typer.Option("--every", help="Keep every Nth frame.")] = 1,
+    fps: Annotated[int, typer.Option("--fps", help="Frames per second.")] = 25,
+    seed: Annotated[
+        int | None, typer.Option("--seed", help="Episode i resets with seed S + i.")
+    ] = None,
+    debug: Debug = False,
+) -> None:
+    """Film a trained run's evaluation episodes with the rules firing most written on each frame.
+
+    Example: fuzzc record runs/cartpole --episodes 1 -o cartpole.gif
+    """
+    from fuzzc.agents import explain as agent_explain
+    from fuzzc.agents.train import load_run
+
+    with reporting(debug):
+        suffix = output.suffix.lower()
+        if suffix not in (".gif", ".mp4"):
+            raise FuzzcError(f"-o {output}: write a .gif or an .mp4")
+        if fps < 1:
+            raise FuzzcError("--fps must be at least 1")
+        if max_steps is not None and max_steps < 1:
+            raise FuzzcError("--max-steps must be at least 1")
+        check_writable(output)
+        config, agent = load_run(run)
+        start = config.seed + 10_000 if seed is None else seed
+        with notes_from_warnings():
+            frames = agent_explain.record_frames(
+                agent, config, episodes, start, max_steps=max_steps, every=every
+            )
+        write_atomic(output, agent_explain.encode(frames, suffix, fps))
+        console.print(f"wrote {output} ({len(frames)} frames)")
+
+
 def register(app: typer.Typer) -> None:
     """Add this group's commands to the app."""
     app.command("explain")(explain_command)
+    app.command("record")(record_command)

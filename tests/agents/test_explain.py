@@ -150,3 +150,28 @@ def test_cli_decision_global_view_json_and_html(run: Path, tmp_path: Path) -> No
     assert "candidates to delete" in text and "<td>dead</td>" in text
     result = runner.invoke(app, ["explain", str(run), "--episode", "0"])
     assert result.exit_code == 1 and "--episode and --step go together" in result.stderr
+
+
+def test_record_writes_captioned_frames(run: Path, tmp_path: Path) -> None:
+    from PIL import Image
+
+    from fuzzc.agents.explain import caption
+
+    config, agent = load_run(run)
+    first = next(rollout(agent, config, 1, config.seed + 10_000))
+    lines = caption(first)
+    assert lines[0].startswith("episode 0 step 0: push=")
+    assert (
+        lines[1]
+        == f"{first.decision.rules.fired[0].strength:.2f} {first.decision.rules.fired[0].text}"
+    )
+    out = tmp_path / "run.gif"
+    args = ["record", str(run), "--episodes", "2", "--max-steps", "3", "-o", str(out)]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "(6 frames)" in result.stdout
+    with Image.open(out) as image:
+        assert image.n_frames == 6 and image.size == (600, 400)
+    result = runner.invoke(app, ["record", str(run), "-o", str(tmp_path / "run.png")])
+    assert result.exit_code == 1 and "write a .gif or an .mp4" in result.stderr
+    assert not (tmp_path / "run.png").exists()

@@ -113,6 +113,8 @@ ROWS: list[Row] = [
     Row("explain", ("explain", IN, *SETS), "fz"),
     Row("explain", ("explain", IN, *SETS, "--html", OUT), "fz", out="report.html"),
     Row("explain", ("explain", IN, "--episode", "0", "--step", "0"), "dir"),
+    # A run directory is a folder: its hostile cases fail before anything is written.
+    Row("record", ("record", IN, "--max-steps", "2", "-o", "run.gif"), "dir"),
 ]
 
 # ------------------------------------------------------------------------------------ corpus

@@ -1,0 +1,203 @@
+"""`fuzzc verify`: proofs or counterexamples for a rule file's output ranges and safety promises."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.table import Table
+
+from fuzzc.commands.common import Debug, console, err_console, flag, load_any, reporting
+from fuzzc.errors import FuzzcError
+
+PREFIX = "system property safety "
+
+
+def _boxes(values: list[str]) -> dict[str, tuple[float, float]]:
+    found: dict[str, tuple[float, float]] = {}
+    for item in values:
+        name, sep, bounds = item.partition("=")
+        lo, colon, hi = bounds.partition(":")
+        try:
+            if not (sep and colon and name):
+                raise ValueError
+            found[name.strip()] = (float(lo), float(hi))
+        except ValueError:
+            raise FuzzcError(
+                f"--box {item!r}: expected NAME=LO:HI", hint="for example --box clearance=0:1"
+            ) from None
+    return found
+
+
+def parse_property(text: str) -> Any:
+    """A property in safety-constraint syntax: `[if COND then] OUTPUT <= v` (or >= v, in [a, b])."""
+    from fuzzc.language.parser import parse
+
+    try:
+        system = parse(PREFIX + text + " end", "--property")
+    except FuzzcError as err:
+        raise FuzzcError(f"--property {text!r}: {err.message}", None, hint=err.hint) from None
+    if len(system.safety) != 1:
+        raise FuzzcError(
+            f"--property {text!r}: expected one property",
+            hint="for example --property 'if clearance is near then acceleration <= 0'",
+        )
+    return system.safety[0]
+
+
+def _check_names(system: Any, constraint: Any, text: str) -> None:
+    from fuzzc import ir
+
+    outputs = [o.name for o in system.outputs]
+    if constraint.output not in outputs:
+        raise FuzzcError(
+            f"--property {text!r}: {constraint.output!r} is not an output "
+            f"(outputs: {', '.join(outputs)})"
+        )
+    if constraint.condition is None:
+        return
+    for p in ir.propositions(constraint.condition):
+        try:
+            variable = system.input(p.variable)
+        except KeyError:
+            inputs = ", ".join(v.name for v in system.inputs)
+            raise FuzzcError(
+                f"--property {text!r}: the condition reads {p.variable!r}, which is not an input "
+                f"(inputs: {inputs})"
+            ) from None
+        if p.term is not None and p.term not in [t.name for t in variable.terms]:
+            terms = ", ".join(t.name for t in variable.terms)
+            raise FuzzcError(
+                f"--property {text!r}: input {p.variable!r} has no term {p.term!r} (terms: {terms})"
+            )
+
+
+def action_bounds(system: Any) -> tuple[dict[str, tuple[float, float]] | None, bool, str]:
+    """The action bounds of each output that drives an action of the file's environment."""
+    if system.environment is None:
+        return None, False, "no environment: any actor value, no action bounds"
+    import gymnasium as gym
+
+    import fuzzc.agents.envs  # noqa: F401  (registers fuzzc/)
+    from fuzzc.agents.controller import bind
+
+    try:
+        env = gym.make(system.environment)
+    except Exception as err:  # an unknown id, a missing optional dependency
+        return None, False, f"environment {system.environment} unavailable ({err}): no bounds"
+    space, observations = env.action_space, env.observation_space
+    env.close()
+    binding = bind(system, system.environment, observations, space)
+    discrete = hasattr(space, "n")
+    bounds = {}
+    for out, dim in zip(system.outputs, binding.actions, strict=True):
+        if dim is None:
+            continue
+        if discrete:
+            bounds[out.name] = (0.0, float(space.n - 1))
+        else:
+            bounds[out.name] = (float(space.low[dim]), float(space.high[dim]))
+    return bounds, discrete, f"action bounds of {system.environment}"
+
+
+def _describe(result: Any) -> str:
+    if result.counterexample is not None:
+        where = ", ".join(f"{k}={v:.6g}" for k, v in result.counterexample.items())
+        gives = ", ".join(f"{k}={v:.6g}" for k, v in result.witness.items())
+        return f"counterexample {where} gives {gives}"
+    if result.bounds is not None:
+        text = f"[{result.bounds.lo:.6g}, {result.bounds.hi:.6g}]"
+        if result.may_be_nan:
+            text += " or NaN"
+        if result.sampled is not None:
+            text += f"; sampled [{result.sampled.lo:.6g}, {result.sampled.hi:.6g}]"
+        return text
+    return result.detail
+
+
+def verify_command(
+    file: Annotated[Path, typer.Argument(help="A .fz rule file (or .fll / .fis / .fcl).")],
+    box: Annotated[
+        list[str] | None,
+        typer.Option("--box", help="Narrow an input: NAME=LO:HI (default: its universe)."),
+    ] = None,
+    properties: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--property",
+            help="`[if COND then] OUTPUT <= v` (or >= v, in [a, b]): wherever COND's degree "
+            ">= 0.5, the rule file's output (before its safety section) keeps the limit.",
+        ),
+    ] = None,
+    time_limit: Annotated[
+        float, typer.Option("--time-limit", help="Seconds per property.", min=0.01)
+    ] = 10.0,
+    max_boxes: Annotated[
+        int, typer.Option("--max-boxes", help="Boxes explored per property.", min=1)
+    ] = 20000,
+    as_json: Annotated[bool, flag("--json", help="Print the results as JSON.")] = False,
+    debug: Debug = False,
+) -> None:
+    """Prove or refute a rule file's output ranges, safety section and properties.
+
+    Every output's range over the box; each safety constraint for the rule file's executed
+    outputs and, after fusion with any actor action in the action bounds, for the shield (the
+    supervisory guarantee); each --property. Verdicts: proved, refuted (with a counterexample
+    that plain evaluation gives), unknown (time or box limit, or an unsupported construct).
+    Exit status 1 when a property is refuted.
+
+    Example: fuzzc verify rules/nav.fz --property 'if clearance is near then acceleration <= 0'
+    """
+    from fuzzc.analysis.verify import Constraint, Limits, Verifier
+
+    with reporting(debug):
+        limits = Limits(time=time_limit, boxes=max_boxes)
+        boxes = _boxes(box or [])
+        parsed = [(text, parse_property(text)) for text in properties or []]
+        system = load_any(file, artifacts=False)
+        for text, constraint in parsed:
+            _check_names(system, constraint, text)
+        verifier = Verifier(system, boxes, limits)
+        results = [verifier.output_range(o.name) for o in system.outputs]
+        results += verifier.safety()
+        bounds, discrete, source = action_bounds(system) if system.safety else (None, False, "")
+        results += verifier.supervisory(bounds, discrete)
+        for text, constraint in parsed:
+            results.append(verifier.bound(Constraint.of(constraint), text))
+        if as_json:
+            data = {
+                "file": str(file),
+                "box": {
+                    v.name: [i.lo, i.hi] for v, i in zip(system.inputs, verifier.root, strict=True)
+                },
+                "action_bounds": source,
+                "results": [r.to_data() for r in results],
+            }
+            typer.echo(json.dumps(data, indent=2))
+        else:
+            table = Table(title=f"verify {file}" + (f" ({source})" if source else ""))
+            for column in ("property", "verdict", "seconds", "boxes", "result"):
+                table.add_column(
+                    column, justify="right" if column in ("seconds", "boxes") else "left"
+                )
+            colours = {"proved": "green", "refuted": "red", "unknown": "yellow"}
+            for r in results:
+                table.add_row(
+                    r.name,
+                    f"[{colours[r.verdict]}]{r.verdict}[/]",
+                    f"{r.seconds:.3f}",
+                    str(r.boxes),
+                    _describe(r),
+                )
+            console.print(table)
+        refuted = [r.name for r in results if r.verdict == "refuted"]
+        if refuted:
+            err_console.print(f"refuted: {', '.join(refuted)}", style="red", markup=False)
+            raise typer.Exit(1)
+
+
+def register(app: typer.Typer) -> None:
+    """Add this group's commands to the app."""
+    app.command("verify")(verify_command)

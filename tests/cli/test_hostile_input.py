@@ -115,6 +115,7 @@ ROWS: list[Row] = [
     Row("explain", ("explain", IN, "--episode", "0", "--step", "0"), "dir"),
     # A run directory is a folder: its hostile cases fail before anything is written.
     Row("record", ("record", IN, "--max-steps", "2", "-o", "run.gif"), "dir"),
+    Row("verify", ("verify", IN, "--max-boxes", "20", "--time-limit", "1"), "fz"),
 ]
 
 # ------------------------------------------------------------------------------------ corpus

@@ -193,6 +193,9 @@ class SAC:
         self.policy, self.critic = policy, critic
         self.target = copy.deepcopy(critic).requires_grad_(False)
         self.critic_parameters = list(critic.parameters())
+        # Only these are frozen for the actor's loss and released after it (a critic may
+        # arrive with parameters of its own held fixed).
+        self._trainable_critic = [p for p in self.critic_parameters if p.requires_grad]
         self.target_parameters = list(self.target.parameters())
 
         # Optimisers (fused Adam: one kernel per step for all of a network's parameters).
@@ -320,7 +323,7 @@ class SAC:
         critic_loss.backward()
         self.critic_optimizer.step()
 
-        for parameter in self.critic_parameters:  # constants in the actor's loss
+        for parameter in self._trainable_critic:  # constants in the actor's loss
             parameter.requires_grad_(False)
         q_pi = self.critic(batch.obs, actions_pi, batch.features).min(0).values
         actor_loss = (alpha * log_pi - q_pi).mean()
@@ -330,7 +333,7 @@ class SAC:
             parameter.grad = None
         actor_loss.backward()
         self.actor_optimizer.step()
-        for parameter in self.critic_parameters:
+        for parameter in self._trainable_critic:
             parameter.requires_grad_(True)
 
         with torch.no_grad():

@@ -15,7 +15,13 @@ from gymnasium.wrappers import TimeLimit
 from torch import Tensor, nn
 
 from fuzzc.agents.buffers import ReplayBuffer
-from fuzzc.agents.networks import CNNEncoder, MLPEncoder, SquashedGaussianPolicy
+from fuzzc.agents.networks import (
+    CNNEncoder,
+    Flatten,
+    MLPEncoder,
+    SquashedGaussianPolicy,
+    TwinQCritic,
+)
 from fuzzc.agents.sac import SAC, SACConfig
 
 TINY = {"hidden": (32, 32), "batch_size": 32, "learning_starts": 20}
@@ -163,6 +169,19 @@ def test_targets_follow_the_critics_by_polyak_averaging() -> None:
     for old, new, target in zip(before, after_critic, after_target, strict=True):
         assert torch.allclose(target, 0.9 * old + 0.1 * new, atol=1e-6)
     assert all(p.requires_grad for p in agent.critic.parameters())  # released after the actor
+    agent.close()
+
+
+def test_a_critic_parameter_held_fixed_stays_fixed() -> None:
+    space = Drift.action_space
+    critic = TwinQCritic(Flatten((1,)), 1, space.low, space.high, hidden=(8,))
+    critic.layers[0].bias.requires_grad_(False)
+    agent = SAC(Drift, SACConfig(total_steps=30, **TINY), critic=critic)
+    bias = critic.layers[0].bias.detach().clone()
+    agent.learn()
+    assert not critic.layers[0].bias.requires_grad
+    assert torch.equal(critic.layers[0].bias, bias)
+    assert not torch.equal(critic.layers[0].weight, agent.target.layers[0].weight)  # it learned
     agent.close()
 
 

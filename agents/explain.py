@@ -22,6 +22,7 @@ the override).
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -193,8 +194,10 @@ def rollout(
     *,
     max_steps: int | None = None,
     frames: bool = False,
+    first: int = 0,
 ) -> Iterator[Step]:
-    """The run's deterministic evaluation episodes, one decision at a time (module docstring)."""
+    """The run's deterministic evaluation episodes `first`, `first + 1`, ... (episode i resets
+    with `seed + i`), one decision at a time."""
     from fuzzc.agents.common import env_factory
     from fuzzc.agents.envs.features import feature_matrix
     from fuzzc.agents.train import _env_kwargs
@@ -208,7 +211,7 @@ def rollout(
     if frames:
         kwargs["render_mode"] = "rgb_array"
     names = agent.feature_names
-    for episode in range(episodes):
+    for episode in range(first, first + episodes):
         env = env_factory(config.env_id, kwargs)()
         try:
             obs, info = env.reset(seed=seed + episode)
@@ -239,10 +242,8 @@ def find_step(agent: Any, config: Any, episode: int, step: int, seed: int) -> St
     """Step `step` of evaluation episode `episode` (both from 0)."""
     if episode < 0 or step < 0:
         raise FuzzcError("--episode and --step count from 0")
-    last = None
-    for found in rollout(agent, config, episode + 1, seed, max_steps=step + 1):
-        if found.episode == episode:
-            last = found
+    walked = deque(rollout(agent, config, 1, seed, max_steps=step + 1, first=episode), maxlen=1)
+    last = walked[0] if walked else None
     if last is None or last.step != step:
         length = 0 if last is None else last.step + 1
         raise FuzzcError(
@@ -289,7 +290,6 @@ class GlobalView:
     steps: int
     usage: Usage
     interventions: dict[str, dict[str, float]] = field(default_factory=dict)
-    returns: list[float] = field(default_factory=list)
     contribution: float = 0.0  # mean |fused - proposal| per action dimension
 
     def to_data(self) -> dict[str, Any]:
@@ -347,7 +347,7 @@ def global_view(
             entry["max_change"] = max(entry["max_change"], size)
     for entry in counts.values():
         entry["mean_change"] /= entry["count"]
-    return GlobalView(episodes, seed, steps, usage, counts, [], moved / steps if steps else 0.0)
+    return GlobalView(episodes, seed, steps, usage, counts, moved / steps if steps else 0.0)
 
 
 # ------------------------------------------------------------------------------ the report

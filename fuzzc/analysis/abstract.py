@@ -361,6 +361,8 @@ class AbstractSystem:
     def _integral(
         self, out: ir.OutputVariable, d: ir.Defuzzifier, terms: list[_Activation]
     ) -> Bound:
+        if not terms:  # nothing aggregated: the empty set has no centroid nor maximum
+            return Bound(None, True)
         x, cache = self._grid(out, d, [a.term for a in terms])
         s = SNORMS[out.aggregation or ""]
         lower = torch.zeros(len(x), dtype=torch.float64)

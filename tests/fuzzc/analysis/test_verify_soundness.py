@@ -1,0 +1,175 @@
+"""Soundness of the verifier's bounds: they contain every output exact mode computes.
+
+Over generated systems (every term kind, norm, hedge, activation and defuzzifier the strategies
+draw), on the whole universe and on random sub-boxes, and for each kind, norm and hedge alone on
+random intervals. Lock-previous is switched off (it carries state between calls, which a bound
+on one call does not cover); what the verifier reports unsupported is skipped, and the share it
+supports is checked so the property cannot pass by skipping everything.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import replace
+
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fuzzc import ir
+from fuzzc.analysis.abstract import AbstractSystem, Bound
+from fuzzc.analysis.intervals import (
+    Interval,
+    Unsupported,
+    apply_hedges,
+    membership_range,
+    snorm,
+    tnorm,
+)
+from fuzzc.analysis.verify import Limits, Verifier
+from fuzzc.compiler.compile import compile_system
+from fuzzc.compiler.membership import membership
+from fuzzc.compiler.norms import HEDGES, SNORMS, TNORMS
+from fuzzc.compiler.norms import apply_hedges as exact_hedges
+from fuzzc.errors import FuzzcError
+from tests.fuzzc.strategies import shaped_terms, systems
+
+SUPPORTED: dict[str, int] = {"yes": 0, "no": 0}
+
+
+def _stateless(system: ir.FuzzySystem) -> ir.FuzzySystem:
+    return replace(system, outputs=tuple(replace(o, lock_previous=False) for o in system.outputs))
+
+
+def _samples(box: tuple[Interval, ...], seed: int, n: int = 200) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    lo = torch.tensor([i.lo for i in box], dtype=torch.float64)
+    hi = torch.tensor([i.hi for i in box], dtype=torch.float64)
+    x = lo + (hi - lo) * torch.rand(n, len(box), generator=g, dtype=torch.float64)
+    corners = torch.stack([lo, hi, 0.5 * (lo + hi)])
+    return torch.cat([x, corners])
+
+
+def _exact(system: ir.FuzzySystem, x: torch.Tensor) -> torch.Tensor:
+    module = compile_system(system, "exact", torch.float64)
+    with warnings.catch_warnings(), torch.no_grad():
+        warnings.simplefilter("ignore")
+        return module(x)
+
+
+def _assert_contains(bounds: list[Bound], y: torch.Tensor) -> None:
+    for j, bound in enumerate(bounds):
+        column = y[:, j]
+        nan = torch.isnan(column)
+        if bool(nan.any()):
+            assert bound.nan, f"output {j} is NaN somewhere, its bound {bound} says never"
+        values = column[~nan]
+        if values.numel():
+            assert bound.value is not None, f"output {j} has values, its bound {bound} none"
+            assert bound.value.lo <= float(values.min()), (j, bound, float(values.min()))
+            assert float(values.max()) <= bound.value.hi, (j, bound, float(values.max()))
+
+
+def _bounds(system: ir.FuzzySystem, box=None) -> list[Bound] | None:  # type: ignore[no-untyped-def]
+    try:
+        abstract = AbstractSystem(system)
+        bounds = abstract.outputs(box or abstract.root())
+    except Unsupported:
+        SUPPORTED["no"] += 1
+        return None
+    SUPPORTED["yes"] += 1
+    return bounds
+
+
+@settings(max_examples=120)
+@given(systems(max_inputs=2, max_rules=4), st.integers(0, 2**31 - 1), st.data())
+def test_bounds_contain_every_sampled_output(system: ir.FuzzySystem, seed: int, data) -> None:  # type: ignore[no-untyped-def]
+    system = _stateless(system)
+    try:
+        AbstractSystem(system)
+    except FuzzcError:  # a system exact mode itself refuses (mixed weighted kinds)
+        return
+    root = tuple(Interval(v.minimum, v.maximum) for v in system.inputs)
+    bounds = _bounds(system)
+    if bounds is None:
+        return
+    _assert_contains(bounds, _exact(system, _samples(root, seed)))
+    # A random sub-box: the bound on it holds for the points in it.
+    box = []
+    for interval in root:
+        a, b = sorted(data.draw(st.lists(st.floats(0, 1), min_size=2, max_size=2)))
+        box.append(Interval(interval.lo + a * interval.width, interval.lo + b * interval.width))
+    sub = _bounds(system, tuple(box))
+    assert sub is not None
+    _assert_contains(sub, _exact(system, _samples(tuple(box), seed + 1, 50)))
+
+
+def test_the_property_covers_most_systems() -> None:
+    """Run after the property above: the verifier supported most of the generated systems."""
+    if SUPPORTED["yes"] + SUPPORTED["no"] == 0:
+        pytest.skip("runs after test_bounds_contain_every_sampled_output")
+    share = SUPPORTED["yes"] / (SUPPORTED["yes"] + SUPPORTED["no"])
+    assert share > 0.6, SUPPORTED
+
+
+@settings(max_examples=150)
+@given(st.data())
+def test_membership_ranges_contain_the_memberships_of_every_kind(data) -> None:  # type: ignore[no-untyped-def]
+    lo, hi = -3.0, 5.0
+    term = data.draw(shaped_terms("t", lo, hi))
+    a, b = sorted(data.draw(st.lists(st.floats(lo, hi), min_size=2, max_size=2)))
+    bound = membership_range(term, Interval(a, b))
+    x = torch.linspace(a, b, 401, dtype=torch.float64)
+    params = [torch.tensor(p, dtype=torch.float64) for p in term.params]
+    y = membership(term.kind, x, params, torch.tensor(term.height, dtype=torch.float64))
+    assert bound.lo <= float(y.min()) and float(y.max()) <= bound.hi, (term, a, b, bound)
+
+
+@pytest.mark.parametrize("name", sorted(TNORMS) + sorted(SNORMS))
+def test_norm_intervals_contain_the_norm_of_every_pair(name: str) -> None:
+    g = torch.Generator().manual_seed(7)
+    table = TNORMS if name in TNORMS else SNORMS
+    bounded = tnorm if name in TNORMS else snorm
+    for _ in range(50):
+        ends = torch.rand(4, generator=g, dtype=torch.float64).tolist()
+        ends[0] = 0.0 if ends[0] < 0.1 else ends[0]
+        ends[3] = 1.0 if ends[3] > 0.9 else ends[3]
+        a = Interval(*sorted(ends[:2]))
+        b = Interval(*sorted(ends[2:]))
+        bound = bounded(name, a, b)
+        xa = torch.linspace(a.lo, a.hi, 21, dtype=torch.float64)[:, None]
+        xb = torch.linspace(b.lo, b.hi, 21, dtype=torch.float64)[None, :]
+        values = table[name](xa.expand(21, 21), xb.expand(21, 21))
+        assert bound.lo <= float(values.min()) and float(values.max()) <= bound.hi, (a, b, bound)
+
+
+@pytest.mark.parametrize("name", sorted(HEDGES))
+def test_hedge_intervals_contain_the_hedged_degrees(name: str) -> None:
+    for lo, hi in [(0.0, 0.3), (0.2, 0.7), (0.5, 1.0), (0.0, 1.0)]:
+        bound = apply_hedges((name,), Interval(lo, hi))
+        x = torch.linspace(lo, hi, 101, dtype=torch.float64)
+        y = exact_hedges((name,), x)
+        assert bound.lo <= float(y.min()) and float(y.max()) <= bound.hi
+
+
+@settings(max_examples=15)
+@given(systems(max_inputs=2, max_rules=3, max_outputs=1), st.integers(0, 2**31 - 1))
+def test_refined_ranges_contain_the_samples_and_tighten(system: ir.FuzzySystem, seed: int) -> None:
+    system = _stateless(system)
+    try:
+        verifier = Verifier(system, limits=Limits(time=0.5, boxes=64))
+        root_bounds = verifier.abstract.outputs(verifier.root)
+    except (Unsupported, FuzzcError):
+        return
+    result = verifier.output_range(system.outputs[0].name)
+    y = _exact(system, _samples(verifier.root, seed))[:, 0]
+    values = y[~torch.isnan(y)]
+    if result.verdict != "proved" or result.bounds is None or not values.numel():
+        return
+    assert result.bounds.lo <= float(values.min()) and float(values.max()) <= result.bounds.hi
+    root = root_bounds[0].value
+    assert root is not None
+    assert root.lo <= result.bounds.lo and result.bounds.hi <= root.hi  # never looser
+    assert math.isfinite(result.bounds.width)

@@ -39,7 +39,7 @@ class ActionPart:
     """One action dimension of a decision, stage by stage."""
 
     action: int
-    output: str | None  # the advisory output that drives it
+    output: str | None  # the output that drives it
     proposal: float  # the actor's own (Discrete: its argmax index)
     advisory: float | None  # the rules' advisory value F
     fused: float  # after advisory fusion and gating (what the policy's mode is)
@@ -150,7 +150,9 @@ def decide(
         fused = fused.reshape(1, -1).float()
         shield = layer.shield(fused, advice)
         rule_side = explain_rows(rules, layer.module, phi)[0]
-    advisory_of = {c.action: c.output for c in layer.columns if c.role == "advisory"}
+    driver: dict[int, str] = {}
+    for c in layer.columns:  # advisory first (ROLE_ORDER): the output the action is named by
+        driver.setdefault(c.action, c.output)
     gated = {c.action for c in layer.columns if c.role == "gating"}
     supervised = {c.action for c in layer.columns if c.role == "supervisory"}
     parts = []
@@ -159,7 +161,7 @@ def decide(
         parts.append(
             ActionPart(
                 a,
-                advisory_of.get(a),
+                driver.get(a),
                 float(proposal[0, a]),
                 float(advice.advisory[0, a]) if advised else None,
                 float(fused[0, a]),

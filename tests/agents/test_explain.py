@@ -148,6 +148,14 @@ def test_cli_decision_global_view_json_and_html(run: Path, tmp_path: Path) -> No
     text = page.read_text(encoding="utf-8")
     assert text.count("<table>") == 3 and text.count('src="data:image/png;base64,') == 1
     assert "candidates to delete" in text and "<td>dead</td>" in text
+    one = tmp_path / "decision.html"
+    args = ["explain", str(run), "--episode", "0", "--step", "1", "--html", str(one), "--json"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["step"] == 1
+    text = one.read_text(encoding="utf-8")
+    assert "the action, stage by stage" in text and "rules that fired" in text
+    assert text.count('src="data:image/png;base64,') == 1
     result = runner.invoke(app, ["explain", str(run), "--episode", "0"])
     assert result.exit_code == 1 and "--episode and --step go together" in result.stderr
 
@@ -175,3 +183,55 @@ def test_record_writes_captioned_frames(run: Path, tmp_path: Path) -> None:
     result = runner.invoke(app, ["record", str(run), "-o", str(tmp_path / "run.png")])
     assert result.exit_code == 1 and "write a .gif or an .mp4" in result.stderr
     assert not (tmp_path / "run.png").exists()
+
+
+PENDULUM = "fuzzc/DriftPendulum-v0"
+
+
+def pendulum_agent(tmp_path: Path, **settings: object):  # type: ignore[no-untyped-def]
+    from fuzzc.agents.train import build_agent
+    from fuzzc.api import load_system
+
+    values: dict[str, object] = {
+        "env_id": PENDULUM,
+        "out": tmp_path / "unused",
+        "rules": REPO / "rules" / "pendulum.fz",
+        "steps": 256,
+        "n_envs": 2,
+    }
+    if settings.get("algo") != "sac":
+        values["learner"] = {"n_steps": 32}
+    values.update(settings)
+    config = TrainConfig(**values)  # type: ignore[arg-type]
+    return config, build_agent(config, load_system(REPO / "rules" / "pendulum.fz"))
+
+
+@pytest.mark.parametrize(
+    ("settings", "fused"),
+    [
+        # mixture: alpha * actor + (1 - alpha) * F, alpha = 0.05 at the start
+        ({"fusion": "mixture"}, lambda a, alpha: alpha * a.proposal + (1 - alpha) * a.advisory),
+        # gating: the mean moves by the gate towards the safe action
+        ({"role": "gating"}, lambda a, alpha: a.proposal + a.gate * (a.safe - a.proposal)),
+        # SAC, additive: the squashed draw's centre is 0, so the fused action is F
+        ({"algo": "sac"}, lambda a, alpha: a.proposal + a.advisory),
+    ],
+    ids=["mixture", "gating", "sac"],
+)
+def test_continuous_decisions_follow_the_fusion(tmp_path: Path, settings, fused) -> None:  # type: ignore[no-untyped-def]
+    config, agent = pendulum_agent(tmp_path, **settings)
+    step = next(rollout(agent, config, 1, 3))
+    d = step.decision
+    (part,) = d.actions
+    assert part.output == "torque"
+    if "fusion" in settings:
+        assert d.fusion == "mixture" and d.alpha == pytest.approx(0.05)
+    if "role" in settings:
+        assert part.gate is not None and 0.0 <= part.gate <= 1.0 and part.advisory is None
+        assert part.safe is not None
+    else:
+        assert part.advisory is not None
+    assert part.fused == pytest.approx(fused(part, d.alpha), abs=1e-6)
+    assert part.contribution == pytest.approx(part.fused - part.proposal)
+    change = sum(r["change"] for r in d.interventions)
+    assert part.executed == pytest.approx(part.fused + change, abs=1e-6)

@@ -211,3 +211,18 @@ def test_html_renders_in_headless_chromium(tmp_path: Path) -> None:
     ).stdout
     page = parse_page(dom)
     assert page.tags.count("table") == 4 and len(page.images) == 1
+    # The embedded plot is drawn: matplotlib's first colour (C0, #1f77b4) is on the screenshot,
+    # and only the membership plot uses it.
+    shot = tmp_path / "shot.png"
+    subprocess.run(
+        [browser, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
+         "--window-size=1000,2400", f"--screenshot={shot}", out.as_uri()],
+        capture_output=True,
+        timeout=60,
+        check=True,
+    )  # fmt: skip
+    from PIL import Image
+
+    with Image.open(shot) as image:
+        colours = {c for _, c in image.convert("RGB").getcolors(1 << 20) or []}
+    assert (31, 119, 180) in colours

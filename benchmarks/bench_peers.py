@@ -603,7 +603,7 @@ def main() -> None:
     parser.add_argument("--busy", action="store_true", help="a spinning process beside the run")
     parser.add_argument("--sections", nargs="+", default=["peers", "grid", "reference", "latency"],
                         choices=["peers", "grid", "reference", "latency"])  # fmt: skip
-    parser.add_argument("--reference-points", type=int, default=2_000)
+    parser.add_argument("--reference-points", type=int, default=10_000)
     parser.add_argument("--latency-calls", type=int, default=2_000)
     args = parser.parse_args()
 

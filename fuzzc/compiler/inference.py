@@ -666,19 +666,42 @@ def _blocked_integral(
     block = torch.empty((rows, resolution), dtype=x.dtype, device=x.device)
     if plan is not None:
         clamped = [degree.clamp_min(0.0)[:, None] for degree in degrees]
+    else:
+        # Three (rows, resolution) buffers reused block after block: the aggregated set, the
+        # implied term and a temporary, updated in place where the operators allow.
+        implied_block, scratch = torch.empty_like(block), torch.empty_like(block)
+        name = out.aggregation or ""
+        # S(0, t) == t for finite t: the first activation needs no aggregation with the zeros
+        # (min and product of finite degrees and memberships are finite).
+        skip_first = name in _ZERO_IDENTITY and all(
+            bool(torch.isfinite(mu).all()) for mu, _ in parts
+        )
     for start in range(0, n, rows):
         stop = min(n, start + rows)
         if plan is not None:
             y = block[: stop - start]
             plan.aggregate(y, clamped, start, stop)
         else:
-            y = block[: stop - start].zero_()
+            y = None
             for (mu, tnorm), degree, mask in zip(parts, degrees, masks, strict=True):
-                implied = tnorm(degree[start:stop, None], mu)
+                implied = implied_block[: stop - start]
+                tmp = scratch[: stop - start]
+                _tnorm_into(tnorm, degree[start:stop, None], mu, implied, tmp)
+                if y is None:
+                    finite = tnorm is torch.minimum or tnorm is TNORMS["algebraic_product"]
+                    if skip_first and mask is None and finite:
+                        block, implied_block = implied_block, block
+                        y = implied
+                        continue
+                    y = block[: stop - start].zero_()
+                if mask is None and _aggregate_into(name, y, implied, tmp):
+                    continue
                 aggregated = snorm(y, implied)
                 if mask is not None:
                     aggregated = torch.where(mask[start:stop, None], aggregated, y)
-                y = aggregated
+                y.copy_(aggregated)
+            if y is None:
+                y = block[: stop - start].zero_()
         if centroid:
             torch.mv(y, x[0], out=numerator[start:stop])
             torch.sum(y, dim=1, out=denominator[start:stop])
@@ -793,13 +816,43 @@ class _SupportPlan:
                 torch.maximum(window, tnorm(degree, mu), out=window)
 
 
-def _tnorm_into(tnorm: Norm, a: Tensor, b: Tensor, out: Tensor) -> None:
+def _tnorm_into(tnorm: Norm, a: Tensor, b: Tensor, out: Tensor, tmp: Tensor | None = None) -> None:
+    """out = T(a, b), the same operations as norms.TNORMS, in place where they are known."""
     if tnorm is torch.minimum:
         torch.minimum(a, b, out=out)
     elif tnorm is TNORMS["algebraic_product"]:
         torch.mul(a, b, out=out)
+    elif tnorm is TNORMS["einstein_product"] and tmp is not None:
+        torch.mul(a, b, out=out)  # ab / (2 - (a + b - ab))
+        torch.add(a, b, out=tmp)
+        tmp.sub_(out).neg_().add_(2.0)
+        out.div_(tmp)
     else:
         out.copy_(tnorm(a, b))
+
+
+# S-norms with S(0, t) == t for every finite t.
+_ZERO_IDENTITY = frozenset({"algebraic_sum", "einstein_sum", "hamacher_sum", "unbounded_sum"})
+
+
+def _aggregate_into(name: str, y: Tensor, t: Tensor, tmp: Tensor) -> bool:
+    """y = S(y, t) in place with the operations of norms.SNORMS[name]; False where not known."""
+    if name == "maximum":
+        torch.maximum(y, t, out=y)
+    elif name == "algebraic_sum":  # (a + b) - (a * b)
+        torch.mul(y, t, out=tmp)
+        y.add_(t).sub_(tmp)
+    elif name == "einstein_sum":  # (a + b) / (1 + a * b)
+        torch.mul(y, t, out=tmp)
+        tmp.add_(1.0)
+        y.add_(t).div_(tmp)
+    elif name == "bounded_sum":  # min(1, a + b)
+        y.add_(t).clamp_(max=1.0)
+    elif name == "unbounded_sum":
+        y.add_(t)
+    else:
+        return False
+    return True
 
 
 def _runs(mask: Tensor) -> list[tuple[int, int]]:
@@ -877,11 +930,9 @@ class PreparedIntegral:
         self.d, self.out = d, out
         self.x = sample_points(d, out.minimum, out.maximum, dtype, device)[None, :]
         cache: dict[str, Tensor] = {}
-        heights: dict[str, float] = {}
         for _, term, _ in activations:
             if term.name not in cache:
                 params, height = values[(out.name, term.name)]
-                heights[term.name] = height
                 cache[term.name] = membership(
                     term.kind,
                     self.x,
@@ -890,7 +941,13 @@ class PreparedIntegral:
                     engine.formulas.get((out.name, term.name)),
                     Context(None, {}),
                 )
-        self.merged = _mergeable(out, [(t, i, heights[t.name]) for _, t, i in activations])
+        # The merge is exact where the memberships on the grid are never negative nor NaN,
+        # which the grid itself tells (whatever the kinds).
+        self.merged = (
+            out.aggregation == "maximum"
+            and all(i in ("minimum", "algebraic_product") for _, _, i in activations)
+            and all(bool((mu >= 0).all()) for mu in cache.values())
+        )
         self.steps: list[tuple[Tensor, Tensor]] = []
         if self.merged:
             keys: dict[tuple[str, str | None], int] = {}
@@ -918,6 +975,12 @@ class PreparedIntegral:
             self.plan: _SupportPlan | None = _SupportPlan(parts, self.x[0])
             if d.kind == "centroid" and self.plan.disjoint():
                 self.plan._prefix_sums()
+            elif (
+                d.kind == "centroid"
+                and len(parts) <= _LEVEL_SET_TERMS
+                and all(tnorm is torch.minimum for _, tnorm in parts)
+            ):
+                self.levels = LevelSetCentroid([mu[0] for mu, _ in parts], self.x[0])
         else:
             first = [row for row, _, _ in activations]
             parts = [(cache[t.name], TNORMS[i or ""]) for _, t, i in activations]
@@ -925,16 +988,93 @@ class PreparedIntegral:
         self.parts = parts
         self.first = torch.tensor(first, dtype=torch.long, device=device)
 
+    levels: LevelSetCentroid | None = None
+
     def __call__(self, activated: Tensor) -> Tensor:
         degrees = activated.index_select(0, self.first)
         for groups, rows in self.steps:
             merged = torch.maximum(degrees.index_select(0, groups), activated.index_select(0, rows))
             degrees.index_copy_(0, groups, merged)
+        if self.levels is not None:
+            return self.levels(degrees)
         n = activated.shape[1]
         rows = list(degrees.unbind(0))
         return _blocked_integral(
             self.d, self.out, self.x, self.plan, self.parts, rows, [None] * len(rows), n
         )
+
+
+# Merged terms up to which LevelSetCentroid's 2^K - 1 tables beat the grid.
+_LEVEL_SET_TERMS = 4
+
+
+class LevelSetCentroid:
+    """The centroid of max-min aggregated terms, overlapping or not, without the grid.
+
+    With y_i = max_t min(d_t, mu_t(x_i)), sum_i y_i = integral over lambda of #{i : y_i > lambda}.
+    For lambda between the k-th and (k+1)-th largest degree, y_i > lambda exactly where some of
+    the k terms of highest degree, A_k, has mu_t(x_i) > lambda, i.e. where M_A(x_i) =
+    max_{t in A} mu_t(x_i) exceeds lambda. So with the degrees sorted, d_(1) >= ... >= d_(K) and
+    d_(K+1) = 0,
+
+        sum_i y_i     = sum_k F_{A_k}(d_(k)) - F_{A_k}(d_(k+1)),  F_A(l) = sum_i min(l, M_A(x_i)),
+        sum_i x_i y_i = likewise with G_A(l) = sum_i x_i min(l, M_A(x_i)),
+
+    and F, G come from M_A's values sorted ascending, as for disjoint supports: the sum of the
+    c values below l plus l times the count (or the x's) of the rest, c by binary search. The
+    same sums in another order, one table per subset of terms (2^K - 1 of them), prefix sums in
+    float64: O(K 2^K log R) per row instead of O(K R).
+    """
+
+    def __init__(self, memberships: list[Tensor], x: Tensor) -> None:
+        wide = torch.float64
+        self.dtype = x.dtype
+        self.k = len(memberships)
+        xs = x.to(wide)
+        zero = torch.zeros((1,), dtype=wide, device=x.device)
+        self.tables: dict[int, tuple[Tensor, Tensor, Tensor, Tensor]] = {}
+        for subset in range(1, 1 << self.k):
+            members = [mu for t, mu in enumerate(memberships) if subset >> t & 1]
+            m = torch.stack(members).amax(dim=0)
+            order = torch.argsort(m, stable=True)
+            sorted_m = m[order].contiguous()
+            mw = m.to(wide)[order]
+            below = torch.cat([zero, mw.cumsum(0)])
+            below_x = torch.cat([zero, (mw * xs[order]).cumsum(0)])
+            above_x = torch.cat([xs[order].flip(0).cumsum(0).flip(0), zero])
+            self.tables[subset] = (sorted_m, below, below_x, above_x)
+        self.count = float(x.shape[0])
+
+    def _sums(self, subset: int, level: Tensor) -> tuple[Tensor, Tensor]:
+        sorted_m, below, below_x, above_x = self.tables[subset]
+        c = torch.searchsorted(sorted_m, level.to(sorted_m.dtype).contiguous(), side="left")
+        wide = level.to(torch.float64)
+        return below[c] + wide * (self.count - c), below_x[c] + wide * above_x[c]
+
+    def __call__(self, degrees: Tensor) -> Tensor:
+        """(K, N) merged degrees -> (N,) centroids."""
+        d = degrees.clamp_min(0.0)
+        levels, order = d.sort(dim=0, descending=True, stable=True)
+        subsets = torch.ones_like(order).bitwise_left_shift_(order).cumsum_(dim=0)
+        n = d.shape[1]
+        numerator = torch.zeros((n,), dtype=torch.float64, device=d.device)
+        denominator = torch.zeros((n,), dtype=torch.float64, device=d.device)
+        for k in range(self.k):
+            high = levels[k]
+            low = levels[k + 1] if k + 1 < self.k else None
+            present = torch.unique(subsets[k]).tolist() if self.k > 1 else [1]
+            for subset in present:
+                f_high, g_high = self._sums(subset, high)
+                if low is not None:
+                    f_low, g_low = self._sums(subset, low)
+                    f_high, g_high = f_high - f_low, g_high - g_low
+                if len(present) > 1:
+                    mine = subsets[k] == subset
+                    f_high = torch.where(mine, f_high, 0.0)
+                    g_high = torch.where(mine, g_high, 0.0)
+                denominator += f_high
+                numerator += g_high
+        return (numerator / denominator).to(self.dtype)
 
 
 def _centroid(x: Tensor, y: Tensor) -> Tensor:

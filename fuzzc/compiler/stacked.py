@@ -55,7 +55,7 @@ _STACKABLE = frozenset(
 
 # Values per row block: every (rows, points) matrix of a block stays within about 1 MiB in
 # float64, so a block's dozens of temporaries live in a core's L2 cache (2 MiB here).
-_BLOCK_VALUES = 1 << 17
+_BLOCK_VALUES = 1 << 16
 _MIN_BLOCK_ROWS = 256
 
 # (variable, term) -> (parameter values, height), as Python floats.
@@ -583,9 +583,7 @@ class StackedExact:
             else:
                 x = columns.index_select(0, group.inputs)
             if group.form.startswith("fused"):
-                y = _fused(group.kind, group.form, x, group.params)
-                if group.height is not None:
-                    y.mul_(group.height)
+                y = _fused(group.kind, group.form, x, group.params, group.height)
             elif group.form == "general":
                 height = group.height if group.height is not None else _one(x)
                 y = membership(group.kind, x, group.params, height)
@@ -693,6 +691,8 @@ def _fusable(kind: str, p: list[float]) -> bool:
         return p[1] != 0.0 and p[2] != 0.0
     if kind in ("s_shape", "z_shape"):
         return p[0] < p[1]
+    if kind == "pi_shape":
+        return p[0] < p[1] and p[2] < p[3]
     return False
 
 
@@ -710,10 +710,9 @@ def _fused_parameters(
     if kind == "bell":
         return "fused", [columns[0], columns[1], tuple(2.0 * v for v in columns[2])]
     if kind in ("s_shape", "z_shape"):
-        starts, ends = columns
-        pairs = list(zip(starts, ends, strict=True))
-        spans = tuple(e - s for s, e in pairs)
-        return "fused", [starts, ends, spans, tuple(0.5 * (s + e) for s, e in pairs)]
+        return "fused", _shape_parameters(*columns)
+    if kind == "pi_shape":
+        return "fused", _shape_parameters(*columns[:2]) + _shape_parameters(*columns[2:])
     if kind == "ramp":
         # (s - x) / (s - e) is (x - s) / (e - s) exactly: both signs flip. One formula for
         # both directions, clamped to [0, 1] where fuzzylite has its 0 and 1 branches.
@@ -733,22 +732,37 @@ def _fused_parameters(
     return "fused", [first, rise, last, fall]
 
 
-def _fused(kind: str, form: str, x: Tensor, params: list[Tensor]) -> Tensor:
-    """Memberships of terms with `_fusable` parameters (heights apart), bit for bit fuzzylite's.
+def _shape_parameters(
+    starts: tuple[float, ...], ends: tuple[float, ...]
+) -> list[tuple[float, ...]]:
+    pairs = list(zip(starts, ends, strict=True))
+    return [starts, ends, tuple(e - s for s, e in pairs), tuple(0.5 * (s + e) for s, e in pairs)]
+
+
+def _fused(kind: str, form: str, x: Tensor, params: list[Tensor], height: Tensor | None) -> Tensor:
+    """Memberships of terms with `_fusable` parameters, bit for bit fuzzylite's.
 
     NaN inputs propagate through each formula, which is what fuzzylite's NaN guard gives;
-    infinite inputs reach the same 0 or 1.
+    infinite inputs reach the same 0 or 1. `height` None: every height is 1.
     """
+    if kind == "pi_shape":  # h * s_shape(bl, tl) * z_shape(tr, br), in that order
+        y = _fused("s_shape", form, x, params[:4], height)
+        return y.mul_(_fused("z_shape", form, x, params[4:], None))
+    if kind == "sigmoid":  # h / (1 + exp(-slope (x - inflection))): the height divides
+        inflection, negative_slope = params
+        y = x - inflection
+        y.mul_(negative_slope).exp_().add_(1.0)
+        return torch.div(1.0 if height is None else height, y, out=y)
+    y = _fused_unit(kind, form, x, params)
+    return y if height is None else y.mul_(height)
+
+
+def _fused_unit(kind: str, form: str, x: Tensor, params: list[Tensor]) -> Tensor:
     reciprocal = form == "fused_reciprocal"
     if kind == "gaussian":
         mean, divisor = params
         y = x - mean
-        return y.square_().div_(divisor).exp_()
-    if kind == "sigmoid":  # 1 / (1 + exp(-slope (x - inflection)))
-        inflection, negative_slope = params
-        y = x - inflection
-        y.mul_(negative_slope).exp_().add_(1.0)
-        return torch.div(1.0, y, out=y)
+        return y.mul_(y).div_(divisor).exp_()
     if kind == "bell":  # 1 / (1 + |(x - c) / w| ^ 2s)
         center, width, exponent = params
         y = x - center
@@ -760,9 +774,11 @@ def _fused(kind: str, form: str, x: Tensor, params: list[Tensor]) -> Tensor:
         # on. Clamping r to its side of 0 gives the outer branches' 0 and 1 exactly.
         start, end, span, middle = params
         low = x - start
-        low.div_(span).clamp_(min=0.0).square_().mul_(2.0)
+        low.div_(span).clamp_(min=0.0)
+        low.mul_(low).mul_(2.0)
         high = x - end
-        high.div_(span).clamp_(max=0.0).square_().mul_(2.0)
+        high.div_(span).clamp_(max=0.0)
+        high.mul_(high).mul_(2.0)
         if kind == "s_shape":
             return torch.where(x <= middle, low, high.neg_().add_(1.0))
         return torch.where(x < middle, low.neg_().add_(1.0), high)

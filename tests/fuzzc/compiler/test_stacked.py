@@ -166,7 +166,18 @@ def test_lock_previous_is_carried_across_calls_and_row_blocks() -> None:
 
 
 @pytest.mark.parametrize(
-    "kind", ["triangle", "trapezoid", "gaussian", "ramp", "sigmoid", "bell", "s_shape", "z_shape"]
+    "kind",
+    [
+        "triangle",
+        "trapezoid",
+        "gaussian",
+        "ramp",
+        "sigmoid",
+        "bell",
+        "s_shape",
+        "z_shape",
+        "pi_shape",
+    ],
 )
 def test_fused_memberships_are_fuzzylites_bit_for_bit(kind: str) -> None:
     from fuzzc.compiler.membership import membership
@@ -178,7 +189,7 @@ def test_fused_memberships_are_fuzzylites_bit_for_bit(kind: str) -> None:
     checked = 0
     for _ in range(200):
         params = np.round(generator.uniform(-1, 2, count), int(generator.integers(1, 4))).tolist()
-        if kind in ("triangle", "trapezoid", "s_shape", "z_shape"):
+        if kind in ("triangle", "trapezoid", "s_shape", "z_shape", "pi_shape"):
             params.sort()
         if not _fusable(kind, params):
             continue
@@ -187,13 +198,41 @@ def test_fused_memberships_are_fuzzylites_bit_for_bit(kind: str) -> None:
             dtype=torch.float64,
         )[None]
         form, columns = _fused_parameters(kind, [(p,) for p in params])
+        height = float(generator.choice([1.0, 0.7]))
         fused = _fused(
-            kind, form, x, [torch.tensor(c, dtype=torch.float64)[:, None] for c in columns]
+            kind,
+            form,
+            x,
+            [torch.tensor(c, dtype=torch.float64)[:, None] for c in columns],
+            torch.tensor([[height]], dtype=torch.float64) if height != 1.0 else None,
         )
         tensors = [torch.tensor(p, dtype=torch.float64) for p in params]
-        expected = membership(kind, x, tensors, torch.tensor(1.0, dtype=torch.float64))
+        expected = membership(kind, x, tensors, torch.tensor(height, dtype=torch.float64))
         assert torch.equal(torch.isnan(fused), torch.isnan(expected)), (kind, params)
         same = (fused == expected) | torch.isnan(expected)
         assert bool(same.all()), (kind, params, x[~same], fused[~same], expected[~same])
         checked += 1
     assert checked > 100
+
+
+@pytest.mark.parametrize("resolution", [1000, 37])
+def test_level_set_centroid_of_overlapping_terms_equals_the_grid(resolution: int) -> None:
+    from fuzzc.compiler.inference import PreparedIntegral
+
+    text = BASE.format(
+        aggregation="Maximum",
+        defuzzifier=f"Centroid {resolution}",
+        conjunction="AlgebraicProduct",
+        disjunction="Maximum",
+        implication="Minimum",
+        activation="General",
+    )
+    module = compile_system(fll.read(text), "exact", torch.float64)
+    generator = torch.Generator().manual_seed(3)
+    x = torch.cat([torch.rand(3000, 2, generator=generator, dtype=torch.float64),
+                   torch.tensor([[0.0, 0.0], [1.0, 1.0], [0.5, 0.5], [0.2, 0.9]],
+                                dtype=torch.float64)])  # fmt: skip
+    fast, slow = both(module, x)
+    (integral,) = module._prepared()[0].outputs
+    assert isinstance(integral, PreparedIntegral) and integral.levels is not None
+    torch.testing.assert_close(fast, slow, rtol=1e-12, atol=1e-12)

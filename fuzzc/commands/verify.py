@@ -117,8 +117,66 @@ def _describe(result: Any) -> str:
     return result.detail
 
 
+def _verify(
+    system: Any,
+    boxes: dict[str, tuple[float, float]],
+    parsed: list[tuple[str, Any]],
+    limits: Any,
+) -> tuple[Any, list[Any], str]:
+    from fuzzc.analysis.verify import Constraint, Verifier
+
+    for text, constraint in parsed:
+        _check_names(system, constraint, text)
+    verifier = Verifier(system, boxes, limits)
+    results = [verifier.output_range(o.name) for o in system.outputs]
+    results += verifier.safety()
+    bounds, discrete, source = action_bounds(system) if system.safety else (None, False, "")
+    results += verifier.supervisory(bounds, discrete)
+    for text, constraint in parsed:
+        results.append(verifier.bound(Constraint.of(constraint), text))
+    return verifier, results, source
+
+
+def _table(title: str, results: list[Any]) -> Table:
+    table = Table(title=title)
+    for column in ("property", "verdict", "seconds", "boxes", "result"):
+        table.add_column(column, justify="right" if column in ("seconds", "boxes") else "left")
+    colours = {"proved": "green", "refuted": "red", "unknown": "yellow"}
+    for r in results:
+        table.add_row(
+            r.name,
+            f"[{colours[r.verdict]}]{r.verdict}[/]",
+            f"{r.seconds:.3f}",
+            str(r.boxes),
+            _describe(r),
+        )
+    return table
+
+
+def _run_files(run: Path) -> tuple[Path, Path]:
+    expert, learned = run / "rules.fz", run / "learned.fz"
+    if not run.is_dir():
+        raise FuzzcError(f"--run {run}: not a run directory")
+    for path in (expert, learned):
+        if not path.is_file():
+            raise FuzzcError(
+                f"--run {run}: no {path.name}",
+                hint="a run directory from `fuzzc train` holds rules.fz and learned.fz",
+            )
+    return expert, learned
+
+
 def verify_command(
-    file: Annotated[Path, typer.Argument(help="A .fz rule file (or .fll / .fis / .fcl).")],
+    file: Annotated[
+        Path | None, typer.Argument(help="A .fz rule file (or .fll / .fis / .fcl).")
+    ] = None,
+    run: Annotated[
+        Path | None,
+        typer.Option(
+            "--run",
+            help="A training run directory: verify its learned.fz beside its expert rules.fz.",
+        ),
+    ] = None,
     box: Annotated[
         list[str] | None,
         typer.Option("--box", help="Narrow an input: NAME=LO:HI (default: its universe)."),
@@ -146,53 +204,59 @@ def verify_command(
     outputs and, after fusion with any actor action in the action bounds, for the shield (the
     supervisory guarantee); each --property. Verdicts: proved, refuted (with a counterexample
     that plain evaluation gives), unknown (time or box limit, or an unsupported construct).
-    Exit status 1 when a property is refuted.
+    With --run, the learned rules of a training run beside the expert rules it started from,
+    and which proofs learning lost. Exit status 1 when a property of the (learned) file is
+    refuted.
 
     Example: fuzzc verify rules/nav.fz --property 'if clearance is near then acceleration <= 0'
     """
-    from fuzzc.analysis.verify import Constraint, Limits, Verifier
+    from fuzzc.analysis.verify import Limits
 
     with reporting(debug):
+        if (file is None) == (run is None):
+            raise FuzzcError("give a rule file or --run RUN_DIR (one of the two)")
         limits = Limits(time=time_limit, boxes=max_boxes)
         boxes = _boxes(box or [])
         parsed = [(text, parse_property(text)) for text in properties or []]
-        system = load_any(file, artifacts=False)
-        for text, constraint in parsed:
-            _check_names(system, constraint, text)
-        verifier = Verifier(system, boxes, limits)
-        results = [verifier.output_range(o.name) for o in system.outputs]
-        results += verifier.safety()
-        bounds, discrete, source = action_bounds(system) if system.safety else (None, False, "")
-        results += verifier.supervisory(bounds, discrete)
-        for text, constraint in parsed:
-            results.append(verifier.bound(Constraint.of(constraint), text))
+        files = [file] if file is not None else list(_run_files(run))  # type: ignore[arg-type]
+        reports = []
+        for path in files:
+            system = load_any(path, artifacts=False)
+            verifier, results, source = _verify(system, boxes, parsed, limits)
+            reports.append((path, system, verifier, results, source))
+        checked = reports[-1][3]
+        lost: list[str] = []
+        if len(reports) == 2:
+            expert = {r.name: r.verdict for r in reports[0][3]}
+            lost = [r.name for r in checked if expert.get(r.name) == "proved" != r.verdict]
         if as_json:
-            data = {
-                "file": str(file),
-                "box": {
-                    v.name: [i.lo, i.hi] for v, i in zip(system.inputs, verifier.root, strict=True)
-                },
-                "action_bounds": source,
-                "results": [r.to_data() for r in results],
+            data: dict[str, Any] = {
+                "files": [
+                    {
+                        "file": str(path),
+                        "box": {
+                            v.name: [i.lo, i.hi]
+                            for v, i in zip(system.inputs, verifier.root, strict=True)
+                        },
+                        "action_bounds": source,
+                        "results": [r.to_data() for r in results],
+                    }
+                    for path, system, verifier, results, source in reports
+                ],
             }
+            if run is not None:
+                data["lost_by_learning"] = lost
             typer.echo(json.dumps(data, indent=2))
         else:
-            table = Table(title=f"verify {file}" + (f" ({source})" if source else ""))
-            for column in ("property", "verdict", "seconds", "boxes", "result"):
-                table.add_column(
-                    column, justify="right" if column in ("seconds", "boxes") else "left"
-                )
-            colours = {"proved": "green", "refuted": "red", "unknown": "yellow"}
-            for r in results:
-                table.add_row(
-                    r.name,
-                    f"[{colours[r.verdict]}]{r.verdict}[/]",
-                    f"{r.seconds:.3f}",
-                    str(r.boxes),
-                    _describe(r),
-                )
-            console.print(table)
-        refuted = [r.name for r in results if r.verdict == "refuted"]
+            for path, _, _, results, source in reports:
+                title = f"verify {path}" + (f" ({source})" if source else "")
+                console.print(_table(title, results))
+            if run is not None:
+                if lost:
+                    console.print(f"learning lost: {', '.join(lost)}", style="red")
+                else:
+                    console.print("learning kept every proof of the expert rules", style="green")
+        refuted = [r.name for r in checked if r.verdict == "refuted"]
         if refuted:
             err_console.print(f"refuted: {', '.join(refuted)}", style="red", markup=False)
             raise typer.Exit(1)

@@ -192,7 +192,7 @@ def test_cli_reports_every_property_as_json(tmp_path: Path) -> None:
         ],
     )
     assert result.exit_code == 1, result.output
-    data = json.loads(result.stdout)
+    data = json.loads(result.stdout)["files"][0]
     verdicts = {r["property"]: r["verdict"] for r in data["results"]}
     assert verdicts == {
         "range of accel": "proved",
@@ -214,10 +214,27 @@ def test_cli_box_narrows_the_inputs(tmp_path: Path) -> None:
     fixed.write_text(FIXED)
     result = runner.invoke(app, ["verify", str(fixed), "--json", "--box", "gap=6:10"])
     assert result.exit_code == 0, result.output
-    data = json.loads(result.stdout)
+    data = json.loads(result.stdout)["files"][0]
     assert data["box"] == {"gap": [6.0, 10.0]}
     low, high = data["results"][0]["bounds"]
     assert low > 0.0 and high <= 1.0 + 1e-6  # only `far` and a little `close` fire out there
+
+
+def test_cli_run_shows_which_proofs_learning_lost(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "rules.fz").write_text(FIXED)
+    (run / "learned.fz").write_text(BROKEN)  # as if learning had moved the rules this far
+    result = runner.invoke(app, ["verify", "--run", str(run), "--json", "--time-limit", "2"])
+    assert result.exit_code == 1, result.output
+    data = json.loads(result.stdout)
+    assert [Path(f["file"]).name for f in data["files"]] == ["rules.fz", "learned.fz"]
+    assert data["lost_by_learning"] == [
+        "keep_distance (rule file)",
+        "keep_distance (supervisory guarantee)",
+    ]
+    missing = runner.invoke(app, ["verify", "--run", str(tmp_path / "missing")])
+    assert missing.exit_code == 1 and "not a run directory" in missing.stderr
 
 
 @pytest.mark.parametrize(

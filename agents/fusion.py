@@ -317,6 +317,7 @@ class FuzzyLayer(nn.Module):
         # What may learn, decided once: a trainer may hold these still for a while (critic
         # warm-up) by switching requires_grad off and on again.
         self._learnable = [p for p in self.parameters() if p.requires_grad]
+        self._module_learns = [p for p in self.module.parameters() if p.requires_grad]
 
     @classmethod
     def build(
@@ -354,11 +355,15 @@ class FuzzyLayer(nn.Module):
         """One batched fuzzy forward: every role's value for every action dimension."""
         x = features.to(torch.float32)
         n, a = x.shape[0], self.action_dim
-        if self.needs_trace:
-            y, trace = self.module(x, trace=True)
-            firing = trace.firing.to(torch.float32)
-        else:
-            y, firing = self.module(x), None
+        # Rules with nothing to learn are a constant of the update: evaluated without autograd,
+        # exact mode takes its fast plan (a learner's update calls this for every minibatch).
+        learning = torch.is_grad_enabled() and any(p.requires_grad for p in self._module_learns)
+        with torch.set_grad_enabled(learning):
+            if self.needs_trace:
+                y, trace = self.module(x, trace=True)
+                firing = trace.firing.to(torch.float32)
+            else:
+                y, firing = self.module(x), None
         y = y.to(torch.float32)
         zeros = x.new_zeros((n, a))
         flags = torch.zeros((n, a), dtype=torch.bool, device=x.device)

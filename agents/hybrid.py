@@ -67,23 +67,19 @@ class FusedPolicy(nn.Module):
         # SAC explores with the fused policy from the first step (not uniformly at random), so
         # its first transitions are the rules' own (see sac.py, `explores_with_policy`).
         self.explores_with_policy = True
-        self.interventions: Counter[str] = Counter()
-        self.steps = 0
-        self.intervened_steps = 0
-        # How far the rules move the action the actor proposes (mean |fused - proposal| per
-        # action dimension, over acting calls): the size of the fuzzy contribution.
-        self.contribution = torch.zeros(2, dtype=torch.float64)
-        self._advice: tuple[Tensor, Tensor | None, Advice] | None = None
+        # Counters live on a plain object: nn.Module's __setattr__ costs microseconds a call,
+        # and these change on every step.
+        self.tally = Tally()
 
     # ------------------------------------------------------------------ the learner's side
     def advise(self, obs: Tensor, features: Tensor | None) -> Advice:
         # The rollout asks for the distribution, then executes the sample: one fuzzy forward.
-        cached = self._advice
+        cached = self.tally.advice
         if cached is not None and cached[0] is obs and cached[1] is features:
             return cached[2]
         advice = self.layer.advise(self.layer.binding.gather(obs, features))
         if not torch.is_grad_enabled():
-            self._advice = (obs, features, advice)
+            self.tally.advice = (obs, features, advice)
         return advice
 
     def forward(self, obs: Tensor, features: Tensor | None = None) -> Tensor:
@@ -119,14 +115,13 @@ class FusedPolicy(nn.Module):
         return dist
 
     def _measure(self, change: Tensor) -> None:
-        self.contribution += torch.stack(
-            [change.sum().double(), torch.tensor(float(change.numel()), dtype=torch.float64)]
-        )
+        self.tally.contribution += float(change.sum())
+        self.tally.contributions += change.numel()
 
     def contribution_size(self) -> float:
         """Mean |fused - proposal| per action dimension (Discrete: share of changed argmaxes)."""
-        total, count = self.contribution.tolist()
-        return total / count if count else 0.0
+        tally = self.tally
+        return tally.contribution / tally.contributions if tally.contributions else 0.0
 
     def execute(
         self, action: Tensor, obs: Tensor, features: Tensor | None
@@ -134,11 +129,13 @@ class FusedPolicy(nn.Module):
         advice = self.advise(obs, features)
         sample = action.reshape(-1, 1).float() if self.layer.discrete else action
         shield = self.layer.shield(sample, advice)
+        tally = self.tally
         for record in shield.interventions:
-            self.interventions[record["by"]] += 1
+            tally.interventions[record["by"]] += 1
         intervened = shield.intervened
-        self.steps += int(intervened.shape[0])
-        self.intervened_steps += int(intervened.sum())
+        tally.steps += int(intervened.shape[0])
+        if shield.interventions:
+            tally.intervened += int(intervened.sum())
         executed = shield.executed
         if self.layer.discrete:
             executed = executed[:, 0].to(torch.int64)
@@ -171,4 +168,22 @@ class FusedPolicy(nn.Module):
 
     def intervention_share(self) -> float:
         """Share of executed steps (so far) on which the shield changed the action."""
-        return self.intervened_steps / self.steps if self.steps else 0.0
+        tally = self.tally
+        return tally.intervened / tally.steps if tally.steps else 0.0
+
+
+class Tally:
+    """What a fused policy counts while it acts (reset by the trainer where it reports)."""
+
+    def __init__(self) -> None:
+        self.steps = 0  # executed rows
+        self.intervened = 0  # rows the shield changed
+        self.interventions: Counter[str] = Counter()  # by block or constraint
+        self.contribution = 0.0  # sum of |fused - proposal|
+        self.contributions = 0  # how many values that sum has
+        self.advice: tuple[Tensor, Tensor | None, Advice] | None = None  # the last no-grad one
+
+    def reset(self) -> None:
+        advice = self.advice
+        self.__init__()  # type: ignore[misc]
+        self.advice = advice

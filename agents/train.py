@@ -392,7 +392,7 @@ def train(
         if hybrid:
             row["lambda"] = float(agent.layer.weight().detach())
             row["intervention_share"] = policy.intervention_share()
-            policy.steps = policy.intervened_steps = 0
+            policy.tally.reset()
         log.append(row)
         sync(int(metrics["step"]))
         if progress is not None:
@@ -475,11 +475,9 @@ def evaluate_agent(
     returns = [0.0] * episodes
     metrics: list[dict[str, float]] = [{} for _ in envs]
     running = list(range(episodes))
-    steps = intervened = 0
-    interventions: dict[str, int] = {}
     fused = agent.layer is not None
     if fused:
-        policy.contribution.zero_()
+        policy.tally.reset()
     try:
         with torch.inference_mode():
             while running:
@@ -491,15 +489,9 @@ def evaluate_agent(
                     features = torch.from_numpy(np.concatenate(rows))
                 action = agent.learner.act(x, features)
                 if hasattr(policy, "execute") and agent.layer is not None:
-                    before = dict(policy.interventions)
-                    shared = policy.intervened_steps
                     action, _ = policy.execute(action, x, features)
-                    intervened += policy.intervened_steps - shared
-                    for key, count in policy.interventions.items():
-                        interventions[key] = interventions.get(key, 0) + count - before.get(key, 0)
                 if bounds is not None:
                     action = torch.clamp(action, bounds[0], bounds[1])
-                steps += len(running)
                 still = []
                 for row, i in enumerate(running):
                     a = action[row].numpy() if bounds is not None else int(action[row])
@@ -521,8 +513,8 @@ def evaluate_agent(
         "seed": seed,
         "shift": config.shift if shift is None else shift,
         "metrics": summarise_metrics(metrics),
-        "intervention_share": intervened / steps if steps else 0.0,
-        "interventions": interventions,
+        "intervention_share": policy.intervention_share() if fused else 0.0,
+        "interventions": dict(policy.tally.interventions) if fused else {},
         "fuzzy_contribution": policy.contribution_size() if fused else 0.0,
     }
 

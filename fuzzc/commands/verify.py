@@ -102,6 +102,47 @@ def action_bounds(system: Any) -> tuple[dict[str, tuple[float, float]] | None, b
     return bounds, discrete, f"action bounds of {system.environment}"
 
 
+def confirm_with_shield(system: Any, results: list[Any]) -> None:
+    """Re-run each refuted supervisory guarantee through the agents' own shield
+    (`FuzzyLayer.shield`); a counterexample it does not reproduce becomes `unknown`."""
+    import gymnasium as gym
+    import torch
+
+    from fuzzc.agents.fusion import FuzzyLayer
+
+    env = gym.make(system.environment)
+    space = env.action_space
+    env.close()
+    layer = FuzzyLayer.build(system, system.environment, space)
+    outputs = [o.name for o in system.outputs]
+    constraints = {c.name or f"safety {k + 1}": c for k, c in enumerate(system.safety)}
+    for r in results:
+        if r.verdict != "refuted" or r.counterexample is None:
+            continue
+        label = r.name.rsplit(" (", 1)[0]
+        constraint = constraints[label]
+        output = constraint.output
+        dim = layer.binding.actions[outputs.index(output)]
+        x = torch.tensor([[r.counterexample[v.name] for v in system.inputs]], dtype=torch.float32)
+        advice = layer.advise(x)
+        action = torch.zeros((1, layer.action_dim))
+        action[0, dim] = r.witness[f"actor {output}"]
+        executed = float(layer.shield(action, advice).executed[0, dim])
+        lo, hi = constraint.bounds
+        if constraint.op == "<=":
+            broken = executed > hi
+        elif constraint.op == ">=":
+            broken = executed < lo
+        else:
+            broken = not lo <= executed <= hi
+        if broken:
+            r.witness[f"executed {output}"] = executed
+            r.detail = "confirmed by FuzzyLayer.shield"
+        else:
+            r.verdict, r.counterexample = "unknown", None
+            r.detail = f"the shield executes {executed:.6g} there: counterexample not confirmed"
+
+
 def _describe(result: Any) -> str:
     if result.counterexample is not None:
         where = ", ".join(f"{k}={v:.6g}" for k, v in result.counterexample.items())
@@ -131,7 +172,10 @@ def _verify(
     results = [verifier.output_range(o.name) for o in system.outputs]
     results += verifier.safety()
     bounds, discrete, source = action_bounds(system) if system.safety else (None, False, "")
-    results += verifier.supervisory(bounds, discrete)
+    shielded = verifier.supervisory(bounds, discrete)
+    if bounds is not None and any(r.verdict == "refuted" for r in shielded):
+        confirm_with_shield(system, shielded)
+    results += shielded
     for text, constraint in parsed:
         results.append(verifier.bound(Constraint.of(constraint), text))
     return verifier, results, source

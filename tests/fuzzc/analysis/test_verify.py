@@ -115,6 +115,25 @@ def test_the_supervisory_guarantee_is_refuted_for_any_actor_action_in_bounds() -
     assert keep.witness["executed accel"] > -0.5
 
 
+def test_a_broken_supervisory_guarantee_is_confirmed_by_the_agents_shield() -> None:
+    from fuzzc.commands.verify import confirm_with_shield
+
+    # A later clip into [0.2, 1] undoes edge_left (steering <= 0 where offset is far_left).
+    text = (REPO / "rules" / "steer.fz").read_text()
+    rule = "    edge_right: if offset is far_right then steering >= 0\n"
+    system = parse(text.replace(rule, rule + "    steering in [0.2, 1]\n"), "steer.fz")
+    bounds, discrete, _ = action_bounds(system)
+    results = Verifier(system, limits=FAST).supervisory(bounds, discrete)
+    verdicts = {r.name: r.verdict for r in results}
+    assert verdicts["edge_left (supervisory guarantee)"] == "refuted"
+    assert verdicts["edge_right (supervisory guarantee)"] == "proved"
+    confirm_with_shield(system, results)
+    edge_left = next(r for r in results if r.name.startswith("edge_left"))
+    assert edge_left.verdict == "refuted", edge_left.detail
+    assert edge_left.detail == "confirmed by FuzzyLayer.shield"
+    assert edge_left.witness["executed steering"] == pytest.approx(0.2)
+
+
 def test_the_fixed_file_is_proved_throughout() -> None:
     system = _system(FIXED)
     verifier = Verifier(system, limits=FAST)

@@ -712,6 +712,54 @@ def _blocked_integral(
     return result
 
 
+class SortedLookup:
+    """`torch.searchsorted(values, d, side="left")` for a fixed ascending `values`, in O(1).
+
+    A binary search over a few hundred values costs ~45 ns a query on this CPU (its branches
+    are unpredictable); instead the query's bucket in a uniform partition of [values[0],
+    values[-1]] gives the count below the bucket's lower edge, and a few steps of
+    `count += values[count] < d` finish it: exactly searchsorted's answer, since each step
+    moves by at most one and stops at the first value not below d. The partition is 4 to 16
+    buckets per value; where values crowd (more than `_STEPS - 1` in three neighbouring buckets,
+    e.g. a gaussian's long tail), `searchsorted` itself. Queries must not be NaN.
+    """
+
+    _STEPS = 8
+
+    def __init__(self, values: Tensor) -> None:
+        self.values = values.contiguous()
+        self.buckets: Tensor | None = None
+        w = values.shape[0]
+        if w < 8 or not bool(torch.isfinite(values).all()):
+            return
+        lo, hi = float(values[0]), float(values[-1])
+        if not hi > lo:
+            return
+        for per_value in (4, 16):
+            count = per_value * w
+            edges = lo + (hi - lo) * torch.arange(count + 1, dtype=torch.float64) / count
+            base = torch.searchsorted(values, edges.to(values.dtype).to(values.device), side="left")
+            per_bucket = base[1:] - base[:-1]
+            crowd = per_bucket[:-2] + per_bucket[1:-1] + per_bucket[2:] if count > 2 else per_bucket
+            if int(crowd.max()) < self._STEPS:
+                self.lo, self.scale, self.count = lo, count / (hi - lo), count
+                # counts below each bucket's edge, one bucket lower (rounding of the bucket
+                # index may put a query one bucket too high)
+                self.buckets = torch.cat([base[:1], base[:-1]])
+                self.steps = int(crowd.max()) + 1
+                self.extended = torch.cat([self.values, values.new_full((1,), math.inf)])
+                return
+
+    def __call__(self, d: Tensor) -> Tensor:
+        if self.buckets is None:
+            return torch.searchsorted(self.values, d.contiguous(), side="left")
+        index = (d.to(torch.float64) - self.lo).mul_(self.scale).clamp_(0, self.count - 1)
+        count = self.buckets[index.long()]
+        for _ in range(self.steps):
+            count += self.extended[count] < d
+        return count
+
+
 class _SupportPlan:
     """max-aggregation of merged terms, touching only the grid columns where a term is nonzero.
 
@@ -770,7 +818,8 @@ class _SupportPlan:
             below_xmu = torch.cat([zero, (m * xs)[order].cumsum(0)])
             above_x = torch.cat([xs[order].flip(0).cumsum(0).flip(0), zero])  # sum of x from k
             width = torch.tensor(float(hi - lo), dtype=wide, device=x.device)
-            sums.append((k, True, (sorted_mu, below_mu, below_xmu, above_x, width)))
+            sums.append((k, True, (sorted_mu, below_mu, below_xmu, above_x, width,
+                                   SortedLookup(sorted_mu))))  # fmt: skip
         self._sums = sums
         return sums
 
@@ -796,8 +845,8 @@ class _SupportPlan:
                 numerator += dw * sum_xmu
                 denominator += dw * sum_mu
                 continue
-            sorted_mu, below_mu, below_xmu, above_x, width = data
-            index = torch.searchsorted(sorted_mu, d.contiguous(), side="left")
+            sorted_mu, below_mu, below_xmu, above_x, width, lookup = data
+            index = lookup(d)
             dw = d.to(wide)
             denominator += below_mu[index] + dw * (width - index)
             numerator += below_xmu[index] + dw * above_x[index]
@@ -1032,7 +1081,7 @@ class LevelSetCentroid:
         self.k = len(memberships)
         xs = x.to(wide)
         zero = torch.zeros((1,), dtype=wide, device=x.device)
-        self.tables: dict[int, tuple[Tensor, Tensor, Tensor, Tensor]] = {}
+        self.tables: dict[int, tuple[SortedLookup, Tensor, Tensor, Tensor]] = {}
         for subset in range(1, 1 << self.k):
             members = [mu for t, mu in enumerate(memberships) if subset >> t & 1]
             m = torch.stack(members).amax(dim=0)
@@ -1042,12 +1091,12 @@ class LevelSetCentroid:
             below = torch.cat([zero, mw.cumsum(0)])
             below_x = torch.cat([zero, (mw * xs[order]).cumsum(0)])
             above_x = torch.cat([xs[order].flip(0).cumsum(0).flip(0), zero])
-            self.tables[subset] = (sorted_m, below, below_x, above_x)
+            self.tables[subset] = (SortedLookup(sorted_m), below, below_x, above_x)
         self.count = float(x.shape[0])
 
     def _sums(self, subset: int, level: Tensor) -> tuple[Tensor, Tensor]:
-        sorted_m, below, below_x, above_x = self.tables[subset]
-        c = torch.searchsorted(sorted_m, level.to(sorted_m.dtype).contiguous(), side="left")
+        lookup, below, below_x, above_x = self.tables[subset]
+        c = lookup(level.to(lookup.values.dtype))
         wide = level.to(torch.float64)
         return below[c] + wide * (self.count - c), below_x[c] + wide * above_x[c]
 

@@ -279,7 +279,7 @@ class StackedExact:
             if term.kind not in _STACKABLE:
                 singles.append((i, t))
                 continue
-            form = "fused" if _fusable(term.kind, params) else "general"
+            form = _fusable(term.kind, params) or "general"
             by_kind.setdefault((term.kind, form), []).append((i, t))
         row_of: dict[tuple[int, int], int] = {}
         groups = []
@@ -287,8 +287,8 @@ class StackedExact:
             params = [values[self._key(i, t)] for i, t in terms]
             columns = list(zip(*(p for p, _ in params), strict=True))
             heights = [h for _, h in params]
-            if form == "fused":
-                form, columns = _fused_parameters(kind, columns)
+            if form.startswith("fused"):
+                form, columns = _fused_parameters(kind, columns, form)
             span = _span([i for i, _ in terms])
             shape = (-1, 1) if span is None else (span[1] - span[0], span[2], 1)
             groups.append(
@@ -673,31 +673,38 @@ class StackedExact:
         return y
 
 
-def _fusable(kind: str, p: list[float]) -> bool:
-    """Whether a term has a short form that computes fuzzylite's value exactly (see `_fused`)."""
+def _fusable(kind: str, p: list[float]) -> str | None:
+    """The short form that computes a term's fuzzylite value exactly (see `_fused`), if any:
+    "fused", or for a triangle or trapezoid with a vertical side "fused_left" (a == b) or
+    "fused_right" (b == c, c == d)."""
     if not all(math.isfinite(v) for v in p):
-        return False
-    if kind == "gaussian":
-        return p[1] != 0.0
+        return None
+    simple = {
+        "gaussian": lambda: p[1] != 0.0,
+        "ramp": lambda: p[0] != p[1],
+        "sigmoid": lambda: True,
+        "bell": lambda: p[1] != 0.0 and p[2] != 0.0,
+        "s_shape": lambda: p[0] < p[1],
+        "z_shape": lambda: p[0] < p[1],
+        "pi_shape": lambda: p[0] < p[1] and p[2] < p[3],
+    }
+    if kind in simple:
+        return "fused" if simple[kind]() else None
     if kind == "triangle":
-        return p[0] < p[1] < p[2]
+        a, b, c = p
+        return ("fused" if a < b < c else "fused_left" if a == b < c
+                else "fused_right" if a < b == c else None)  # fmt: skip
     if kind == "trapezoid":
-        return p[0] < p[1] <= p[2] < p[3]
-    if kind == "ramp":
-        return p[0] != p[1]
-    if kind == "sigmoid":
-        return True
-    if kind == "bell":
-        return p[1] != 0.0 and p[2] != 0.0
-    if kind in ("s_shape", "z_shape"):
-        return p[0] < p[1]
-    if kind == "pi_shape":
-        return p[0] < p[1] and p[2] < p[3]
-    return False
+        a, b, c, d = p
+        if not b <= c:
+            return None
+        return ("fused" if a < b and c < d else "fused_left" if a == b and c < d
+                else "fused_right" if a < b and c == d else None)  # fmt: skip
+    return None
 
 
 def _fused_parameters(
-    kind: str, columns: list[tuple[float, ...]]
+    kind: str, columns: list[tuple[float, ...]], form: str = "fused"
 ) -> tuple[str, list[tuple[float, ...]]]:
     """The parameters `_fused` reads, computed once: the same floats fuzzylite's formula
     computes on the way (b - a, 2 sigma^2, ...), and reciprocals where they are exact."""
@@ -725,11 +732,16 @@ def _fused_parameters(
     last, before = columns[-1], columns[-2]
     rise = tuple(b - a for a, b in zip(first, second, strict=True))
     fall = tuple(d - c for c, d in zip(before, last, strict=True))
+    if form == "fused_left":  # the vertical side's span (0) is never read: 1 keeps it harmless
+        rise = tuple(1.0 for _ in rise)
+    elif form == "fused_right":
+        fall = tuple(1.0 for _ in fall)
     if all(_power_of_two(v) for v in (*rise, *fall)):
         # x / 2^k and x * 2^-k round the same exact value: the cheaper operation
-        return "fused_reciprocal", [first, tuple(1.0 / v for v in rise), last,
-                                    tuple(1.0 / v for v in fall)]  # fmt: skip
-    return "fused", [first, rise, last, fall]
+        rise = tuple(1.0 / v for v in rise)
+        fall = tuple(1.0 / v for v in fall)
+        form += "_reciprocal"
+    return form, [first, rise, last, fall]
 
 
 def _shape_parameters(
@@ -758,7 +770,7 @@ def _fused(kind: str, form: str, x: Tensor, params: list[Tensor], height: Tensor
 
 
 def _fused_unit(kind: str, form: str, x: Tensor, params: list[Tensor]) -> Tensor:
-    reciprocal = form == "fused_reciprocal"
+    reciprocal = form.endswith("_reciprocal")
     if kind == "gaussian":
         mean, divisor = params
         y = x - mean
@@ -787,16 +799,21 @@ def _fused_unit(kind: str, form: str, x: Tensor, params: list[Tensor]) -> Tensor
         y = x - start
         (y.mul_ if reciprocal else y.div_)(span)
         return y.clamp_(0.0, 1.0)
-    # triangle, trapezoid: min((x - a) / (b - a), (last - x) / (last - before)) in [0, 1]
+    # triangle, trapezoid: min((x - a) / (b - a), (last - x) / (last - before)) in [0, 1]; with
+    # a vertical side, the other arm in [0, 1] and 0 beyond the vertical side (fuzzylite's
+    # x < a and x > last branches come first)
+    reciprocal = form.endswith("_reciprocal")
     a, rise, end, fall = params
+    if form.startswith("fused_left"):
+        y = end - x
+        (y.mul_ if reciprocal else y.div_)(fall)
+        return y.clamp_(0.0, 1.0).masked_fill_(x < a, 0.0)
     y = x - a
+    (y.mul_ if reciprocal else y.div_)(rise)
+    if form.startswith("fused_right"):
+        return y.clamp_(0.0, 1.0).masked_fill_(x > end, 0.0)
     down = end - x
-    if reciprocal:
-        y.mul_(rise)
-        down.mul_(fall)
-    else:
-        y.div_(rise)
-        down.div_(fall)
+    (down.mul_ if reciprocal else down.div_)(fall)
     torch.minimum(y, down, out=y)
     return y.clamp_(0.0, 1.0)
 

@@ -187,17 +187,23 @@ def test_fused_memberships_are_fuzzylites_bit_for_bit(kind: str) -> None:
     generator = np.random.default_rng(len(kind))
     count = len(TERM_KINDS[kind].params)
     checked = 0
+    forms: set[str] = set()
     for _ in range(200):
         params = np.round(generator.uniform(-1, 2, count), int(generator.integers(1, 4))).tolist()
         if kind in ("triangle", "trapezoid", "s_shape", "z_shape", "pi_shape"):
             params.sort()
-        if not _fusable(kind, params):
+            if kind in ("triangle", "trapezoid") and generator.random() < 0.4:  # vertical sides
+                side = int(generator.integers(0, 2))
+                params[side * (count - 2) + 1 - side] = params[side * (count - 2) + side]
+        form = _fusable(kind, params)
+        if not form:
             continue
+        forms.add(form)
         x = torch.tensor(
             [*generator.uniform(-1.5, 2.5, 40), *params, math.nan, math.inf, -math.inf],
             dtype=torch.float64,
         )[None]
-        form, columns = _fused_parameters(kind, [(p,) for p in params])
+        form, columns = _fused_parameters(kind, [(p,) for p in params], form)
         height = float(generator.choice([1.0, 0.7]))
         fused = _fused(
             kind,
@@ -213,6 +219,8 @@ def test_fused_memberships_are_fuzzylites_bit_for_bit(kind: str) -> None:
         assert bool(same.all()), (kind, params, x[~same], fused[~same], expected[~same])
         checked += 1
     assert checked > 100
+    if kind in ("triangle", "trapezoid"):
+        assert forms == {"fused", "fused_left", "fused_right"}
 
 
 @pytest.mark.parametrize("resolution", [1000, 37])
@@ -236,3 +244,32 @@ def test_level_set_centroid_of_overlapping_terms_equals_the_grid(resolution: int
     (integral,) = module._prepared()[0].outputs
     assert isinstance(integral, PreparedIntegral) and integral.levels is not None
     torch.testing.assert_close(fast, slow, rtol=1e-12, atol=1e-12)
+
+
+def test_sorted_lookup_is_searchsorted() -> None:
+    from fuzzc.compiler.inference import SortedLookup
+
+    generator = torch.Generator().manual_seed(5)
+    cases = [
+        torch.sort(torch.rand(333, generator=generator, dtype=torch.float64)).values,
+        torch.linspace(0, 1, 500, dtype=torch.float64).repeat_interleave(3),  # ties
+        torch.sort(torch.rand(200, generator=generator, dtype=torch.float64) ** 8).values,
+        torch.tensor([0.0] * 50 + [0.5] * 50 + [1.0] * 50, dtype=torch.float64),  # plateaus
+        torch.sort(torch.rand(64, generator=generator)).values,  # float32
+    ]
+    used = 0
+    for values in cases:
+        lookup = SortedLookup(values)
+        used += lookup.buckets is not None
+        queries = torch.cat(
+            [
+                torch.rand(5000, generator=generator, dtype=torch.float64) * 1.2 - 0.1,
+                values.double(),
+                values.double().nextafter(torch.tensor(2.0, dtype=torch.float64)),
+                values.double().nextafter(torch.tensor(-2.0, dtype=torch.float64)),
+                torch.tensor([0.0, 1.0, -1.0, 2.0, math.inf, -math.inf], dtype=torch.float64),
+            ]
+        ).to(values.dtype)
+        expected = torch.searchsorted(values, queries, side="left")
+        assert torch.equal(lookup(queries), expected)
+    assert used >= 3  # the crowded ones fall back to searchsorted itself

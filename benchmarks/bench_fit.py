@@ -1,19 +1,30 @@
-"""ANFIS benchmark (Jang 1993, example 1): fit z = sinc(x) * sinc(y), fuzzy rules vs an MLP.
+"""Fitting benchmarks: fuzzc fit (each method) against an MLP of about the same size, one run.
 
-    python benchmarks/bench_fit.py [--epochs 1000] [--seeds 0 1 2] [--lr 0.1] [--mlp-lr 0.03]
+    python benchmarks/bench_fit.py [--suite sinc mackey-glass] [--seeds 0 1 2]
+        [--methods hybrid adam lbfgs] [--sinc-epochs 300] [--mg-epochs 2000] [--lbfgs-epochs 100]
 
-Training data: the paper's 121 points on an 11 x 11 grid of [-10, 10]^2; test data: a 40 x 40 grid
-of cell midpoints, none of them a training point (examples/sinc/make_data.py). The fuzzy model is
-examples/sinc/sinc.fz (16 first-order Takagi-Sugeno rules, 4 bells per input, 72 parameters),
-trained by `fuzzc.api.fit` in smooth mode with its default regularisers; the baseline is an MLP
-2-18-1 with tanh (73 parameters). Both use Adam on the full batch for the same number of epochs
-with no validation split (the paper trains on all 121 points) and keep their best training
-epoch. Learning rates: the best training RMSE of a sweep over {0.01, 0.03, 0.1} at 1000 epochs
-(fuzzy 0.1, MLP 0.03). Each model runs once per seed, timed with time.perf_counter; the table
-shows medians and the ratio of the fuzzy model's numbers to the MLP's from the same run. The
-fuzzy fit starts from the rules' fixed parameters, so its seed only changes the order of the
-rows (and with it the rounding of the full-batch sums, which compounds over epochs); the MLP's
-seed also draws its initial weights. One torch thread.
+Two problems from Jang's ANFIS paper (1993):
+
+- sinc (example 1): z = sinc(x) * sinc(y); the paper's 121 training points on an 11 x 11 grid
+  of [-10, 10]^2, all used for training (no validation split, as in the paper); test: a 40 x 40
+  grid of cell midpoints (examples/sinc/make_data.py). Rules: examples/sinc/sinc.fz (16
+  first-order rules, 4 bells per input). "adam (old default)" is the setting this benchmark
+  used before the hybrid rule (Adam lr 0.1, constant, 1000 epochs).
+- Mackey-Glass (example 3): the delay equation dx/dt = 0.2 x(t-17) / (1 + x(t-17)^10) - 0.1 x(t),
+  x(0) = 1.2, x(t<0) = 0, integrated here by 4th-order Runge-Kutta with step 0.1 (the delayed
+  value at a half step is the mean of its neighbours); inputs x(t-18), x(t-12), x(t-6), x(t),
+  target x(t+6), t = 118 ... 1117: the first 500 rows train (fit's default 20% validation
+  split is held out of them), the last 500 test. Rules: `fuzzc init --terms 2` on the training
+  rows (2 Gaussians per input, 16 first-order rules, 104 parameters). Error: NDEI, the test
+  RMSE over the standard deviation of the test target; Jang reports 0.007.
+
+Each fuzzy row is `fuzzc.learning.fit` with its defaults except the method (and the epochs);
+the MLP (tanh, one hidden layer, inputs standardised) trains with Adam on the full batch on the
+same training rows, keeps its best validation epoch, and runs the same number of epochs.
+"time to target" is the wall time until the validation RMSE (sinc: the training RMSE, there is
+no validation split) first reaches the target given in the table's title. Medians over seeds;
+the fuzzy seed changes the validation split and the row order, the MLP's also its weights. One
+torch thread, time.perf_counter.
 """
 
 from __future__ import annotations
@@ -23,6 +34,7 @@ import importlib.util
 import math
 import statistics
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
@@ -30,53 +42,123 @@ from rich.console import Console
 from rich.table import Table
 
 from fuzzc.api import load_system
-from fuzzc.learning.fit import FitConfig, fit, make_dataset
+from fuzzc.ir import FuzzySystem
+from fuzzc.language.parser import parse
+from fuzzc.learning.fit import FitConfig, fit, make_dataset, split
+from fuzzc.learning.init import initial_rules
 
 ROOT = Path(__file__).resolve().parents[1]
 SINC = ROOT / "examples" / "sinc"
+JANG_NDEI = 0.007
 
 
-def _sinc_data():  # type: ignore[no-untyped-def]
+# ------------------------------------------------------------------------------------ data
+
+
+def mackey_glass(
+    length: float = 1200.0, tau: float = 17.0, step: float = 0.1, x0: float = 1.2
+) -> list[float]:
+    """x(0), x(1), ... x(length): the Mackey-Glass series at whole time units."""
+    lag, steps = round(tau / step), round(length / step)
+    x = [0.0] * (steps + 1)
+    x[0] = x0
+
+    def delayed(i: int) -> float:
+        return x[i - lag] if i >= lag else 0.0
+
+    def slope(now: float, then: float) -> float:
+        return 0.2 * then / (1 + then**10) - 0.1 * now
+
+    for i in range(steps):
+        d0, d1 = delayed(i), delayed(i + 1)
+        mid = 0.5 * (d0 + d1)
+        k1 = slope(x[i], d0)
+        k2 = slope(x[i] + 0.5 * step * k1, mid)
+        k3 = slope(x[i] + 0.5 * step * k2, mid)
+        k4 = slope(x[i] + step * k3, d1)
+        x[i + 1] = x[i] + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x[:: round(1 / step)]
+
+
+def mackey_glass_rows() -> tuple[list[str], list[list[float]], list[list[float]]]:
+    s = mackey_glass()
+    rows = [[s[t - 18], s[t - 12], s[t - 6], s[t], s[t + 6]] for t in range(118, 1118)]
+    return ["x_18", "x_12", "x_6", "x_0", "next"], rows[:500], rows[500:]
+
+
+def sinc_rows() -> tuple[list[str], list[list[float]], list[list[float]]]:
     spec = importlib.util.spec_from_file_location("make_data", SINC / "make_data.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return module.training_grid(), module.test_grid()
+    return ["x", "y", "z"], module.training_grid().tolist(), module.test_grid().tolist()
+
+
+# ---------------------------------------------------------------------------------- models
 
 
 def rmse(prediction: torch.Tensor, target: torch.Tensor) -> float:
-    return math.sqrt(float(torch.mean((prediction.reshape(-1) - target.reshape(-1)) ** 2)))
+    difference = prediction.reshape(-1).double() - target.reshape(-1).double()
+    return math.sqrt(float(torch.mean(difference**2)))
 
 
-def run_fuzzy(train, test, epochs: int, lr: float, seed: int) -> dict[str, float]:  # type: ignore[no-untyped-def]
-    system = load_system(SINC / "sinc.fz")
-    data = make_dataset(system, ["x", "y", "z"], train.tolist(), ["z"])
-    config = FitConfig(epochs=epochs, lr=lr, val_fraction=0.0, patience=epochs, seed=seed)
+def run_fuzzy(
+    system: FuzzySystem,
+    header: list[str],
+    train: Sequence[Sequence[float]],
+    test: Sequence[Sequence[float]],
+    config: FitConfig,
+    target: float,
+) -> dict[str, float]:
+    data = make_dataset(system, header, train, [header[-1]])
+    reached = [math.inf]
     start = time.perf_counter()
-    result = fit(system, data, config)
+
+    def on_epoch(epoch: int, total: int, stats: dict[str, float]) -> None:
+        if math.isinf(reached[0]) and math.sqrt(stats["val"]) <= target:
+            reached[0] = time.perf_counter() - start
+
+    result = fit(system, data, config, on_epoch=on_epoch)
     seconds = time.perf_counter() - start
-    x_test = torch.tensor(test[:, :2], dtype=torch.float32)
+    x_test = torch.tensor([row[:-1] for row in test])
+    y_test = torch.tensor([row[-1] for row in test], dtype=torch.float64)
     with torch.no_grad():
-        prediction = result.module(x_test)
-    parameters = sum(p.numel() for p in result.module.parameters() if p.requires_grad)
+        error = rmse(result.module(x_test)[:, 0], y_test)
     return {
-        "train": result.train_rmse,
-        "test": rmse(prediction, torch.tensor(test[:, 2])),
+        "test": error,
+        "ndei": error / float(y_test.std()),
         "seconds": seconds,
-        "parameters": parameters,
+        "to_target": reached[0],
+        "epochs": result.epochs,
+        "parameters": sum(p.numel() for p in result.module.parameters() if p.requires_grad),
     }
 
 
-def run_mlp(train, test, epochs: int, lr: float, seed: int, hidden: int = 18) -> dict[str, float]:  # type: ignore[no-untyped-def]
+def run_mlp(
+    train: Sequence[Sequence[float]],
+    test: Sequence[Sequence[float]],
+    hidden: int,
+    epochs: int,
+    lr: float,
+    seed: int,
+    val_fraction: float,
+    target: float,
+) -> dict[str, float]:
     torch.manual_seed(seed)
-    torch.set_num_threads(1)  # as fit runs (--threads 1): fit no longer leaves it set for us
+    torch.set_num_threads(1)
+    table = torch.tensor(train, dtype=torch.float32)
+    train_rows, val_rows = split(len(table), val_fraction, seed) if val_fraction else (None, None)
+    fit_rows = table if train_rows is None else table[train_rows]
+    val_table = fit_rows if val_rows is None else table[val_rows]
+    mean, std = fit_rows[:, :-1].mean(0), fit_rows[:, :-1].std(0).clamp_min(1e-12)
+    n_in = table.shape[1] - 1
     model = torch.nn.Sequential(
-        torch.nn.Linear(2, hidden), torch.nn.Tanh(), torch.nn.Linear(hidden, 1)
+        torch.nn.Linear(n_in, hidden), torch.nn.Tanh(), torch.nn.Linear(hidden, 1)
     )
-    x = torch.tensor(train[:, :2], dtype=torch.float32) / 10.0  # inputs scaled to [-1, 1]
-    y = torch.tensor(train[:, 2:], dtype=torch.float32)
+    x, y = (fit_rows[:, :-1] - mean) / std, fit_rows[:, -1:]
+    x_val, y_val = (val_table[:, :-1] - mean) / std, val_table[:, -1:]
     optimizer = torch.optim.Adam(model.parameters(), lr=lr)
-    best, best_state = math.inf, None
+    best, best_state, reached = math.inf, None, math.inf
     start = time.perf_counter()
     for _ in range(epochs):
         loss = torch.mean((model(x) - y) ** 2)
@@ -84,63 +166,129 @@ def run_mlp(train, test, epochs: int, lr: float, seed: int, hidden: int = 18) ->
         loss.backward()
         optimizer.step()
         with torch.no_grad():
-            train_mse = float(torch.mean((model(x) - y) ** 2))
-        if train_mse < best:
-            best, best_state = train_mse, {k: v.clone() for k, v in model.state_dict().items()}
+            val_mse = float(torch.mean((model(x_val) - y_val) ** 2))
+        if val_mse < best:
+            best, best_state = val_mse, {k: v.clone() for k, v in model.state_dict().items()}
+        if math.isinf(reached) and math.sqrt(val_mse) <= target:
+            reached = time.perf_counter() - start
     seconds = time.perf_counter() - start
     assert best_state is not None
     model.load_state_dict(best_state)
+    test_table = torch.tensor(test, dtype=torch.float32)
     with torch.no_grad():
-        prediction = model(torch.tensor(test[:, :2], dtype=torch.float32) / 10.0)
+        prediction = model((test_table[:, :-1] - mean) / std)
+    y_test = test_table[:, -1].double()
+    error = rmse(prediction, y_test)
     return {
-        "train": math.sqrt(best),
-        "test": rmse(prediction, torch.tensor(test[:, 2])),
+        "test": error,
+        "ndei": error / float(y_test.std()),
         "seconds": seconds,
+        "to_target": reached,
+        "epochs": epochs,
         "parameters": sum(p.numel() for p in model.parameters()),
     }
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--epochs", type=int, default=1000)
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--lr", type=float, default=0.1, help="Adam step size (fuzzy)")
-    parser.add_argument("--mlp-lr", type=float, default=0.03)
-    args = parser.parse_args()
-    torch.set_num_threads(1)
-    train, test = _sinc_data()
+# ----------------------------------------------------------------------------------- suites
 
-    runs: dict[str, list[dict[str, float]]] = {"fuzzy (sinc.fz)": [], "MLP 2-18-1": []}
+
+def sinc_suite(args: argparse.Namespace, console: Console) -> None:
+    header, train, test = sinc_rows()
+    system = load_system(SINC / "sinc.fz")
+    target = args.sinc_target
+    runs: dict[str, list[dict[str, float]]] = {}
     for seed in args.seeds:
-        runs["fuzzy (sinc.fz)"].append(run_fuzzy(train, test, args.epochs, args.lr, seed))
-        runs["MLP 2-18-1"].append(run_mlp(train, test, args.epochs, args.mlp_lr, seed))
-
-    def median(name: str, key: str) -> float:
-        return statistics.median(r[key] for r in runs[name])
-
-    table = Table(
-        title=f"sinc(x)*sinc(y): 121 training points, 1600 test points, {args.epochs} epochs, "
-        f"seeds {args.seeds} (medians)"
+        common = {"val_fraction": 0.0, "patience": 10**6, "seed": seed}
+        for method in args.methods:
+            epochs = args.lbfgs_epochs if method == "lbfgs" else args.sinc_epochs
+            config = FitConfig(epochs=epochs, method=method, **common)  # type: ignore[arg-type]
+            runs.setdefault(f"fuzzy {method}", []).append(
+                run_fuzzy(system, header, train, test, config, target)
+            )
+        old = FitConfig(epochs=1000, lr=0.1, lr_final=1.0, method="adam", **common)  # type: ignore[arg-type]
+        runs.setdefault("fuzzy adam (old default)", []).append(
+            run_fuzzy(system, header, train, test, old, target)
+        )
+        runs.setdefault("MLP 2-18-1", []).append(
+            run_mlp(train, test, 18, 1000, args.mlp_lr, seed, 0.0, target)
+        )
+    title = (
+        f"sinc(x)*sinc(y): 121 training points, 1600 test points, fuzzy {args.sinc_epochs} "
+        f"epochs (lbfgs {args.lbfgs_epochs}, old default and MLP 1000), seeds {args.seeds} "
+        "(medians); "
+        f"target: training RMSE <= {target}"
     )
-    columns = ("model", "params", "train RMSE", "test RMSE", "wall s", "test / MLP", "time / MLP")
+    _table(console, title, runs, "test RMSE", "test")
+
+
+def mackey_glass_suite(args: argparse.Namespace, console: Console) -> None:
+    header, train, test = mackey_glass_rows()
+    system = parse(initial_rules(header, train, header[-1], terms=2, name="mackey_glass"))
+    spread = statistics.pstdev(row[-1] for row in train)
+    target = args.mg_target * spread
+    runs: dict[str, list[dict[str, float]]] = {}
+    for seed in args.seeds:
+        for method in args.methods:
+            epochs = args.lbfgs_epochs if method == "lbfgs" else args.mg_epochs
+            config = FitConfig(epochs=epochs, method=method, seed=seed)
+            runs.setdefault(f"fuzzy {method}", []).append(
+                run_fuzzy(system, header, train, test, config, target)
+            )
+        runs.setdefault("MLP 4-16-1", []).append(
+            run_mlp(train, test, 16, args.mg_epochs, args.mlp_lr, seed, 0.2, target)
+        )
+    title = (
+        f"Mackey-Glass (tau 17, x(t-18), x(t-12), x(t-6), x(t) -> x(t+6)): 500 training rows "
+        f"(20% validation), 500 test rows, {args.mg_epochs} epochs (lbfgs {args.lbfgs_epochs}), "
+        f"seeds {args.seeds} "
+        f"(medians); target: validation RMSE <= {args.mg_target} x std = {target:.4g}; "
+        f"Jang (1993) NDEI {JANG_NDEI}"
+    )
+    _table(console, title, runs, "test NDEI", "ndei")
+
+
+def _table(
+    console: Console, title: str, runs: dict[str, list[dict[str, float]]], label: str, key: str
+) -> None:
+    def median(name: str, field: str) -> float:
+        return statistics.median(r[field] for r in runs[name])
+
+    table = Table(title=title)
+    columns = ("model", "params", label, "per seed", "epochs", "wall s", "s to target")
     for column in columns:
         table.add_column(column, justify="left" if column == "model" else "right")
-    baseline, baseline_time = median("MLP 2-18-1", "test"), median("MLP 2-18-1", "seconds")
-    for name in runs:
+    for name, results in runs.items():
+        reached = median(name, "to_target")
         table.add_row(
             name,
             str(int(median(name, "parameters"))),
-            f"{median(name, 'train'):.4f}",
-            f"{median(name, 'test'):.4f}",
+            f"{median(name, key):.4f}",
+            " ".join(f"{r[key]:.4f}" for r in results),
+            str(int(median(name, "epochs"))),
             f"{median(name, 'seconds'):.2f}",
-            f"{median(name, 'test') / baseline:.2f}",
-            f"{median(name, 'seconds') / baseline_time:.2f}",
+            "not reached" if math.isinf(reached) else f"{reached:.2f}",
         )
-    console = Console()
     console.print(table)
-    for name, results in runs.items():
-        per_seed = ", ".join(f"{r['test']:.4f}" for r in results)
-        console.print(f"{name}: test RMSE per seed {per_seed}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--suite", nargs="+", default=["sinc", "mackey-glass"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--methods", nargs="+", default=["hybrid", "adam", "lbfgs"])
+    parser.add_argument("--sinc-epochs", type=int, default=300)
+    parser.add_argument("--sinc-target", type=float, default=0.02)
+    parser.add_argument("--mg-epochs", type=int, default=2000)
+    parser.add_argument("--mg-target", type=float, default=0.02, help="NDEI on validation")
+    parser.add_argument("--lbfgs-epochs", type=int, default=100, help="each: 20 iterations")
+    parser.add_argument("--mlp-lr", type=float, default=0.03)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    console = Console(width=160)
+    if "sinc" in args.suite:
+        sinc_suite(args, console)
+    if "mackey-glass" in args.suite:
+        mackey_glass_suite(args, console)
 
 
 if __name__ == "__main__":

@@ -36,7 +36,7 @@ from torch import Tensor
 from fuzzc import ir
 from fuzzc.compiler.membership import MONOTONIC
 
-DEFAULT_RIDGE = 1e-8
+DEFAULT_RIDGE = 1e-7
 _EDGE = 1e-6  # how far inside its bounds a solved constant is placed, as a fraction
 
 

@@ -279,7 +279,7 @@ def _integral(plan: PreparedIntegral):  # type: ignore[no-untyped-def]
                     numerator += d * sum_xmu
                     denominator += d * sum_mu
                     continue
-                sorted_mu, below_mu, below_xmu, above_x, width, _ = data
+                sorted_mu, below_mu, below_xmu, above_x, width = data
                 i = bisect_left(sorted_mu, d)
                 denominator += below_mu[i] + d * (width - i)
                 numerator += below_xmu[i] + d * above_x[i]

@@ -86,6 +86,27 @@ def mackey_glass_rows() -> tuple[list[str], list[list[float]], list[list[float]]
     return ["x_18", "x_12", "x_6", "x_0", "next"], rows[:500], rows[500:]
 
 
+def plant_rows(
+    train_steps: int = 800, test_steps: int = 500, seed: int = 0
+) -> tuple[list[str], list[list[float]], list[list[float]]]:
+    """Narendra and Parthasarathy (1990), example 2: a second-order plant identified from
+    y(k), y(k-1), u(k) -> y(k+1) (series-parallel). Training input: u uniform on [-2, 2];
+    test input: u(k) = sin(2 pi k / 25)."""
+
+    def run(inputs: Sequence[float]) -> list[list[float]]:
+        y_prev, y, rows = 0.0, 0.0, []
+        for u in inputs:
+            nxt = y * y_prev * (y + 2.5) / (1 + y * y + y_prev * y_prev) + u
+            rows.append([y, y_prev, u, nxt])
+            y_prev, y = y, nxt
+        return rows
+
+    generator = torch.Generator().manual_seed(seed)
+    train_u = (torch.rand(train_steps, generator=generator, dtype=torch.float64) * 4 - 2).tolist()
+    test_u = [math.sin(2 * math.pi * k / 25) for k in range(test_steps)]
+    return ["y_0", "y_1", "u_0", "y_next"], run(train_u), run(test_u)
+
+
 def sinc_rows() -> tuple[list[str], list[list[float]], list[list[float]]]:
     spec = importlib.util.spec_from_file_location("make_data", SINC / "make_data.py")
     assert spec is not None and spec.loader is not None
@@ -247,6 +268,31 @@ def mackey_glass_suite(args: argparse.Namespace, console: Console) -> None:
     _table(console, title, runs, "test NDEI", "ndei")
 
 
+def plant_suite(args: argparse.Namespace, console: Console) -> None:
+    header, train, test = plant_rows()
+    system = parse(initial_rules(header, train, header[-1], terms=2, name="plant"))
+    spread = statistics.pstdev(row[-1] for row in train)
+    target = args.plant_target * spread
+    runs: dict[str, list[dict[str, float]]] = {}
+    for seed in args.seeds:
+        for method in args.methods:
+            epochs = args.lbfgs_epochs if method == "lbfgs" else args.plant_epochs
+            config = FitConfig(epochs=epochs, method=method, seed=seed)
+            runs.setdefault(f"fuzzy {method}", []).append(
+                run_fuzzy(system, header, train, test, config, target)
+            )
+        runs.setdefault("MLP 3-10-1", []).append(
+            run_mlp(train, test, 10, args.plant_epochs, args.mlp_lr, seed, 0.2, target)
+        )
+    title = (
+        "Narendra-Parthasarathy plant 2 (y(k), y(k-1), u(k) -> y(k+1)): 800 training rows "
+        f"(u uniform on [-2, 2], 20% validation), 500 test rows (u = sin(2 pi k / 25)), "
+        f"{args.plant_epochs} epochs (lbfgs {args.lbfgs_epochs}), seeds {args.seeds} (medians); "
+        f"target: validation RMSE <= {target:.4g}"
+    )
+    _table(console, title, runs, "test NDEI", "ndei")
+
+
 def _table(
     console: Console, title: str, runs: dict[str, list[dict[str, float]]], label: str, key: str
 ) -> None:
@@ -273,12 +319,14 @@ def _table(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--suite", nargs="+", default=["sinc", "mackey-glass"])
+    parser.add_argument("--suite", nargs="+", default=["sinc", "mackey-glass", "plant"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--methods", nargs="+", default=["hybrid", "adam", "lbfgs"])
     parser.add_argument("--sinc-epochs", type=int, default=300)
     parser.add_argument("--sinc-target", type=float, default=0.02)
     parser.add_argument("--mg-epochs", type=int, default=2000)
+    parser.add_argument("--plant-epochs", type=int, default=500)
+    parser.add_argument("--plant-target", type=float, default=0.05, help="NDEI on validation")
     parser.add_argument("--mg-target", type=float, default=0.02, help="NDEI on validation")
     parser.add_argument("--lbfgs-epochs", type=int, default=100, help="each: 20 iterations")
     parser.add_argument("--mlp-lr", type=float, default=0.03)
@@ -289,6 +337,8 @@ def main() -> None:
         sinc_suite(args, console)
     if "mackey-glass" in args.suite:
         mackey_glass_suite(args, console)
+    if "plant" in args.suite:
+        plant_suite(args, console)
 
 
 if __name__ == "__main__":

@@ -111,7 +111,7 @@ class ConsequentSolver:
             upper = torch.tensor([v.maximum for v in module.system.inputs], dtype=torch.float64)
             x64 = torch.maximum(torch.minimum(x64, upper), lower)  # smooth mode clamps inputs
             augmented = torch.cat([x64, x64.new_ones(len(x64), 1)], dim=1)
-            values = {k: v.to(torch.float64) for k, v in module.term_parameters().items()}
+            values: dict[tuple[str, str], Tensor] = {}  # fixed consequents, read when needed
             result = []
             for plan in self.plans:
                 index = torch.tensor([r for r, _ in plan.rules], dtype=torch.long)
@@ -128,6 +128,9 @@ class ConsequentSolver:
                     if block is not None:
                         a[:, block.start : block.start + block.size] += w[:, k : k + 1] * basis
                     else:
+                        if (plan.name, term) not in values:
+                            stored = module._terms[(plan.name, term)].constrained()
+                            values[(plan.name, term)] = stored.to(torch.float64)
                         fixed += w[:, k] * (basis @ values[(plan.name, term)])
                 result.append((plan, a, fixed))
             return result

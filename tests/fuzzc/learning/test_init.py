@@ -127,6 +127,12 @@ def test_init_then_fit_end_to_end(tmp_path: Path) -> None:
     assert rmse < BAR, rmse
     # the flat start predicts the mean: the fit must be far better than that
     assert rmse < 0.05 * float(y.std())
+    for variable in module.inputs:  # still readable: the names still describe the places
+        means = [t.params[0] for t in variable.terms]
+        assert means == sorted(means)
+        assert all(variable.minimum <= m <= variable.maximum for m in means)
+    moved = runner.invoke(app, ["diff", str(start), str(learned)])
+    assert moved.exit_code == 0 and "moved" in moved.output
 
 
 # Measured: test RMSE 0.0188 on this data (0.0217 and 0.0187 with training seeds 1 and 2), with

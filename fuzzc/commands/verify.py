@@ -223,14 +223,20 @@ def verify_command(
     ] = None,
     box: Annotated[
         list[str] | None,
-        typer.Option("--box", help="Narrow an input: NAME=LO:HI (default: its universe)."),
+        typer.Option(
+            "--box",
+            metavar="NAME=LO:HI",
+            help="Narrow an input to [LO, HI] (default: its universe). Repeatable.",
+        ),
     ] = None,
     properties: Annotated[
         list[str] | None,
         typer.Option(
             "--property",
-            help="`[if COND then] OUTPUT <= v` (or >= v, in [a, b]): wherever COND's degree "
-            ">= 0.5, the rule file's output (before its safety section) keeps the limit.",
+            metavar="PROPERTY",
+            help="'if COND then OUTPUT <= v' (or >= v, in \\[a, b]): wherever COND's degree "
+            ">= 0.5, the rule file's output (before its safety section) keeps the limit. "
+            "Repeatable.",
         ),
     ] = None,
     time_limit: Annotated[

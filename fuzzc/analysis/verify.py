@@ -3,10 +3,11 @@
 Each property is decided by branch and bound over the box of inputs: `AbstractSystem` bounds the
 outputs (and safety conditions' degrees) soundly on a box; a box where the bound settles the
 property is done, any other is split in two along its widest side (relative to the root box).
-The centres of open boxes are evaluated concretely with the compiler's exact mode (float64), so a
-violation found there is a counterexample that plain evaluation confirms. The verdict is
-`proved` when every box is settled, `refuted` with a counterexample, or `unknown` at the time or
-box limit, or where the abstract evaluation does not model a construct (the reason is given).
+The centres and extreme corners of open boxes are evaluated concretely with the compiler's exact
+mode (float64), so a violation found there is a counterexample that plain evaluation confirms.
+The verdict is `proved` when every box is settled, `refuted` with a counterexample, or `unknown`
+at the time or box limit, or where the abstract evaluation does not model a construct (the
+reason is given). An output that is NaN does not satisfy a limit.
 
 Properties (what exactly is proved, for inputs in the box; NaN inputs are out of scope):
 - `range`: every output lies in the reported interval (the tightest the search reached), or is NaN
@@ -107,7 +108,7 @@ class Result:
             data["sampled"] = [self.sampled.lo, self.sampled.hi]
         if self.counterexample is not None:
             data["counterexample"] = self.counterexample
-            data["witness"] = self.witness
+            data["witness"] = {k: plain(v) for k, v in self.witness.items()}
         return data
 
 
@@ -175,6 +176,14 @@ def _centres(boxes: Sequence[Box]) -> torch.Tensor:
     return torch.tensor([[0.5 * (i.lo + i.hi) for i in box] for box in boxes], dtype=torch.float64)
 
 
+def _probes(boxes: Sequence[Box]) -> torch.Tensor:
+    """Where open boxes are tried concretely: their centres, then their lowest and highest
+    corners (a violation on the universe's edge, where no centre ever falls)."""
+    lows = [tuple(Interval(i.lo, i.lo) for i in box) for box in boxes]
+    highs = [tuple(Interval(i.hi, i.hi) for i in box) for box in boxes]
+    return _centres([*boxes, *lows, *highs])
+
+
 def _split(box: Box, root: Box) -> tuple[Box, Box] | None:
     widths = [
         (i.hi - i.lo) / (r.hi - r.lo) if r.hi > r.lo else 0.0
@@ -208,10 +217,10 @@ def _search(
     explored = 0
     while open_boxes:
         batch, open_boxes = open_boxes[:BATCH], open_boxes[BATCH:]
-        centres = _centres(batch)
-        found = violation(centres)
+        points = _probes(batch)
+        found = violation(points)
         if found is not None:
-            return "refuted", explored, centres[found], ""
+            return "refuted", explored, points[found], ""
         for box in batch:
             explored += 1
             if settled(box):
@@ -290,7 +299,7 @@ class Verifier:
         if math.isfinite(sampled_lo) and math.isfinite(sampled_hi):
             sampled = Interval(sampled_lo, sampled_hi)
         bounds = Interval(lo, hi) if lo <= hi else None
-        gap = ""
+        gap = "" if bounds is not None else "always NaN"
         if bounds is not None and sampled is not None:
             gap = f"gap {sampled.lo - bounds.lo:.3g} below, {bounds.hi - sampled.hi:.3g} above"
         return Result(

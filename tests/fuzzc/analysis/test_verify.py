@@ -134,6 +134,38 @@ def test_a_broken_supervisory_guarantee_is_confirmed_by_the_agents_shield() -> N
     assert edge_left.witness["executed steering"] == pytest.approx(0.2)
 
 
+NO_DEFAULT = """\
+system gaps
+input x [0, 1]
+    term mid triangle(0, 0.5, 1)
+end
+output y [0, 1]
+    term one constant(1)
+    defuzzifier weighted_average
+    default nan
+end
+rules r
+    if x is mid then y is one
+end
+safety
+    y <= 1
+end
+"""
+
+
+def test_an_output_that_may_be_nan_refutes_a_limit_at_the_universes_edge() -> None:
+    system = _system(NO_DEFAULT)
+    verifier = Verifier(system, limits=FAST)
+    (limit,) = verifier.safety()
+    assert limit.verdict == "refuted"
+    assert limit.counterexample in ({"x": 0.0}, {"x": 1.0})  # where no rule fires
+    y = compile_system(system, "exact")(_row(system, limit.counterexample))
+    assert math.isnan(float(y[0, 0])) and math.isnan(limit.witness["executed y"])
+    ranges = verifier.output_range("y")
+    assert ranges.may_be_nan and ranges.bounds is not None
+    assert ranges.bounds.lo == pytest.approx(1.0) and ranges.bounds.hi == pytest.approx(1.0)
+
+
 def test_the_fixed_file_is_proved_throughout() -> None:
     system = _system(FIXED)
     verifier = Verifier(system, limits=FAST)

@@ -84,6 +84,8 @@ class TrainConfig:
             for name in ("role", "fusion"):
                 if getattr(self, name) is not None:
                     raise FuzzcError(f"--{name} needs --rules")
+        if self.threads < 1:
+            raise FuzzcError("--threads must be at least 1")
         if self.critic_warmup < 0 or self.critic_warmup >= self.steps:
             raise FuzzcError("--critic-warmup must lie between 0 and --steps")
 

@@ -126,6 +126,9 @@ def train(
     checkpoint_every: Annotated[
         int, typer.Option("--checkpoint-every", help="Steps between checkpoints (0: the end).")
     ] = 0,
+    threads: Annotated[
+        int, typer.Option("--threads", help="torch threads (1 keeps runs bit-reproducible).")
+    ] = 1,
     eval_episodes: Annotated[
         int, typer.Option("--eval-episodes", help="Episodes of the final evaluation.")
     ] = 10,
@@ -177,6 +180,7 @@ def train(
             intervention_penalty=intervention_penalty,
             checkpoint_every=checkpoint_every,
             eval_episodes=eval_episodes,
+            threads=threads,
         )
         columns = (
             TextColumn("{task.description}"),

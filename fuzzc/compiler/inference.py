@@ -686,7 +686,11 @@ def _blocked_integral(
             for (mu, tnorm), degree, mask in zip(parts, degrees, masks, strict=True):
                 implied = implied_block[: stop - start]
                 tmp = scratch[: stop - start]
-                _tnorm_into(tnorm, degree[start:stop, None], mu, implied, tmp)
+                if mu.shape == (1, resolution):
+                    _tnorm_into(tnorm, degree[start:stop, None], mu, implied, tmp)
+                else:  # a membership that depends on the row (linear, function of inputs)
+                    rows_mu = mu[start:stop] if mu.shape[0] == n else mu
+                    implied.copy_(tnorm(degree[start:stop, None], rows_mu))
                 if y is None:
                     finite = tnorm is torch.minimum or tnorm is TNORMS["algebraic_product"]
                     if skip_first and mask is None and finite:

@@ -238,6 +238,16 @@ class StackedExact:
         for formula in engine.formulas.values():
             if set(expression.variables(formula)) & outputs:
                 return None
+        for out in system.outputs:
+            d = out.defuzzifier
+            if d is None or d.kind not in ir.INTEGRAL_DEFUZZIFIERS:
+                continue
+            for term in out.terms:  # a grid membership that depends on the row's inputs
+                formula = engine.formulas.get((out.name, term.name))
+                if term.kind == "linear" or (
+                    formula is not None and any(expression.variables(formula))
+                ):
+                    return None
         if any(o.lock_previous for o in system.outputs) and len(system.outputs) == 0:
             return None
         return StackedExact(engine)

@@ -273,3 +273,42 @@ def test_sorted_lookup_is_searchsorted() -> None:
         expected = torch.searchsorted(values, queries, side="left")
         assert torch.equal(lookup(queries), expected)
     assert used >= 3  # the crowded ones fall back to searchsorted itself
+
+
+ROW_DEPENDENT = """\
+Engine: row_dependent
+InputVariable: a
+  range: 0 1
+  term: low Triangle 0 0 1
+  term: high Triangle 0 1 1
+OutputVariable: y
+  range: 0 1
+  aggregation: Maximum
+  defuzzifier: Centroid 100
+  default: nan
+  term: f Function a * x
+  term: g Linear 0.5 0.1
+RuleBlock: rules
+  conjunction: Minimum
+  disjunction: Maximum
+  implication: Minimum
+  activation: General
+  rule: if a is low then y is f
+  rule: if a is high then y is g
+"""
+
+
+def test_output_terms_that_read_inputs_integrate_row_by_row() -> None:
+    # A function of an input (or a linear term) on the output grid differs from row to row: the
+    # stacked plan leaves such systems to the engine, whose no-gradient integral takes each row
+    # block's own memberships (3000 rows: many blocks), as the differentiable path does.
+    system = fll.read(ROW_DEPENDENT)
+    assert compile_system(system, "exact", torch.float64).stacked is None
+    module = compile_system(replace(system, learn=ir.Learn()), "exact", torch.float64)
+    x = torch.rand(3000, 1, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
+    with torch.no_grad():
+        fast = module(x)
+    dense = module(x)
+    assert dense.requires_grad
+    torch.testing.assert_close(fast, dense.detach(), rtol=1e-12, atol=1e-12)
+    assert bool(torch.isfinite(fast).all())

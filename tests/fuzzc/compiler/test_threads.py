@@ -1,0 +1,73 @@
+"""Threads per call (fuzzc/compiler/threads.py): one for ordinary calls, more only for large
+calls on idle cores, and torch's own setting restored after every call."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+import torch
+
+from fuzzc.compiler import threads
+from fuzzc.compiler.compile import compile_system
+from fuzzc.interop import load
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+@pytest.fixture
+def two_threads(monkeypatch: pytest.MonkeyPatch):  # type: ignore[no-untyped-def]
+    monkeypatch.delenv("FUZZC_THREADS", raising=False)
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    yield
+    torch.set_num_threads(before)
+
+
+def test_small_calls_run_on_one_thread(two_threads: None, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(threads, "idle_cores", lambda: 2)
+    assert threads.threads_for(threads.PARALLEL_WORK - 1) == 1
+    assert threads.threads_for(threads.PARALLEL_WORK) == 2
+
+
+def test_large_calls_take_only_idle_cores(
+    two_threads: None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(threads, "idle_cores", lambda: 1)  # another process keeps a core busy
+    assert threads.threads_for(10 * threads.PARALLEL_WORK) == 1
+
+
+def test_fuzzc_threads_fixes_the_count(two_threads: None, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("FUZZC_THREADS", "2")
+    assert threads.threads_for(1) == 2
+    monkeypatch.setenv("FUZZC_THREADS", "0")  # torch's own setting, untouched
+    assert threads.threads_for(1) == 2
+
+
+def test_the_setting_is_restored_after_each_call(
+    two_threads: None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from fuzzc.compiler.stacked import StackedExact
+
+    with threads.threads(1):
+        assert torch.get_num_threads() == 1
+    assert torch.get_num_threads() == 2
+    seen = []
+    original = StackedExact.__call__
+
+    def spy(self, *args):  # type: ignore[no-untyped-def]
+        seen.append(torch.get_num_threads())
+        return original(self, *args)
+
+    monkeypatch.setattr(StackedExact, "__call__", spy)
+    module = compile_system(load(ROOT / "rules" / "tipper.fz"), "exact", torch.float64)
+    with torch.no_grad():
+        module(torch.rand(4000, 2, dtype=torch.float64))
+    assert seen == [1]  # a batch of 4000 rows: one thread
+    assert torch.get_num_threads() == 2
+
+
+def test_idle_cores_reads_the_run_queue() -> None:
+    cores = os.cpu_count() or 1
+    assert 1 <= threads.idle_cores() <= cores

@@ -4,7 +4,9 @@ Over generated systems (every term kind, norm, hedge, activation and defuzzifier
 draw), on the whole universe and on random sub-boxes, and for each kind, norm and hedge alone on
 random intervals. Lock-previous is switched off (it carries state between calls, which a bound
 on one call does not cover); what the verifier reports unsupported is skipped, and the share it
-supports is checked so the property cannot pass by skipping everything.
+supports is checked so the property cannot pass by skipping everything. Proved safety sections
+are checked against the controller's own clipping code on samples, refuted ones at their
+counterexamples.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from fuzzc.errors import FuzzcError
 from tests.fuzzc.strategies import shaped_terms, systems
 
 SUPPORTED: dict[str, int] = {"yes": 0, "no": 0}
+VERDICTS: dict[str, int] = {"proved": 0, "refuted": 0, "unknown": 0}
 
 
 def _stateless(system: ir.FuzzySystem) -> ir.FuzzySystem:
@@ -173,3 +176,62 @@ def test_refined_ranges_contain_the_samples_and_tighten(system: ir.FuzzySystem, 
     assert root is not None
     assert root.lo <= result.bounds.lo and result.bounds.hi <= root.hi  # never looser
     assert math.isfinite(result.bounds.width)
+
+
+@settings(max_examples=40)
+@given(systems(max_inputs=2, max_rules=3, max_outputs=2), st.integers(0, 2**31 - 1))
+def test_proved_safety_sections_hold_and_refuted_ones_break(
+    system: ir.FuzzySystem, seed: int
+) -> None:
+    """Against the controller's own code: `with_conditions`, then `apply_safety`."""
+    from fuzzc.agents.controller import Limit, apply_safety, with_conditions
+
+    system = _stateless(system)
+    if not system.safety:
+        return
+    try:
+        verifier = Verifier(system, limits=Limits(time=0.5, boxes=200))
+    except (Unsupported, FuzzcError):
+        return
+    results = verifier.safety()
+    names = [o.name for o in system.outputs]
+    limits, conditional = [], 0
+    for c in system.safety:
+        lo, hi = c.bounds
+        lo = -math.inf if c.op == "<=" else lo
+        hi = math.inf if c.op == ">=" else hi
+        limits.append(
+            Limit(names.index(c.output), lo, hi, None if c.condition is None else conditional)
+        )
+        conditional += c.condition is not None
+    module = compile_system(with_conditions(system), "exact", torch.float64)
+    x = _samples(verifier.root, seed)
+    rows: dict[int, int] = {}  # result -> the row of its counterexample
+    for k, result in enumerate(results):
+        if result.counterexample is not None:
+            point = [[result.counterexample[v.name] for v in system.inputs]]
+            rows[k] = len(x)
+            x = torch.cat([x, torch.tensor(point, dtype=torch.float64)])
+    with warnings.catch_warnings(), torch.no_grad():
+        warnings.simplefilter("ignore")
+        full = module(x)
+    n = len(system.outputs)
+    executed = apply_safety(full[:, :n], full[:, n:], limits)
+    for k, (result, limit, c) in enumerate(zip(results, limits, system.safety, strict=True)):
+        applies = torch.ones(len(x), dtype=torch.bool)
+        if limit.condition is not None:
+            applies = full[:, n + limit.condition] >= 0.5
+        value = executed[:, limit.column]
+        broken = applies & (torch.isnan(value) | (value < limit.lo) | (value > limit.hi))
+        if result.verdict == "proved":
+            assert not bool(broken.any()), (k, c, result)
+        elif result.verdict == "refuted":
+            assert bool(broken[rows[k]]), (k, c, result)
+        VERDICTS[result.verdict] += 1
+
+
+def test_the_safety_property_met_both_verdicts() -> None:
+    """Run after the property above: it checked proofs and refutations alike."""
+    if sum(VERDICTS.values()) == 0:
+        pytest.skip("runs after test_proved_safety_sections_hold_and_refuted_ones_break")
+    assert VERDICTS["proved"] > 0 and VERDICTS["refuted"] > 0, VERDICTS

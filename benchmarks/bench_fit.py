@@ -15,7 +15,8 @@ Two problems from Jang's ANFIS paper (1993):
   value at a half step is the mean of its neighbours); inputs x(t-18), x(t-12), x(t-6), x(t),
   target x(t+6), t = 118 ... 1117: the first 500 rows train (fit's default 20% validation
   split is held out of them), the last 500 test. Rules: `fuzzc init --terms 2` on the training
-  rows (2 Gaussians per input, 16 first-order rules, 104 parameters). Error: NDEI, the test
+  rows (2 Gaussians per input, 16 first-order rules, 112 learnable parameters with the rule
+  weights). Error: NDEI, the test
   RMSE over the standard deviation of the test target; Jang reports 0.007.
 
 Each fuzzy row is `fuzzc.learning.fit` with its defaults except the method (and the epochs);

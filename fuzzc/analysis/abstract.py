@@ -9,7 +9,8 @@ the same scan over each grid point's interval of aggregated membership), default
 Each output's bound says whether NaN is possible too (no rule fires and no default).
 
 What it does not model raises `Unsupported` at construction or on a box: chained outputs read in
-antecedents, `function` terms, Tsukamoto consequents, lock-previous, negative degrees.
+antecedents, `function` terms, Tsukamoto consequents at degree 0 where their inverse is infinite,
+lock-previous, negative degrees.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from fuzzc.analysis.intervals import (
     tnorm,
 )
 from fuzzc.compiler.inference import ExactInference, sample_points, term_of
-from fuzzc.compiler.membership import TAKAGI_SUGENO, membership
+from fuzzc.compiler.membership import MONOTONIC, TAKAGI_SUGENO, membership, tsukamoto
 from fuzzc.compiler.norms import SNORMS, TNORMS
 
 Box = tuple[Interval, ...]
@@ -105,8 +106,6 @@ class AbstractSystem:
             for term in out.terms:
                 if term.kind == "function":
                     return f"output {out.name!r}: formula term {term.name!r}"
-            if self.engine.weighted_types.get(out.name) == "tsukamoto":
-                return f"output {out.name!r}: Tsukamoto consequents"
         for v in system.inputs:
             if not (math.isfinite(v.minimum) and math.isfinite(v.maximum)):
                 return f"input {v.name!r} has an unbounded universe"
@@ -300,6 +299,8 @@ class AbstractSystem:
     def _consequent(
         self, out: ir.OutputVariable, term: ir.Term, w: Interval, locked: Box
     ) -> Interval:
+        if self.engine.weighted_types.get(out.name) == "tsukamoto":
+            return _tsukamoto(term, w)
         if term.kind == "constant":
             return Interval.point(term.params[0])
         if term.kind == "linear":
@@ -363,8 +364,10 @@ class AbstractSystem:
     ) -> Bound:
         if not terms:  # nothing aggregated: the empty set has no centroid nor maximum
             return Bound(None, True)
+        if out.aggregation is None:
+            raise Unsupported(f"output {out.name!r} integrates without an aggregation")
         x, cache = self._grid(out, d, [a.term for a in terms])
-        s = SNORMS[out.aggregation or ""]
+        s = SNORMS[out.aggregation]
         lower = torch.zeros(len(x), dtype=torch.float64)
         upper = torch.zeros(len(x), dtype=torch.float64)
         for a in terms:
@@ -397,6 +400,24 @@ class AbstractSystem:
         if candidates.size == 0:
             return Bound(None, True)
         return Bound(Interval(float(x[candidates[0]]), float(x[candidates[-1]])), nan)
+
+
+def _tsukamoto(term: ir.Term, w: Interval) -> Interval:
+    """Where a monotonic term reaches each degree in `w`: the inverse is monotone in the degree,
+    so its ends bound it, as long as both are finite (at degree 0 some inverses are infinite)."""
+    if term.kind not in MONOTONIC:
+        raise Unsupported(f"Tsukamoto consequent {term.name!r} is not monotonic")
+    if w.hi > term.height + UNIT_SLACK:
+        raise Unsupported(f"Tsukamoto consequent {term.name!r} beyond its height")
+    h = term.height
+    # The slack may carry a degree past the height, which no true degree reaches.
+    ends = torch.tensor([min(max(w.lo, 0.0), h), min(max(w.hi, 0.0), h)], dtype=torch.float64)
+    params = [torch.tensor(p, dtype=torch.float64) for p in term.params]
+    z = tsukamoto(term.kind, ends, params, torch.tensor(term.height, dtype=torch.float64))
+    a, b = z.tolist()
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise Unsupported(f"Tsukamoto consequent {term.name!r} is unbounded on these degrees")
+    return _slack(Interval(min(a, b), max(a, b)))
 
 
 def _ratio_min(z: np.ndarray, w_lo: np.ndarray, w_hi: np.ndarray) -> float:

@@ -21,6 +21,12 @@ multiple) and at the end, `--eval-episodes` deterministic episodes on fresh envi
 (fuzzc.agents.common.evaluate). "Reached" is the first evaluation at or above the target.
 Steps per second count training only: construction and evaluation time are left out for both.
 Both run on one thread (torch.set_num_threads(1)), with passive OpenMP waiting.
+
+Speed on a shared machine: a full run takes minutes, and the load other work puts on the machine
+changes between one learner's run and the other's. `--speed-rounds K` adds K short paired runs
+(`--speed-steps`, default 10,240 for PPO and 2,000 for SAC), alternating which learner goes
+first, and prints the median of the per-round ratios, which such drift disturbs far less.
+`--seeds 0` runs only those.
 """
 
 from __future__ import annotations
@@ -289,6 +295,30 @@ def summarise(task: Task, results: list[Result], steps: int) -> dict[str, Any]:
     return summary
 
 
+SPEED_STEPS = {"ppo": 10_240, "sac": 2_000}
+
+
+def paired_speed(task: Task, rounds: int, steps: int) -> dict[str, Any]:
+    """Short runs of both learners, alternating which goes first; the median per-round ratio."""
+    print(f"{task.algo} speed, {rounds} paired rounds of {steps:,} steps (seed = round):")
+    ratios = []
+    for seed in range(rounds):
+        order = [run_ours, run_sb3] if seed % 2 == 0 else [run_sb3, run_ours]
+        speeds = {}
+        for run in order:
+            result = run(task, seed, steps, 1, 10**12)  # one evaluation, after the timing
+            speeds[result.impl] = result.steps_per_second
+        ratios.append(speeds["ours"] / speeds["sb3"])
+        print(
+            f"  round {seed}: ours {speeds['ours']:,.0f} steps/s, sb3 {speeds['sb3']:,.0f}, "
+            f"ratio {ratios[-1]:.2f}",
+            flush=True,
+        )
+    median = statistics.median(ratios)
+    print(f"  median ratio ours / sb3: {median:.2f}x (target >= 1.5x)")
+    return {"algo": task.algo, "steps": steps, "ratios": ratios, "median_ratio": median}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", choices=["ppo", "sac", "both"], default="both")
@@ -299,9 +329,13 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, default=None)
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
+    parser.add_argument("--speed-rounds", type=int, default=0, help="short paired speed runs")
+    parser.add_argument("--speed-steps", type=int, default=None)
     args = parser.parse_args()
-    if args.seeds < 1 or (args.steps is not None and args.steps < 1):
-        parser.error("--seeds and --steps must be at least 1")
+    if args.seeds < 0 or (args.steps is not None and args.steps < 1) or args.speed_rounds < 0:
+        parser.error("--seeds and --speed-rounds must be >= 0, --steps at least 1")
+    if args.seeds == 0 and args.speed_rounds == 0:
+        parser.error("nothing to run: --seeds 0 needs --speed-rounds")
     torch.set_num_threads(1)
 
     algos = ["ppo", "sac"] if args.algo == "both" else [args.algo]
@@ -316,18 +350,24 @@ def main() -> None:
         task = TASKS[algo]
         steps = args.steps or task.steps
         every = args.eval_every or task.eval_every
-        header = f"{'algo':<5}{'impl':<6}{'seed':>5}{'best':>10}{'final':>10}"
-        print(f"{header}{'reached_at':>11}{'train_s':>10}{'steps/s':>10}")
-        results = []
-        for seed in range(args.first_seed, args.first_seed + args.seeds):
-            for impl in impls:
-                run = run_ours if impl == "ours" else run_sb3
-                result = run(task, seed, steps, args.eval_episodes, every)
-                print_row(result, task.target)
-                results.append(result)
-        report["summaries"].append(summarise(task, results, steps))
-        report["runs"] += [asdict(r) for r in results]
-        print()
+        if args.seeds:
+            header = f"{'algo':<5}{'impl':<6}{'seed':>5}{'best':>10}{'final':>10}"
+            print(f"{header}{'reached_at':>11}{'train_s':>10}{'steps/s':>10}")
+            results = []
+            for seed in range(args.first_seed, args.first_seed + args.seeds):
+                for impl in impls:
+                    run = run_ours if impl == "ours" else run_sb3
+                    result = run(task, seed, steps, args.eval_episodes, every)
+                    print_row(result, task.target)
+                    results.append(result)
+            report["summaries"].append(summarise(task, results, steps))
+            report["runs"] += [asdict(r) for r in results]
+            print()
+        if args.speed_rounds:
+            report["speed"] = report.get("speed", []) + [
+                paired_speed(task, args.speed_rounds, args.speed_steps or SPEED_STEPS[algo])
+            ]
+            print()
     report["load_average_at_end"] = os.getloadavg()
     print(f"load average at start {report['load_average_at_start']}, at end {os.getloadavg()}")
     if args.json is not None:

@@ -16,8 +16,10 @@ Sections (`--sections peers grid reference latency`, all by default):
   --latency-calls calls; pyfuzzylite's one point for comparison.
 
 `--busy` starts a process that spins on one core for the whole run (the situation of a machine
-shared with other work), and first measures fuzzc exact f64 on the peers systems without it, so
-a last table shows the busy speed as a fraction of the quiet one. The run ends with the issue's
+shared with other work), then measures fuzzc exact f64 on the peers systems in a child process
+with torch's defaults (no OMP_WAIT_POLICY, as in a user's program), its own spinner stopped and
+resumed between alternate quiet and busy measurements: the last table shows the busy speed as a
+fraction of the quiet one. The run ends with the issue's
 targets, each marked met or not with the figure measured. The header gives the load average
 before and after: on a shared machine compare ratios from the same run only.
 
@@ -60,7 +62,9 @@ from pathlib import Path
 # Idle OpenMP workers sleep instead of spinning (set before torch loads): exact mode runs many
 # small cache-sized operations, and on a shared machine a spinning worker takes the core the
 # main thread needs, which made fuzzc's figures swing by 10x from run to run.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# The --busy comparison runs in a child process that keeps torch's defaults, as a user's does.
+if os.environ.get("BENCH_PEERS_USER_DEFAULTS") != "1":
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np
 import torch
@@ -580,17 +584,70 @@ def spinner() -> subprocess.Popen[bytes]:
     return subprocess.Popen([sys.executable, "-c", "while True: pass"])
 
 
-def quiet_rates(args) -> dict[tuple[str, int], float]:  # type: ignore[no-untyped-def]
-    """fuzzc exact f64 on the peers systems, median of three passes."""
-    rates = {}
-    for case in cases():
-        system = case.system(args.resolution)
-        evaluate = fuzzc_evaluator(system, "exact", torch.float64)
-        for size in args.sizes:
-            x = points(system, size)
-            runs = [timed(evaluate, x, args.batch, args.budget).rate for _ in range(3)]
-            rates[(case.name, size)] = statistics.median(runs)
-    return rates
+def robustness(args, console: Console) -> Target:  # type: ignore[no-untyped-def]
+    """fuzzc exact f64 on the peers systems with and without a spinning process, alternately.
+
+    Runs in the child process `--busy` starts, with torch's default OpenMP settings (no
+    OMP_WAIT_POLICY: what a user's program has). The spinner is stopped (SIGSTOP) for each
+    quiet measurement and resumed (SIGCONT) for the busy one, three times, so both see the same
+    background load of the rest of the machine; the medians are compared.
+    """
+    import signal
+
+    busy = spinner()
+    # (evals per wall second, evals per CPU second of this process) per measurement
+    quiet_runs: dict[tuple[str, int], list[tuple[float, float]]] = {}
+    busy_runs: dict[tuple[str, int], list[tuple[float, float]]] = {}
+    try:
+        for case in cases():
+            system = case.system(args.resolution)
+            evaluate = fuzzc_evaluator(system, "exact", torch.float64)
+            for size in args.sizes:
+                x = points(system, size)
+                for _ in range(3):
+                    for runs, signal_ in (
+                        (quiet_runs, signal.SIGSTOP),
+                        (busy_runs, signal.SIGCONT),
+                    ):
+                        busy.send_signal(signal_)
+                        time.sleep(0.05)
+                        cpu = time.process_time()
+                        m = timed(evaluate, x, args.batch, args.budget)
+                        cpu_rate = m.measured / max(time.process_time() - cpu, 1e-9)
+                        runs.setdefault((case.name, size), []).append((m.rate, cpu_rate))
+    finally:
+        busy.send_signal(signal.SIGCONT)
+        busy.terminate()
+        busy.wait()
+    table = Table(title="fuzzc exact f64 with a core kept busy, against the same without (torch "
+                  f"defaults: OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}; medians of 3 "
+                  "alternations)")  # fmt: skip
+    for column in ("system", "points", "quiet evals/s", "busy evals/s", "busy / quiet",
+                   "busy / quiet per CPU second"):  # fmt: skip
+        table.add_column(column, justify="left" if column == "system" else "right")
+    lowest = math.inf
+    for key, runs in quiet_runs.items():
+        quiet = statistics.median(r for r, _ in runs)
+        loaded = statistics.median(r for r, _ in busy_runs[key])
+        cpu = statistics.median(c for _, c in busy_runs[key]) / statistics.median(
+            c for _, c in runs
+        )
+        lowest = min(lowest, loaded / quiet)
+        table.add_row(key[0], f"{key[1]:,}", fmt_rate(quiet), fmt_rate(loaded),
+                      f"{loaded / quiet:.0%}", f"{cpu:.0%}")  # fmt: skip
+    console.print(table)
+    return Target("busy machine: >= 80% of the quiet speed", f"lowest {lowest:.0%}",
+                  lowest >= 0.8)  # fmt: skip
+
+
+def robustness_in_child(args) -> str:  # type: ignore[no-untyped-def]
+    """`robustness` in a process with torch's default environment; its printed output."""
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    env["BENCH_PEERS_USER_DEFAULTS"] = "1"
+    command = [sys.executable, __file__, "--robustness", "--budget", str(args.budget),
+               "--batch", str(args.batch), "--resolution", str(args.resolution),
+               "--sizes", *map(str, args.sizes)]  # fmt: skip
+    return subprocess.run(command, env=env, capture_output=True, text=True, check=True).stdout
 
 
 def main() -> None:
@@ -605,6 +662,7 @@ def main() -> None:
                         choices=["peers", "grid", "reference", "latency"])  # fmt: skip
     parser.add_argument("--reference-points", type=int, default=10_000)
     parser.add_argument("--latency-calls", type=int, default=2_000)
+    parser.add_argument("--robustness", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
 
     console = Console(width=170)
@@ -615,7 +673,10 @@ def main() -> None:
         f"everywhere; {os.cpu_count()} cores; {load_text()}"
     )
     targets: list[Target] = []
-    quiet = quiet_rates(args) if args.busy else {}
+    if args.robustness:  # the child process of --busy
+        target = robustness(args, console)
+        print(f"TARGET|{target.measured}|{int(target.met)}", flush=True)
+        return
     busy = spinner() if args.busy else None
     try:
         if busy is not None:
@@ -625,24 +686,18 @@ def main() -> None:
         for name, section in sections.items():
             if name in args.sections:
                 section(args, console, targets)
-        if busy is not None:
-            loaded = quiet_rates(args)
-            table = Table(title="fuzzc exact f64 with a core kept busy, against the same without")
-            for column in ("system", "points", "quiet evals/s", "busy evals/s", "busy / quiet"):
-                table.add_column(column, justify="left" if column == "system" else "right")
-            lowest = math.inf
-            for (name, size), rate in quiet.items():
-                fraction = loaded[(name, size)] / rate
-                lowest = min(lowest, fraction)
-                table.add_row(name, f"{size:,}", fmt_rate(rate), fmt_rate(loaded[(name, size)]),
-                              f"{fraction:.0%}")  # fmt: skip
-            console.print(table)
-            targets.append(Target("busy machine: >= 80% of the quiet speed", f"lowest {lowest:.0%}",
-                                  lowest >= 0.8))  # fmt: skip
     finally:
         if busy is not None:
             busy.terminate()
             busy.wait()
+    if args.busy:
+        for line in robustness_in_child(args).splitlines():
+            if line.startswith("TARGET|"):
+                _, measured, met = line.split("|")
+                targets.append(Target("busy machine: >= 80% of the quiet speed", measured,
+                                      met == "1"))  # fmt: skip
+            else:
+                console.print(line, markup=False, highlight=False)
     table = Table(title=f"targets (issue 10); {load_text()} at the end")
     for column in ("target", "measured", "met"):
         table.add_column(column)

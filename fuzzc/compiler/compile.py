@@ -214,7 +214,7 @@ class FuzzyModule(nn.Module):
         prepared, row = self._prepared()
         if row is not None and x.shape[0] == 1 and x.device.type == "cpu":
             return self._one_row(row, x)
-        with threads(x.shape[0] * self._cost_per_row), torch.no_grad():
+        with threads(x.shape[0] * prepared.cost_per_row), torch.no_grad():
             y, state = self.stacked(x, prepared, self.previous_outputs)
             if state is not self.previous_outputs:
                 self.previous_outputs.copy_(state)

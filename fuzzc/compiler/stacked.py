@@ -161,6 +161,8 @@ class Prepared:
     # NaN: then rows whose inputs are all finite have finite degrees, and fuzzylite's
     # nan_to_num of them changes nothing.
     unit_safe: bool = False
+    # About how many element operations a row costs (what `threads` weighs a call by).
+    cost_per_row: int = 1
 
 
 class StackedExact:
@@ -405,6 +407,7 @@ class StackedExact:
             len(row_of),
             values,
             self._unit_safe(groups, weights),
+            _cost(groups, rules, outputs),
         )
 
     def _unit_safe(self, groups: list[_MembershipGroup], weights: list[float]) -> bool:
@@ -852,6 +855,25 @@ def _grid_leaves(rows: list[list[int]], tensor: Callable[..., Tensor]) -> list[_
         else:
             leaves.append(_LeafRows(tensor(d, torch.long), 0, 0, view))
     return leaves
+
+
+def _cost(groups: list[_MembershipGroup], rules: list[_RuleStep], outputs: list[object]) -> int:
+    """Element operations per row, roughly: a dozen per membership (fused forms fewer), two
+    per proposition, a grid's resolution per activation for the integrals that sweep it."""
+    cost = sum(len(g.terms) * (8 if g.form.startswith("fused") else 25) for g in groups)
+    cost += sum(2 * step.count * max(len(step.leaves), 1) for step in rules)
+    for plan in outputs:
+        if isinstance(plan, PreparedIntegral):
+            terms = len(plan.parts)
+            if plan.levels is not None:
+                cost += 20 * terms * (1 << terms)
+            elif plan.plan is not None and plan.plan.disjoint() and plan.d.kind == "centroid":
+                cost += 20 * terms
+            else:
+                cost += 4 * plan.x.shape[1] * terms
+        elif plan is not None:
+            cost += 8 * plan.first.numel()  # type: ignore[attr-defined]
+    return cost
 
 
 # Norms that map [0, 1] x [0, 1] into [0, 1] (so finite degrees stay finite): all but the sum.

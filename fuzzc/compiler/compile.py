@@ -25,6 +25,7 @@ IR says. Names read `inputs.<variable>.<term>.<param>`, `outputs.<variable>.<ter
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -197,7 +198,10 @@ class FuzzyModule(nn.Module):
             row = self._prepared()[1]
             if row is not None:
                 return self._one_row(row, x)
-        with threads(x.shape[0] * self._cost_per_row):
+        # Training (a graph to build) keeps torch's own thread setting: its backward pass runs
+        # after this call returns, under the caller's.
+        work = 0 if self._needs_graph(x) else x.shape[0] * self._cost_per_row
+        with threads(work) if work else contextlib.nullcontext():
             if self.mode == "exact":
                 values, weights = self._term_values(), self.rules()
                 y, tr, state = self.engine(x, values, weights, self.previous_outputs)

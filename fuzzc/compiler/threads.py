@@ -14,7 +14,8 @@ runnable count of /proc/loadavg, read only for such calls, says how many. `torch
 is process-wide: the setting is changed for the call and restored after it, which costs well
 under a microsecond; a program that calls modules from several Python threads at once may see
 one of them run on one thread where it would have had two, nothing worse. `FUZZC_THREADS=N`
-fixes the count instead (N = 0: leave torch's setting alone).
+fixes the count instead (N = 0: leave torch's setting alone). Only evaluation is governed: a call
+that builds a graph keeps torch's setting, since its backward pass runs under it anyway.
 """
 
 from __future__ import annotations

@@ -930,15 +930,24 @@ def _context(system: ir.FuzzySystem, columns: Tensor) -> Context:
     return Context(columns.t(), values)
 
 
+# Linear consequents from which one matrix product computes them: with many terms the 2n passes
+# over (terms, N) cost 4-5x the product (measured at 16 to 625 terms). The product sums in BLAS's
+# order (with fused multiply-adds): within an ulp or two of fuzzylite's left-to-right sum.
+_PRODUCT_TERMS = 8
+
+
 def _linear(coefficients: Tensor, columns: Tensor, used: list[int] | None) -> Tensor:
-    """(terms, N) values of linear terms, each summed left to right as `membership.linear`;
-    `used`: the only inputs to read (the rest have zero coefficients and finite values), and
-    (terms, 1) constants when that is none."""
+    """(terms, N) values of linear terms, each summed left to right as `membership.linear`
+    (or, for `_PRODUCT_TERMS` terms and more, by one matrix product); `used`: the only inputs to
+    read (the rest have zero coefficients and finite values), and (terms, 1) constants when
+    that is none."""
     n = columns.shape[0]
     inputs = range(n) if used is None else used
     constant = coefficients[:, n : n + 1]
     if not inputs:
         return constant if used is not None else constant.expand(-1, columns.shape[1])
+    if coefficients.shape[0] >= _PRODUCT_TERMS and len(inputs) > 1:
+        return torch.addmm(constant, coefficients[:, :n], columns)
     first, *rest = inputs
     z = columns[first : first + 1] * coefficients[:, first : first + 1]
     for i in rest:

@@ -6,15 +6,18 @@ dispatch and a pass over memory. The plan here computes the same values with the
 as (rows of the same kind, N) matrices, terms and rules in rows, points along the contiguous axis:
 
 - input memberships: the terms that rules read, one membership call per kind on a (terms, N)
-  matrix of the inputs they read, with (terms, 1) parameters; triangles and trapezoids with
-  strictly ordered finite knots as min((x - a) / (b - a), (d - x) / (d - c)) clamped to [0, 1],
-  which is fuzzylite's branch for branch (rounding is monotonic, so each arm is on its side of 1
-  exactly where fuzzylite's comparisons put it);
+  matrix of the inputs they read, with (terms, 1) parameters; common kinds with finite
+  parameters in short forms that are fuzzylite's formula branch for branch (`_fused`: e.g. a
+  trapezoid as min((x - a) / (b - a), (d - x) / (d - c)) clamped to [0, 1], exact because
+  rounding is monotonic, so each arm is on its side of 1 exactly where fuzzylite's comparisons
+  put it);
 - antecedents: rules of the same shape (operators, hedges, in the same tree) evaluate together,
-  each proposition one row selection of the membership matrix, each operator one call;
+  each proposition one row selection of the membership matrix (for a grid of rules, each
+  input's few terms, broadcast), each operator one call;
 - Takagi-Sugeno outputs: the degrees grouped by consequent term (fuzzylite's `grouped_terms`:
   first appearance order, the aggregation or the sum folded in rule order), then one product
-  per output: weights times the (terms, N) consequent values, linear ones summed left to right;
+  per output: weights times the (terms, N) consequent values, linear ones summed left to right
+  (by one matrix product from `_PRODUCT_TERMS` terms on);
 - integral outputs: `inference.PreparedIntegral`, built once per set of parameter values.
 
 It holds what does not change between calls: the structure here, the parameter-dependent part in
@@ -22,7 +25,7 @@ It holds what does not change between calls: the structure here, the parameter-d
 version counters). Systems it cannot express (outputs read by antecedents or formulas, any
 activation method but General) are left to `ExactInference`; `StackedExact.build` says None.
 Results equal `ExactInference`'s up to the order of a few sums (one or two units in the last
-place), except the fused triangle/trapezoid, which are bit for bit.
+place); the fused memberships are bit for bit.
 """
 
 from __future__ import annotations
@@ -149,8 +152,6 @@ class Prepared:
 
     groups: list[_MembershipGroup]
     rules: list[_RuleStep]
-    rule_order: Tensor | None  # rows of the concatenated groups in plan rule order
-    activation_rows: Tensor | None
     extra: list[tuple[int, tuple[tuple[str, ...], ...]]]
     outputs: list[object]  # _WeightedOutput | PreparedIntegral | None (disabled/no rules)
     lower: Tensor | None
@@ -276,7 +277,6 @@ class StackedExact:
         self, values: FloatValues, weights: list[float], dtype: torch.dtype, device: torch.device
     ) -> Prepared:
         system = self.system
-        self.engine_values = values
 
         def tensor(data: object, kind: torch.dtype = dtype) -> Tensor:
             return torch.tensor(data, dtype=kind, device=device)
@@ -398,24 +398,24 @@ class StackedExact:
         return Prepared(
             groups,
             rules,
-            None,
-            tensor(rows_of_activation, torch.long),
             extra,
             outputs,
             lower,
             upper,
             len(row_of),
             values,
-            self._unit_safe(groups, weights),
+            self._unit_safe(groups, weights, values),
             _cost(groups, rules, outputs),
         )
 
-    def _unit_safe(self, groups: list[_MembershipGroup], weights: list[float]) -> bool:
+    def _unit_safe(
+        self, groups: list[_MembershipGroup], weights: list[float], values: FloatValues
+    ) -> bool:
         for group in groups:
             if not group.form.startswith("fused"):
                 return False
             for term_ref in group.terms:
-                params, height = self.engine_values[self._key(*term_ref)]
+                _, height = values[self._key(*term_ref)]
                 if not 0.0 <= height <= 1.0:
                     return False
 

@@ -116,6 +116,7 @@ ROWS: list[Row] = [
     # A run directory is a folder: its hostile cases fail before anything is written.
     Row("record", ("record", IN, "--max-steps", "2", "-o", "run.gif"), "dir"),
     Row("verify", ("verify", IN, "--max-boxes", "20", "--time-limit", "1"), "fz"),
+    Row("bench", ("bench", IN, "--points", "64", "--rows", "4", "--seconds", "0.2"), "fz"),
 ]
 
 # ------------------------------------------------------------------------------------ corpus

@@ -49,6 +49,9 @@ _WHERE: dict[str, str] = {
     "diff_systems": "fuzzc.learning.diff",
     "simplify": "fuzzc.learning.simplify",
     "write_comparison": "fuzzc.learning.plot_compare",
+    # analysis: why a system decided, and what it provably does
+    "explain": "fuzzc.analysis.explain",
+    "Verifier": "fuzzc.analysis.verify",
 }
 
 __all__ = sorted(_WHERE)
@@ -68,4 +71,30 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # static checkers and IDEs see the real definitions
-    pass
+    from fuzzc.analysis.explain import explain  # noqa: F401
+    from fuzzc.analysis.verify import Verifier  # noqa: F401
+    from fuzzc.compiler.compile import (  # noqa: F401
+        FuzzyModule,
+        compile_system,
+        count_parameters,
+        load_artifact,
+        save_artifact,
+    )
+    from fuzzc.errors import CheckFailed, Diagnostic, FuzzcError  # noqa: F401
+    from fuzzc.interop import load, read_text, write_text  # noqa: F401
+    from fuzzc.interop.conform import conform_dir, conform_file  # noqa: F401
+    from fuzzc.interop.convert import export_system, import_system  # noqa: F401
+    from fuzzc.ir import FuzzySystem  # noqa: F401
+    from fuzzc.language.printer import to_text  # noqa: F401
+    from fuzzc.language.source import (  # noqa: F401
+        check_system,
+        load_system,
+        parse_text,
+        read_source,
+    )
+    from fuzzc.learning.checkpoint import load_checkpoint, save_checkpoint  # noqa: F401
+    from fuzzc.learning.diff import diff_systems  # noqa: F401
+    from fuzzc.learning.export import export_checkpoint, export_text, learned_system  # noqa: F401
+    from fuzzc.learning.fit import FitConfig, fit, read_table  # noqa: F401
+    from fuzzc.learning.plot_compare import write_comparison  # noqa: F401
+    from fuzzc.learning.simplify import simplify  # noqa: F401

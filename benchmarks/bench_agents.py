@@ -286,11 +286,15 @@ def summarise(task: Task, results: list[Result], steps: int) -> dict[str, Any]:
         ratio = (
             summary["ours"]["median_steps_per_second"] / summary["sb3"]["median_steps_per_second"]
         )
-        summary["speed_ratio"] = ratio
+        summary["speed_ratio_of_medians"] = ratio
         summary["per_seed_ratios"] = ratios
+        summary["median_per_seed_ratio"] = statistics.median(ratios)
+        # Each seed's two runs are adjacent in time, so their ratio sees one machine load; the
+        # medians over seeds mix loads that drift over the minutes the runs take.
         print(
-            f"  speed ours / sb3: {ratio:.2f}x (ratio of medians; per seed "
-            f"{', '.join(f'{x:.2f}' for x in ratios)}; target >= 1.5x)"
+            f"  speed ours / sb3: median of per-seed ratios {statistics.median(ratios):.2f}x "
+            f"({', '.join(f'{x:.2f}' for x in ratios)}); ratio of medians {ratio:.2f}x; "
+            "target >= 1.5x"
         )
     return summary
 

@@ -589,7 +589,9 @@ def _integral(d: ir.Defuzzifier, out: ir.OutputVariable, fuzzy: _Fuzzy, ev: _Eva
     if not _needs_grad(activated_terms, cache):
         return _integral_no_grad(d, out, x, activated_terms, merged, cache, nan.shape[0])
     y = torch.zeros((nan.shape[0], x.shape[1]), dtype=nan.dtype, device=nan.device)
-    snorm = SNORMS[out.aggregation or ""]
+    # No aggregation is only valid where nothing activates the output (the compiler checks):
+    # then the loop never runs, and the empty set's centroid is NaN, as in fuzzylite.
+    snorm = SNORMS.get(out.aggregation or "", SNORMS["maximum"])
     for activated in activated_terms:
         implied = TNORMS[activated.implication or ""](
             activated.degree[:, None], cache[activated.term.name]
@@ -652,7 +654,8 @@ def _blocked_integral(
     resolution = x.shape[1]
     budget = _MERGED_BLOCK_VALUES if plan is not None else _BLOCK_VALUES
     rows = max(1, min(n, budget // max(resolution, 1)))
-    snorm = SNORMS[out.aggregation or ""]
+    # None only where nothing activates the output (the compiler checks): the loop never runs
+    snorm = SNORMS.get(out.aggregation or "", SNORMS["maximum"])
     integral = _INTEGRALS[d.kind]
     centroid = d.kind == "centroid"
     if centroid and plan is not None and plan.disjoint():

@@ -312,3 +312,40 @@ def test_output_terms_that_read_inputs_integrate_row_by_row() -> None:
     assert dense.requires_grad
     torch.testing.assert_close(fast, dense.detach(), rtol=1e-12, atol=1e-12)
     assert bool(torch.isfinite(fast).all())
+
+
+NOTHING_ACTIVATES = """\
+Engine: idle
+InputVariable: a
+  range: 0 1
+  term: low Triangle 0 0 1
+OutputVariable: y
+  range: 0 1
+  aggregation: none
+  defuzzifier: Centroid 100
+  default: nan
+  term: t Triangle 0 0.5 1
+OutputVariable: z
+  range: 0 1
+  aggregation: Maximum
+  defuzzifier: Centroid 100
+  default: nan
+  term: t Triangle 0 0.5 1
+RuleBlock: rules
+  conjunction: Minimum
+  implication: Minimum
+  activation: General
+  rule: if a is low then z is t
+"""
+
+
+def test_an_integral_output_nothing_activates_is_nan_on_every_path() -> None:
+    # No aggregation is legal where no rule concludes the output; its empty set's centroid is
+    # NaN in fuzzylite (it was a KeyError on the engine's paths).
+    module = compile_system(fll.read(NOTHING_ACTIVATES), "exact", torch.float64)
+    x = torch.tensor([[0.2], [0.7]], dtype=torch.float64)
+    with torch.no_grad():
+        stacked, one_row = module(x), module(x[:1])
+    traced, _ = module(x, trace=True)
+    for y in (stacked, one_row, traced):
+        assert torch.isnan(y[:, 0]).all() and y[0, 1].item() == pytest.approx(0.5)

@@ -57,35 +57,3 @@ def test_set_reads_numbers_in_the_documented_syntax() -> None:
     bad = runner.invoke(app, ["eval", str(REPO / "rules" / "tipper.fz"), "--set", "service=1_0",
                               "--set", "food=8"])  # fmt: skip
     assert bad.exit_code == 1 and "'1_0' is not a number" in bad.output
-
-
-TIPPER_FIS = """[System]
-Name='tipper'
-Type='mamdani'
-NumInputs=1
-NumOutputs=1
-NumRules=2
-AndMethod='min'
-OrMethod='max'
-ImpMethod='min'
-AggMethod='max'
-DefuzzMethod='centroid'
-
-[Input1]
-Name='service'
-Range=[0 10]
-NumMFs=2
-MF1='poor':'trimf',[0 0 10]
-MF2='good':'trimf',[0 10 10]
-
-[Output1]
-Name='tip'
-Range=[0 30]
-NumMFs=2
-MF1='low':'trimf',[0 0 30]
-MF2='high':'trimf',[0 30 30]
-
-[Rules]
-1, 1 (1) : 1
-2, 2 (1) : 1
-"""

@@ -7,6 +7,7 @@ from pathlib import Path
 from typer.testing import CliRunner
 
 from fuzzc.cli import app
+from tests.fuzzc.interop.test_fis import TIPPER
 
 runner = CliRunner()
 REPO = Path(__file__).resolve().parents[3]
@@ -38,12 +39,8 @@ def test_import_block_picks_one_function_block(tmp_path: Path) -> None:
 
 
 def test_check_reads_a_windows_fis_with_a_warning(tmp_path: Path) -> None:
-    fis = REPO.parent / "shared" / "reference" / "fuzzylite-cpp" / "original" / "mamdani" / "matlab"
-    text = (fis / "tipper.fis").read_text() if (fis / "tipper.fis").exists() else None
-    if text is None:  # a minimal system of our own when shared/ is absent
-        text = TIPPER_FIS
     path = tmp_path / "posicao.fis"
-    path.write_bytes(text.replace("service", "posição").encode("cp1252"))
+    path.write_bytes(TIPPER.replace("service", "posição").encode("cp1252"))
     result = runner.invoke(app, ["check", str(path)])
     assert "not a text file" not in result.output
     assert "cp1252" in result.output or "Latin-1" in result.output, result.output

@@ -265,7 +265,18 @@ def save_checkpoint(path: str | Path, state: Mapping[str, Any]) -> None:
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    return torch.load(Path(path), map_location="cpu", weights_only=True)
+    """A learner's checkpoint; a missing, truncated or foreign file is one FuzzcError."""
+    from fuzzc.errors import FuzzcError
+
+    try:
+        state = torch.load(Path(path), map_location="cpu", weights_only=True)
+    except OSError as err:
+        raise FuzzcError(f"{path}: cannot read: {err.strerror or err}") from None
+    except Exception as err:  # noqa: BLE001 - torch raises many kinds for a damaged file
+        raise FuzzcError(f"{path}: not a readable checkpoint ({type(err).__name__})") from None
+    if not isinstance(state, dict):
+        raise FuzzcError(f"{path}: not a readable checkpoint (no state inside)")
+    return state
 
 
 class MetricsLog:

@@ -361,7 +361,10 @@ def train(
     learner, policy = agent.learner, agent.policy
     checkpoint = out / "checkpoint.pt"
     if resume:
-        learner.load(checkpoint)
+        try:
+            learner.load(checkpoint)
+        except ValueError as err:  # a checkpoint of another learner or configuration
+            raise FuzzcError(str(err)) from None
     else:
         if config.init_from is not None:
             _init_from(agent, config.init_from)
@@ -561,12 +564,7 @@ def load_run(out: Path) -> tuple[TrainConfig, Agent]:
     checkpoint = out / "checkpoint.pt"
     if not checkpoint.exists():
         raise FuzzcError(f"{out}: the run has no checkpoint.pt yet")
-    try:
-        state = load_checkpoint(checkpoint)
-    except Exception as err:  # noqa: BLE001 - a truncated or foreign file
-        raise FuzzcError(
-            f"{checkpoint}: not a readable checkpoint ({type(err).__name__})"
-        ) from None
+    state = load_checkpoint(checkpoint)
     agent.learner.policy.load_state_dict(state["policy"])
     agent.learner.critic.load_state_dict(state["critic"])
     return config, agent

@@ -325,3 +325,14 @@ def test_named_features_need_a_fuzzc_environment(tmp_path: Path) -> None:
     )
     assert result.exit_code == 1
     assert "reads a named feature, and Pendulum-v1 has none" in result.output
+
+
+def test_a_damaged_checkpoint_is_one_line_for_resume_and_evaluate(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    train(small(out))
+    data = (out / "checkpoint.pt").read_bytes()
+    (out / "checkpoint.pt").write_bytes(data[:100])
+    for args in (["train", "-o", str(out), "--resume"], ["evaluate", str(out)]):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 1, result.output
+        assert "not a readable checkpoint" in result.output and "Traceback" not in result.output

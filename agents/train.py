@@ -461,7 +461,7 @@ def evaluate_agent(
     """
     import gymnasium as gym
 
-    from fuzzc.agents.common import env_factory
+    from fuzzc.agents.common import action_bounds, env_factory
     from fuzzc.agents.envs.features import feature_matrix
 
     if episodes < 1:
@@ -470,9 +470,7 @@ def evaluate_agent(
     factory = env_factory(config.env_id, kwargs)
     envs = [factory() for _ in range(episodes)]
     space = envs[0].action_space
-    bounds = None
-    if isinstance(space, gym.spaces.Box):
-        bounds = (torch.as_tensor(space.low), torch.as_tensor(space.high))
+    bounds = action_bounds(space) if isinstance(space, gym.spaces.Box) else None
     policy = agent.policy
     names = agent.feature_names
     obs, infos = zip(*(env.reset(seed=seed + i) for i, env in enumerate(envs)), strict=True)

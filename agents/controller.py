@@ -446,7 +446,7 @@ def run_rules(
     import gymnasium as gym
 
     import fuzzc.agents.envs  # noqa: F401  (registers fuzzc/)
-    from fuzzc.agents.envs.shifts import SHIFT_KINDS
+    from fuzzc.agents.envs.shifts import SHIFT_KINDS, with_shift
 
     if shift not in SHIFT_KINDS:
         raise FuzzcError(f"unknown --shift {shift!r}", hint=f"use one of {', '.join(SHIFT_KINDS)}")
@@ -466,7 +466,11 @@ def run_rules(
         )
     # Fail on bindings before making any environment.
     bind(system, env_id, action_space=_catalogued_space(env_id))
-    envs = [gym.make(env_id, shift=shift, **dict(env_kwargs or {})) for _ in range(episodes)]
+    try:
+        kwargs = with_shift(env_kwargs, shift)
+        envs = [gym.make(env_id, **kwargs) for _ in range(episodes)]
+    except (TypeError, ValueError) as err:
+        raise FuzzcError(f"environment settings for {env_id}: {err}") from None
     controller = RuleController.build(
         system, env_id, envs[0].action_space, mode=mode, observation_space=envs[0].observation_space
     )

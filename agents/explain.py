@@ -209,7 +209,7 @@ def rollout(
         raise FuzzcError("--episodes must be at least 1")
     layer = agent.layer
     rules = learned_rules(agent)
-    kwargs = _env_kwargs(config.env_id, config.shift)
+    kwargs = _env_kwargs(config)
     if frames:
         kwargs["render_mode"] = "rgb_array"
     names = agent.feature_names

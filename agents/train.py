@@ -70,6 +70,7 @@ class TrainConfig:
     mode: str = "exact"  # how the rules are compiled
     threads: int = 1
     learner: Mapping[str, Any] = field(default_factory=dict)  # PPOConfig / SACConfig overrides
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)  # gymnasium.make keywords
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -94,6 +95,7 @@ class TrainConfig:
         for key in ("out", "rules", "init_from"):
             data[key] = None if data[key] is None else str(data[key])
         data["learner"] = dict(self.learner)
+        data["env_kwargs"] = dict(self.env_kwargs)
         return data
 
     @classmethod
@@ -127,12 +129,19 @@ def with_role(system: ir.FuzzySystem, role: str | None) -> ir.FuzzySystem:
     return replace(system, rule_blocks=blocks)
 
 
-def _env_kwargs(env_id: str, shift: str) -> dict[str, Any]:
-    if env_id.startswith("fuzzc/"):
-        return {"shift": shift}
+def _env_kwargs(config: TrainConfig, shift: str | None = None) -> dict[str, Any]:
+    """gymnasium.make's keywords: the run's env_kwargs with the shift (config's or `shift`)."""
+    from fuzzc.agents.envs.shifts import with_shift
+
+    shift = config.shift if shift is None else shift
+    if config.env_id.startswith("fuzzc/"):
+        try:
+            return with_shift(config.env_kwargs, shift)
+        except ValueError as err:
+            raise FuzzcError(f"--env-kwarg: {err}") from None
     if shift != "none":
-        raise FuzzcError(f"--shift applies to the fuzzc/ environments, not to {env_id}")
-    return {}
+        raise FuzzcError(f"--shift applies to the fuzzc/ environments, not to {config.env_id}")
+    return dict(config.env_kwargs)
 
 
 def _spaces(env_id: str, env_kwargs: Mapping[str, Any]) -> tuple[Any, Any]:
@@ -144,6 +153,8 @@ def _spaces(env_id: str, env_kwargs: Mapping[str, Any]) -> tuple[Any, Any]:
         env = env_factory(env_id, env_kwargs)()
     except gym.error.Error as err:
         raise FuzzcError(f"--env {env_id}: {err}") from None
+    except (TypeError, ValueError) as err:  # a keyword the environment does not take
+        raise FuzzcError(f"--env-kwarg for {env_id}: {err}") from None
     try:
         return env.observation_space, env.action_space
     finally:
@@ -163,7 +174,7 @@ def build_agent(config: TrainConfig, system: ir.FuzzySystem | None) -> Agent:
     from fuzzc.agents.ppo import PPO, PPOConfig
     from fuzzc.agents.sac import SAC, SACConfig
 
-    env_kwargs = _env_kwargs(config.env_id, config.shift)
+    env_kwargs = _env_kwargs(config)
     obs_space, action_space = _spaces(config.env_id, env_kwargs)
     layer = None
     feature_names = None
@@ -466,7 +477,7 @@ def evaluate_agent(
 
     if episodes < 1:
         raise FuzzcError("--episodes must be at least 1")
-    kwargs = _env_kwargs(config.env_id, config.shift if shift is None else shift)
+    kwargs = _env_kwargs(config, shift)
     factory = env_factory(config.env_id, kwargs)
     envs = [factory() for _ in range(episodes)]
     space = envs[0].action_space

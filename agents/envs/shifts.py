@@ -83,6 +83,23 @@ def resolve_schedule(shift: ShiftSpec, default: ShiftSchedule) -> ShiftSchedule:
     return replace(default, **fields)
 
 
+def with_shift(env_kwargs: Mapping[str, Any] | None, shift: str) -> dict[str, Any]:
+    """A fuzzc environment's keywords with the shift kind `shift`.
+
+    `env_kwargs` may carry a `shift` mapping (a calibrated schedule: timing and sizes); `shift`
+    then only picks its kind, so the same schedule serves the runs with and without the shift.
+    """
+    kwargs = dict(env_kwargs or {})
+    schedule = kwargs.pop("shift", None)
+    if isinstance(schedule, Mapping):
+        kwargs["shift"] = {**schedule, "kind": shift}
+    elif schedule is not None and schedule != shift:
+        raise ValueError(f"env_kwargs' shift {schedule!r} disagrees with the shift {shift!r}")
+    else:
+        kwargs["shift"] = shift
+    return kwargs
+
+
 class ShiftClock:
     """Counts steps for a schedule (per episode or globally) and says what happens on each.
 

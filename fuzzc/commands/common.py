@@ -20,12 +20,14 @@ if TYPE_CHECKING:
 
 __all__ = [
     "Debug",
+    "EnvKwargs",
     "check_writable",
     "console",
     "err_console",
     "flag",
     "load_any",
     "notes_from_warnings",
+    "parse_env_kwargs",
     "reporting",
     "stdout_write",
     "system_suffix",
@@ -108,3 +110,30 @@ def notes_from_warnings() -> Iterator[None]:
         warnings.warn_explicit(warning.message, warning.category, warning.filename, warning.lineno)
     for text in dict.fromkeys(" ".join(str(w.message).split()) for w in notes):
         err_console.print(f"note: {text}", style="yellow", markup=False)
+
+
+EnvKwargs = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--env-kwarg",
+        help="KEY=VALUE for gymnasium.make (VALUE as JSON, else text); repeatable.",
+    ),
+]
+
+
+def parse_env_kwargs(items: list[str]) -> dict[str, Any]:
+    """--env-kwarg KEY=VALUE pairs: VALUE is read as JSON (numbers, lists, objects), else text."""
+    import json
+
+    from fuzzc.errors import FuzzcError
+
+    kwargs: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip().isidentifier():
+            raise FuzzcError(f"--env-kwarg {item!r}: expected KEY=VALUE")
+        try:
+            kwargs[key.strip()] = json.loads(text)
+        except json.JSONDecodeError:
+            kwargs[key.strip()] = text
+    return kwargs

@@ -14,9 +14,11 @@ from rich.table import Table
 
 from fuzzc.commands.common import (
     Debug,
+    EnvKwargs,
     check_writable,
     console,
     err_console,
+    parse_env_kwargs,
     reporting,
     write_atomic,
 )
@@ -52,6 +54,7 @@ def run(
         Shift, typer.Option("--shift", help="The environment's shift schedule.")
     ] = Shift.none,
     mode: Annotated[Mode, typer.Option("--mode", help="How the rules are compiled.")] = Mode.exact,
+    env_kwarg: EnvKwargs = None,
     output: Annotated[
         Path | None,
         typer.Option("--output", "-o", help="Also write every episode's metrics as JSON here."),
@@ -86,6 +89,7 @@ def run(
                     seed=seed,
                     shift=shift.value,
                     mode=mode.value,
+                    env_kwargs=parse_env_kwargs(env_kwarg or []),
                     on_step=show,
                 )
         except FuzzcError as err:  # a binding error points into the file: show the line

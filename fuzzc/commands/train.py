@@ -16,7 +16,15 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from fuzzc.commands.common import Debug, console, err_console, flag, reporting
+from fuzzc.commands.common import (
+    Debug,
+    EnvKwargs,
+    console,
+    err_console,
+    flag,
+    parse_env_kwargs,
+    reporting,
+)
 
 
 class Algo(str, Enum):
@@ -94,6 +102,7 @@ def train(
     shift: Annotated[
         Shift, typer.Option("--shift", help="The fuzzc environment's shift schedule.")
     ] = Shift.none,
+    env_kwarg: EnvKwargs = None,
     learn_fuzzy: Annotated[
         bool,
         flag("--learn-fuzzy/--no-learn-fuzzy", help="Train what the rules mark `learn`."),
@@ -167,6 +176,7 @@ def train(
             seed=seed,
             n_envs=n_envs,
             shift=shift.value,
+            env_kwargs=parse_env_kwargs(env_kwarg or []),
             learn_fuzzy=learn_fuzzy,
             beta=beta,
             eta=eta,

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -171,6 +172,8 @@ def test_the_command_line(tmp_path: Path) -> None:
         (["--env", PENDULUM, "--role", "gating"], "--role needs --rules"),
         (["--env", "NoSuchEnv-v9"], "--env NoSuchEnv-v9"),
         (["--resume"], "no run to resume"),
+        (["--env", PENDULUM, "--env-kwarg", "mass"], "expected KEY=VALUE"),
+        (["--env", PENDULUM, "--env-kwarg", "wheels=3"], "unexpected keyword argument 'wheels'"),
         ([], "--env is required"),
     ],
 )
@@ -178,6 +181,25 @@ def test_bad_flags_are_one_line_errors(tmp_path: Path, args: list[str], message:
     result = runner.invoke(app, ["train", "-o", str(tmp_path / "run"), *args])
     assert result.exit_code != 0
     assert message in result.output and "Traceback" not in result.output
+
+
+def test_environment_settings_reach_training_and_evaluation(tmp_path: Path) -> None:
+    # A calibrated schedule travels in env_kwargs; --shift only picks its kind, so the same
+    # run evaluates with and without it.
+    schedule = {"drift_start": 5, "drift_steps": 10, "drift_scale": 3.0}
+    config = small(tmp_path / "run", rules=None, steps=256, shift="drift")
+    config = TrainConfig.from_data(
+        {**config.to_data(), "env_kwargs": {"mass": 1.5, "shift": schedule}}
+    )
+    agent = build_agent(config, None)
+    env = agent.learner.envs.envs[0].unwrapped
+    assert env.mass == 1.5 and env.schedule.drift_scale == 3.0 and env.schedule.kind == "drift"
+    quiet = evaluate_agent(agent, config, 1, seed=3, shift="none")
+    shifted = evaluate_agent(agent, config, 1, seed=3)
+    assert quiet["shift"] == "none" and shifted["shift"] == "drift"
+    assert quiet["metrics"]["return"]["mean"] != shifted["metrics"]["return"]["mean"]
+    with pytest.raises(FuzzcError, match="disagrees"):
+        build_agent(replace(config, env_kwargs={"shift": "abrupt"}), None)
 
 
 def test_out_that_is_a_file(tmp_path: Path) -> None:

@@ -61,6 +61,7 @@ WEIGHTED_DEFUZZIFIERS = ("weighted_average", "weighted_sum")
 DEFUZZIFIERS = INTEGRAL_DEFUZZIFIERS + WEIGHTED_DEFUZZIFIERS
 ROLES = ("advisory", "gating", "supervisory")
 FUSIONS = ("additive", "multiplicative", "mixture")
+MONOTONE_DIRECTIONS = ("increasing", "decreasing")
 
 
 @dataclass(frozen=True)
@@ -191,6 +192,8 @@ class OutputVariable:
     action: int | None = None
     learn: Learn | None = None
     span: Span | None = _span()
+    # `monotone increasing in INPUT` declarations, in source order
+    monotone: tuple[Monotonicity, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "default", canonical_float(self.default))
@@ -203,6 +206,21 @@ class OutputVariable:
 
 
 Variable = InputVariable | OutputVariable
+
+
+@dataclass(frozen=True)
+class Monotonicity:
+    """`monotone increasing in INPUT` on an output: a declared property, not a setting.
+
+    `direction` is "increasing" (the output never falls as `input` rises, every other input
+    fixed) or "decreasing"; weak, as a non-decreasing function. `fuzzc verify` proves or refutes
+    it; nothing else reads it.
+    """
+
+    input: str
+    direction: str
+    span: Span | None = _span()
+
 
 # -------------------------------------------------------------------------------------- rules
 

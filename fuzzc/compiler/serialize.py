@@ -22,6 +22,7 @@ _CLASSES = {
         ir.InputVariable,
         ir.Defuzzifier,
         ir.OutputVariable,
+        ir.Monotonicity,
         ir.Proposition,
         ir.And,
         ir.Or,

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The main job: check every shipped rule file, compile one, evaluate it, let the rules alone
-# drive two benchmark environments, then train and evaluate a short hybrid agent.
+# drive two benchmark environments, then train, evaluate and explain a short hybrid agent.
 set -euo pipefail
 BIN=${1:-.venv/bin}
 "$BIN/fuzzc" check rules/*.fz
@@ -13,3 +13,6 @@ BIN=${1:-.venv/bin}
 "$BIN/fuzzc" train --env fuzzc/DriftPendulum-v0 --rules rules/pendulum.fz --steps 4096 --seed 0 \
     --out build/runs/pendulum --force --quiet
 "$BIN/fuzzc" evaluate build/runs/pendulum --episodes 10
+# Why the trained agent acted as it did at one step, and which rules it used over 3 episodes.
+"$BIN/fuzzc" explain build/runs/pendulum --episode 0 --step 40
+"$BIN/fuzzc" explain build/runs/pendulum --episodes 3 --max-steps 100

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import io
+import numbers
 import random
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -285,6 +286,13 @@ class MetricsLog:
     Columns are the union of the rows' keys in order of first appearance. With `resume_step`,
     rows already in the file up to that step are kept and later ones dropped (they belong to
     the part of a killed run that the checkpoint did not cover).
+
+    When the `tensorboard` package is installed, every appended row also goes to TensorBoard
+    event files in `tensorboard/<file stem>/` beside the CSV (`tensorboard --logdir RUN_DIR`):
+    each numeric column a scalar of that name at global step `row["step"]`, flushed on every
+    append so a killed run keeps what it logged. A resumed log purges the events past
+    `resume_step` (TensorBoard's purge_step), as the CSV drops those rows; a fresh one removes
+    the events an earlier run left there. Without tensorboard only the CSV is written.
     """
 
     def __init__(self, path: str | Path, resume_step: int | None = None) -> None:
@@ -295,6 +303,7 @@ class MetricsLog:
                 for row in csv.DictReader(handle):
                     if float(row["step"]) <= resume_step:
                         self.rows.append(row)
+        self.events = _event_writer(self.path, resume_step)
 
     def append(self, row: Mapping[str, Any]) -> None:
         self.rows.append(dict(row))
@@ -306,3 +315,28 @@ class MetricsLog:
         writer.writeheader()
         writer.writerows(self.rows)
         write_atomic(self.path, text.getvalue())
+        if self.events is not None:
+            step = int(float(row["step"]))
+            for name, value in row.items():
+                if name != "step" and isinstance(value, numbers.Real):
+                    self.events.add_scalar(name, float(value), step)
+            self.events.flush()
+
+    def close(self) -> None:
+        if self.events is not None:
+            self.events.close()
+            self.events = None
+
+
+def _event_writer(path: Path, resume_step: int | None) -> Any:
+    """A TensorBoard SummaryWriter for the log at `path`, or None without tensorboard."""
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # tensorboard is an optional extra: the CSV alone is the record
+        return None
+    directory = path.parent / "tensorboard" / path.stem
+    if resume_step is None:  # a fresh log: an earlier run's events would overlap its steps
+        for old in directory.glob("events.out.tfevents.*"):
+            old.unlink()
+        return SummaryWriter(str(directory))
+    return SummaryWriter(str(directory), purge_step=resume_step + 1)

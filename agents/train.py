@@ -12,6 +12,8 @@ Without `rules` it is the DRL-only baseline. A run directory holds:
     checkpoint.pt   networks, optimiser and random state (atomic; `resume=True` continues it)
     learned.fz      the rules with the learned parameters, written by the `fuzzc fit` exporter
     evaluation.json the final evaluation (the environment's metrics and the shield's share)
+    evaluations.csv with `eval_every`: deterministic evaluations at step 0 and every N steps
+                    (a sample-efficiency curve; resumed runs keep the rows the checkpoint covers)
 
 The fuzzy layer, when there are rules, is built as `fusion.FuzzyLayer` and trained through
 `hybrid.FusedPolicy`; `critic_warmup` steps of rule-driven rollouts come first, in which only
@@ -67,6 +69,8 @@ class TrainConfig:
     intervention_penalty: float = 0.0
     checkpoint_every: int = 0  # steps; 0: only at the end
     eval_episodes: int = 10
+    eval_every: int = 0  # steps between curve evaluations (evaluations.csv); 0: none
+    curve_episodes: int = 5  # episodes per curve point: few, so the curve stays cheap
     mode: str = "exact"  # how the rules are compiled
     threads: int = 1
     learner: Mapping[str, Any] = field(default_factory=dict)  # PPOConfig / SACConfig overrides
@@ -89,6 +93,10 @@ class TrainConfig:
             raise FuzzcError("--threads must be at least 1")
         if self.critic_warmup < 0 or self.critic_warmup >= self.steps:
             raise FuzzcError("--critic-warmup must lie between 0 and --steps")
+        if self.eval_every < 0:
+            raise FuzzcError("--eval-every must be 0 (none) or a number of steps")
+        if self.curve_episodes < 1:
+            raise FuzzcError("--curve-episodes must be at least 1")
 
     def to_data(self) -> dict[str, Any]:
         data = asdict(self)
@@ -305,7 +313,12 @@ RUN_FILES = (
     "checkpoint.pt",
     "learned.fz",
     "evaluation.json",
+    "evaluations.csv",
 )
+
+# Curve points and final evaluations run on episode seeds offset from the training seeds, so no
+# evaluation episode is one the agent trained on.
+EVAL_SEED_OFFSET = 10_000
 
 
 def prepare_run_dir(config: TrainConfig, resume: bool, force: bool = False) -> None:
@@ -402,6 +415,8 @@ def train(
         policy.warmup(step < config.critic_warmup if warming else False)
 
     sync(learner.step)
+    curve = Curve(agent, config, resume_step=learner.step if resume else None)
+    curve.due(learner.step)
 
     def on_iteration(metrics: dict[str, Any]) -> None:
         row = dict(metrics)
@@ -411,6 +426,7 @@ def train(
             policy.tally.reset()
         log.append(row)
         sync(int(metrics["step"]))
+        curve.due(int(metrics["step"]))
         if progress is not None:
             progress(row)
 
@@ -419,14 +435,69 @@ def train(
         checkpoint=checkpoint,
         checkpoint_every=config.checkpoint_every,
     )
+    curve.due(learner.step, final=True)
+    curve.close()
+    log.close()
     learned_path = None
     if hybrid:
         learned_path = out / "learned.fz"
         write_atomic(learned_path, learned_text(agent, source))
-    evaluation = evaluate_agent(agent, config, config.eval_episodes, config.seed + 10_000)
+    evaluation = evaluate_agent(agent, config, config.eval_episodes, config.seed + EVAL_SEED_OFFSET)
     write_atomic(out / "evaluation.json", json.dumps(evaluation, indent=2) + "\n")
     learner.close()
     return TrainSummary(out, learner.step, learner.tracker.total, evaluation, learned_path)
+
+
+class Curve:
+    """evaluations.csv: deterministic evaluations at step 0, every `eval_every` steps, and at
+    the end (a sample-efficiency curve), on the held-out seeds of the final evaluation.
+
+    The learners report after whole iterations, so a point lands on the first report at or past
+    each multiple of `eval_every`, recorded with the step it actually ran at. A resumed run keeps
+    the rows up to its checkpoint's step (the killed part's rows go, as in metrics.csv), so no
+    step appears twice.
+    """
+
+    def __init__(self, agent: Agent, config: TrainConfig, resume_step: int | None) -> None:
+        from fuzzc.agents.common import MetricsLog
+
+        self.agent, self.config = agent, config
+        self.every = config.eval_every
+        self.last: int | None = None
+        path = config.out / "evaluations.csv"
+        if resume_step is None:
+            path.unlink(missing_ok=True)
+        if not self.every:
+            return
+        self.log = MetricsLog(path, resume_step=resume_step)
+        self.last = int(float(self.log.rows[-1]["step"])) if self.log.rows else None
+
+    def due(self, step: int, final: bool = False) -> None:
+        if not self.every or step == self.last:
+            return
+        early = self.last is not None and step < (self.last // self.every + 1) * self.every
+        if early and not final:
+            return
+        self.evaluate(step)
+
+    def evaluate(self, step: int) -> None:
+        agent, config = self.agent, self.config
+        seed = config.seed + EVAL_SEED_OFFSET
+        result = evaluate_agent(agent, config, config.curve_episodes, seed)
+        if agent.layer is not None:
+            agent.policy.tally.reset()  # the training counters start clean at every report
+        row: dict[str, Any] = {"step": step}
+        for name, summary in result["metrics"].items():
+            row[name] = "" if summary["mean"] is None else summary["mean"]
+        row["intervention_share"] = result["intervention_share"]
+        row["fuzzy_contribution"] = result["fuzzy_contribution"]
+        row["fuzzy_large_share"] = result["fuzzy_large_share"]
+        self.log.append(row)
+        self.last = step
+
+    def close(self) -> None:
+        if self.every:
+            self.log.close()
 
 
 def learned_text(agent: Agent, source: str) -> str:
@@ -490,8 +561,10 @@ def evaluate_agent(
     metrics: list[dict[str, float]] = [{} for _ in envs]
     running = list(range(episodes))
     fused = agent.layer is not None
+    large = [0, 0]  # decisions with a large fuzzy contribution, decisions measured
     if fused:
         policy.tally.reset()
+        _count_large_contributions(policy, bounds, large)
     try:
         with torch.inference_mode():
             while running:
@@ -519,6 +592,8 @@ def evaluate_agent(
                         still.append(i)
                 running = still
     finally:
+        if fused:
+            del policy._measure  # back to the class's own
         for env in envs:
             env.close()
     return {
@@ -530,7 +605,32 @@ def evaluate_agent(
         "intervention_share": policy.intervention_share() if fused else 0.0,
         "interventions": dict(policy.tally.interventions) if fused else {},
         "fuzzy_contribution": policy.contribution_size() if fused else 0.0,
+        "fuzzy_large_share": large[0] / large[1] if large[1] else 0.0,
     }
+
+
+# A decision's fuzzy contribution counts as large (large enough to explain it) where the fused
+# action moves at least this share of an action dimension's half-range from the actor's own.
+LARGE_CONTRIBUTION = 0.1
+
+
+def _count_large_contributions(policy: Any, bounds: Any, large: list[int]) -> None:
+    """Wrap the fused policy's own measurement of |fused - proposal| on this instance, so the
+    evaluation also counts, per decision, whether the contribution is large (the policy keeps
+    only the sum)."""
+    measure = policy._measure
+    if bounds is not None:
+        threshold = LARGE_CONTRIBUTION * (bounds[1] - bounds[0]).float() / 2
+    else:
+        threshold = torch.tensor(0.5)  # Discrete: 1 where the rules changed the argmax
+
+    def counting(change: torch.Tensor) -> None:
+        measure(change)
+        rows = (change >= threshold.to(change.dtype)).reshape(change.shape[0], -1).any(dim=-1)
+        large[0] += int(rows.sum())
+        large[1] += int(rows.numel())
+
+    policy._measure = counting
 
 
 def summarise_metrics(episodes: list[dict[str, float]]) -> dict[str, dict[str, float | int | None]]:

@@ -141,6 +141,15 @@ def train(
     eval_episodes: Annotated[
         int, typer.Option("--eval-episodes", help="Episodes of the final evaluation.")
     ] = 10,
+    eval_every: Annotated[
+        int,
+        typer.Option(
+            "--eval-every", help="Steps between curve evaluations (evaluations.csv; 0: none)."
+        ),
+    ] = 0,
+    curve_episodes: Annotated[
+        int, typer.Option("--curve-episodes", help="Episodes per curve evaluation.")
+    ] = 5,
     resume: Annotated[
         bool, flag("--resume", help="Continue the run in --out (with its own settings).")
     ] = False,
@@ -190,6 +199,8 @@ def train(
             intervention_penalty=intervention_penalty,
             checkpoint_every=checkpoint_every,
             eval_episodes=eval_episodes,
+            eval_every=eval_every,
+            curve_episodes=curve_episodes,
             threads=threads,
         )
         columns = (

@@ -15,6 +15,9 @@ time to work through it is added. Energy: `server_kw` per active server per hour
 Shifts: the drift raises demand by up to 40% (times `drift_scale`) from 4 am to midnight (a growing
 customer base); an abrupt event is a spike (demand x1.8 for 30 minutes) followed by a regime
 shift (demand x1.25 for the rest of the day), both scaled by `abrupt_scale`.
+Bursty demand (off by default): flash crowds start at random, `burst_rate` a day on average,
+and multiply demand by 1 + U(0.5, 1) x `burst_size` for `burst_steps` steps; they do not depend
+on the shift, so they make the task harder with and without it.
 Metrics: return, sla_violation_rate (share of steps whose mean latency exceeds `sla_ms`),
 avg_latency_ms, energy_cost (kWh), shed_rate (share of requests shed), length.
 """
@@ -68,6 +71,9 @@ class ClusterAllocEnv(ShiftingEnv):
         sla_ms: float = 250.0,
         server_kw: float = 0.2,
         switch_kwh: float = 0.01,
+        burst_rate: float = 0.0,
+        burst_size: float = 1.0,
+        burst_steps: int = 3,
     ) -> None:
         self._init_shifting(ENV_ID, shift, DEFAULT_SHIFT, render_mode, max_steps)
         self.max_servers = max_servers
@@ -80,6 +86,11 @@ class ClusterAllocEnv(ShiftingEnv):
         self.sla_ms = sla_ms
         self.server_kw = server_kw
         self.switch_kwh = switch_kwh
+        if burst_rate < 0.0 or burst_size < 0.0 or burst_steps < 1:
+            raise ValueError("burst_rate and burst_size must be >= 0 and burst_steps >= 1")
+        self.burst_rate = burst_rate  # flash crowds per day, on average
+        self.burst_size = burst_size  # the largest burst's extra demand (1: demand doubles)
+        self.burst_steps = burst_steps
         self.steps_per_day = 288
 
         # utilisation, backlog per server, demand trend, latency / SLA, active share, time of day
@@ -105,6 +116,7 @@ class ClusterAllocEnv(ShiftingEnv):
         self._noise = (
             1.0 + self.noise * self.np_random.standard_normal(self.max_steps + 1)
         ).tolist()
+        self._bursts = self._draw_bursts()
         self._drift_level = self.clock.drift_level()
         self._spike_left = 0
         self._regime = 1.0
@@ -126,6 +138,24 @@ class ClusterAllocEnv(ShiftingEnv):
         self._update_queue(0.0)
         return self._observation(), self._info("")
 
+    def _draw_bursts(self) -> list[float]:
+        """Each step's flash-crowd factor: bursts start at random (`burst_rate` per day), each
+        multiplies demand by 1 + U(0.5, 1) x `burst_size` for `burst_steps` steps.
+
+        Drawn after the noise and only when bursts are on, so without them every episode is
+        the one it was before bursts existed.
+        """
+        factors = [1.0] * (self.max_steps + 1)
+        if self.burst_rate <= 0.0:
+            return factors
+        rng = self.np_random
+        starts = rng.random(self.max_steps + 1) < self.burst_rate / self.steps_per_day
+        sizes = rng.uniform(0.5, 1.0, size=self.max_steps + 1) * self.burst_size
+        for start in np.flatnonzero(starts).tolist():
+            for step in range(start, min(start + self.burst_steps, self.max_steps + 1)):
+                factors[step] = max(factors[step], 1.0 + float(sizes[start]))
+        return factors
+
     def _demand(self, step: int) -> float:
         """Arrival rate (requests/s) at `step`: daily cycle x drift x regime x spike x noise."""
         phase = 2.0 * math.pi * (step % self.steps_per_day) / self.steps_per_day
@@ -133,7 +163,8 @@ class ClusterAllocEnv(ShiftingEnv):
         drift = 1.0 + 0.4 * self.schedule.drift_scale * self._drift_level
         spike = 1.0 + 0.8 * self.schedule.abrupt_scale if self._spike_left > 0 else 1.0
         noise = self._noise[min(step, self.max_steps)]
-        return max(self.base_rate * cycle * drift * self._regime * spike * noise, 0.0)
+        burst = self._bursts[min(step, self.max_steps)]
+        return max(self.base_rate * cycle * drift * self._regime * spike * noise * burst, 0.0)
 
     # ---------------------------------------------------------------------------------- step
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:

@@ -14,7 +14,8 @@ Time step 0.05 s, 400 steps; leaving the road (|e_y| > 2 m) ends the episode.
 
 Shifts: the drift lowers front friction to 40% and rear friction to 55% of nominal (wet to icy,
 times `drift_scale`); an abrupt event is a side-wind gust (+1 m/s lateral velocity) and an ice
-patch (friction x0.7 from then on), scaled by `abrupt_scale`.
+patch (friction x0.7 from then on), scaled by `abrupt_scale`; `gust` (m/s) and `ice` (the share
+of friction lost) size the two apart.
 Metrics: return, failure (left the road), mean_abs_offset (m), recovery_steps, length.
 """
 
@@ -57,6 +58,8 @@ class LaneKeepEnv(ShiftingEnv):
         friction: float = 1.0,
         max_steer: float = 0.1,
         max_curvature: float = 0.006,
+        gust: float = 1.0,
+        ice: float = 0.3,
     ) -> None:
         self._init_shifting(ENV_ID, shift, DEFAULT_SHIFT, render_mode, max_steps)
         self.speed = speed
@@ -68,6 +71,12 @@ class LaneKeepEnv(ShiftingEnv):
         self.front_friction = self.rear_friction = friction
         self.max_steer = max_steer
         self.max_curvature = max_curvature
+        if not 0.0 <= ice < 1.0:
+            raise ValueError("ice (the share of friction an ice patch takes) must be in [0, 1)")
+        # The gust and the ice patch are sized apart so a strong gust need not mean a road on
+        # which no controller could hold the bends.
+        self.gust = gust  # m/s of lateral velocity per abrupt event (times abrupt_scale)
+        self.ice = ice  # share of friction an ice patch takes (times abrupt_scale)
         self.dt = 0.05
         wheelbase = front_axle + rear_axle
         self.fz_front = mass * 9.81 * rear_axle / wheelbase
@@ -148,8 +157,8 @@ class LaneKeepEnv(ShiftingEnv):
         if self.clock.abrupt_now():
             event = "gust_and_ice"
             self.recovery.disturb()
-            v_y += 1.0 * self.schedule.abrupt_scale
-            self._ice = max(1.0 - 0.3 * self.schedule.abrupt_scale, 0.05)
+            v_y += self.gust * self.schedule.abrupt_scale
+            self._ice = max(1.0 - self.ice * self.schedule.abrupt_scale, 0.05)
             self._apply_drift(self.clock.drift_level())
         self.state = (e_y, e_psi, v_y, r)
         self._curvature = self.curvature(self.distance)

@@ -154,3 +154,43 @@ def test_scaling_down_below_demand_violates_the_sla_every_step() -> None:
         },
         rel=1e-12,
     )
+
+
+# ------------------------------------------------------------------ bursty demand (calibration)
+
+
+def day_of_arrivals(**kwargs: float) -> list[float]:
+    env = ClusterAllocEnv(**kwargs)
+    env.reset(seed=3)
+    rates = []
+    for _ in range(env.max_steps):
+        _, _, _, _, info = env.step(np.array([0.0, 0.0], dtype=np.float32))
+        rates.append(info["arrival_rate"])
+    return rates
+
+
+def test_bursts_multiply_demand_for_burst_steps_and_leave_the_noise_alone() -> None:
+    calm = day_of_arrivals()
+    bursty = day_of_arrivals(burst_rate=6.0, burst_size=1.0, burst_steps=3)
+    ratios = [b / c for b, c in zip(bursty, calm, strict=True)]
+    burst = [r for r in ratios if r != 1.0]
+    # The same noise draw: off a burst, demand is exactly the calm day's.
+    assert 0 < len(burst) < 60
+    assert sum(r == 1.0 for r in ratios) == len(ratios) - len(burst)
+    assert all(1.5 - 1e-9 <= r <= 2.0 + 1e-9 for r in burst)  # 1 + U(0.5, 1) x burst_size
+    # Bursts come in runs of burst_steps (a run may be cut by the day's end or merge).
+    runs, length = [], 0
+    for r in [*ratios, 1.0]:
+        if r != 1.0:
+            length += 1
+        elif length:
+            runs.append(length)
+            length = 0
+    assert all(n >= 3 for n in runs[:-1])
+
+
+def test_no_bursts_by_default_and_bad_settings_fail() -> None:
+    assert day_of_arrivals() == day_of_arrivals(burst_rate=0.0, burst_size=5.0)
+    for bad in ({"burst_rate": -1.0}, {"burst_size": -0.5}, {"burst_steps": 0}):
+        with pytest.raises(ValueError, match="burst"):
+            ClusterAllocEnv(**bad)

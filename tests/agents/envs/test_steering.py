@@ -113,3 +113,33 @@ def test_heading_error_moves_the_car_sideways_at_speed_times_its_sine() -> None:
     e_y = 0.05 * 20.0 * math.sin(0.01)
     assert env.state[0] == pytest.approx(e_y, rel=1e-12)
     assert reward == pytest.approx(1.0 - (e_y / 2.0) ** 2, rel=1e-12)
+
+
+def test_gust_and_ice_are_sized_apart() -> None:
+    shift = {"kind": "abrupt", "abrupt_steps": (5,), "abrupt_scale": 1.0}
+    lateral = {}
+    for gust, ice in ((1.0, 0.3), (2.5, 0.1)):
+        env = LaneKeepEnv(shift=shift, gust=gust, ice=ice)
+        env.reset(seed=0)
+        for _ in range(5):
+            _, _, _, _, info = env.step(np.zeros(1, dtype=np.float32))
+        assert info["shift_event"] == "gust_and_ice"
+        assert env.front_friction == pytest.approx(1.0 - ice)
+        lateral[gust] = env.state[2]
+    # Same episode up to the event, so the lateral velocities differ by the gusts' difference.
+    assert lateral[2.5] - lateral[1.0] == pytest.approx(1.5)
+
+
+def test_default_gust_and_ice_are_the_old_event() -> None:
+    shift = {"kind": "abrupt", "abrupt_steps": (3,), "abrupt_scale": 2.0}
+    states = []
+    for kwargs in ({}, {"gust": 1.0, "ice": 0.3}):
+        env = LaneKeepEnv(shift=shift, **kwargs)
+        env.reset(seed=1)
+        for _ in range(3):
+            env.step(np.zeros(1, dtype=np.float32))
+        states.append((env.state, env.front_friction))
+    assert states[0] == states[1]
+    assert states[0][1] == pytest.approx(1.0 - 0.3 * 2.0)
+    with pytest.raises(ValueError, match="ice"):
+        LaneKeepEnv(ice=1.0)

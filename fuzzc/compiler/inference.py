@@ -631,7 +631,9 @@ def _integral_no_grad(
     n: int,
 ) -> Tensor:
     """The integral in row blocks that fit in cache: per row the same operations in the same
-    order as the differentiable path (so the same values), on far less memory traffic."""
+    order as the differentiable path (so the same values), on far less memory traffic; Einstein
+    product and sum with one division per step instead of two (`_einstein_sweep`: within a few
+    ulps)."""
     parts = [(cache[a.term.name], TNORMS[a.implication or ""]) for a in terms]
     plan = _SupportPlan(parts, x[0]) if merged else None
     degrees = [a.degree for a in terms]
@@ -667,7 +669,13 @@ def _blocked_integral(
     denominator = torch.empty((n,), dtype=x.dtype, device=x.device)
     result = torch.empty((n,), dtype=x.dtype, device=x.device)
     block = torch.empty((rows, resolution), dtype=x.dtype, device=x.device)
-    if plan is not None:
+    einstein = plan is None and _einstein_in_unit_range(out, parts, degrees, masks, resolution)
+    if einstein:
+        # 2 - b and 1 - b per grid value, -a per row: T = ab / q with q = (2 - b) + (-a)(1 - b)
+        grid = [(2.0 - mu, 1.0 - mu, mu) for mu, _ in parts]
+        negated = [degree.neg()[:, None] for degree in degrees]
+        sweep = [torch.empty_like(block) for _ in range(3)]
+    elif plan is not None:
         clamped = [degree.clamp_min(0.0)[:, None] for degree in degrees]
     else:
         # Three (rows, resolution) buffers reused block after block: the aggregated set, the
@@ -681,7 +689,10 @@ def _blocked_integral(
         )
     for start in range(0, n, rows):
         stop = min(n, start + rows)
-        if plan is not None:
+        if einstein:
+            y = block[: stop - start]
+            _einstein_sweep(y, grid, degrees, negated, start, stop, sweep)
+        elif plan is not None:
             y = block[: stop - start]
             plan.aggregate(y, clamped, start, stop)
         else:
@@ -870,6 +881,56 @@ class _SupportPlan:
                 _tnorm_into(tnorm, degree, mu, window)
             else:
                 torch.maximum(window, tnorm(degree, mu), out=window)
+
+
+def _einstein_in_unit_range(
+    out: ir.OutputVariable,
+    parts: list[tuple[Tensor, Norm]],
+    degrees: list[Tensor],
+    masks: list[Tensor | None],
+    resolution: int,
+) -> bool:
+    """Einstein product implication, Einstein sum aggregation, grid memberships and degrees in
+    [0, 1], no masks: where `_einstein_sweep` applies (q = 2 - (a + b - ab) >= 1 there)."""
+    if out.aggregation != "einstein_sum" or not parts or any(m is not None for m in masks):
+        return False
+    if any(t is not TNORMS["einstein_product"] or mu.shape != (1, resolution) for mu, t in parts):
+        return False
+    values = torch.cat([torch.cat([mu[0] for mu, _ in parts]), *degrees])
+    low, high = torch.aminmax(values)
+    return bool(low >= 0.0) and bool(high <= 1.0)
+
+
+def _einstein_sweep(
+    y: Tensor,
+    grid: list[tuple[Tensor, Tensor, Tensor]],
+    degrees: list[Tensor],
+    negated: list[Tensor],
+    start: int,
+    stop: int,
+    sweep: list[Tensor],
+) -> None:
+    """y = S(...S(T(a1, b1), T(a2, b2))..., T(ak, bk)) with T the Einstein product and S the
+    Einstein sum, one division per activation and grid value instead of two: with
+    T = p / q (p = ab, q = 2 - (a + b - ab)), S(y, T) = (y q + p) / (q + y p).
+
+    The same function of the same floats, rounded differently: within a few units in the last
+    place of fuzzylite's two divisions per step (measured: see the tests; the centroid of such a
+    set agrees to about 1e-15 relative). q >= 1 for a and b in [0, 1], so nothing divides by 0.
+    """
+    rows = stop - start
+    p, q, denominator = (buffer[:rows] for buffer in sweep)
+    first = True
+    for (two_minus_b, one_minus_b, b), degree, minus_a in zip(grid, degrees, negated, strict=True):
+        torch.mul(degree[start:stop, None], b, out=p)
+        torch.addcmul(two_minus_b, minus_a[start:stop], one_minus_b, out=q)
+        if first:  # S(0, t) == t
+            torch.div(p, q, out=y)
+            first = False
+            continue
+        torch.addcmul(q, y, p, out=denominator)
+        torch.addcmul(p, y, q, out=y)
+        y.div_(denominator)
 
 
 def _tnorm_into(tnorm: Norm, a: Tensor, b: Tensor, out: Tensor, tmp: Tensor | None = None) -> None:

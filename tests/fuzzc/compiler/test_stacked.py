@@ -349,3 +349,35 @@ def test_an_integral_output_nothing_activates_is_nan_on_every_path() -> None:
     traced, _ = module(x, trace=True)
     for y in (stacked, one_row, traced):
         assert torch.isnan(y[:, 0]).all() and y[0, 1].item() == pytest.approx(0.5)
+
+
+def test_einstein_sweep_is_the_two_division_formula_within_ulps() -> None:
+    from fuzzc.compiler.inference import _einstein_in_unit_range, _einstein_sweep
+    from fuzzc.compiler.norms import SNORMS, TNORMS
+
+    g = torch.Generator().manual_seed(3)
+    rows, resolution, k = 64, 200, 6
+    mus = [torch.rand(1, resolution, generator=g, dtype=torch.float64) for _ in range(k)]
+    mus[0][0, :20], mus[1][0, :20] = 0.0, 1.0  # memberships and degrees exactly 0 and 1 too
+    degrees = [torch.rand(rows, generator=g, dtype=torch.float64) for _ in range(k)]
+    degrees[2][:5], degrees[1][:5] = 0.0, 1.0  # rows :5 saturate at 1 on mus[1]'s ones
+    expected = TNORMS["einstein_product"](degrees[0][:, None], mus[0])
+    for d, mu in zip(degrees[1:], mus[1:], strict=True):
+        expected = SNORMS["einstein_sum"](expected, TNORMS["einstein_product"](d[:, None], mu))
+    y = torch.empty(rows, resolution, dtype=torch.float64)
+    grid = [(2.0 - mu, 1.0 - mu, mu) for mu in mus]
+    sweep = [torch.empty_like(y) for _ in range(3)]
+    _einstein_sweep(y, grid, degrees, [d.neg()[:, None] for d in degrees], 0, rows, sweep)
+    assert float(((y - expected).abs() / expected.clamp_min(1e-300)).max()) < 4e-15
+    saturated = expected == 1.0  # S(y, 1) is exactly 1 both ways
+    assert bool(saturated.any()) and bool((y[saturated] == 1.0).all())
+
+    output = ir.OutputVariable("y", 0.0, 1.0, (), aggregation="einstein_sum")
+    parts = [(mu, TNORMS["einstein_product"]) for mu in mus]
+    assert _einstein_in_unit_range(output, parts, degrees, [None] * k, resolution)
+    # a degree above 1 (a rule weight or height above 1): q may reach 0, the two divisions stay
+    assert not _einstein_in_unit_range(output, parts, [d * 1.5 for d in degrees], [None] * k,
+                                       resolution)  # fmt: skip
+    assert not _einstein_in_unit_range(
+        replace(output, aggregation="maximum"), parts, degrees, [None] * k, resolution
+    )

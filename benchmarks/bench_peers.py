@@ -36,9 +36,13 @@ that many points; simpful: that many subdivisions).
 - pyfuzzylite 8: vectorised, `engine.input_values = array`, `engine.process()`;
 - scikit-fuzzy and simpful: their per-point loops on --loop-points points.
 
-A measurement runs batches until all points are done or --budget seconds have passed, and
-reports points / seconds; the `measured on` column says how many points that was (a peer's rate
-on a subset stands for the full size: their cost is linear in the points). `max |diff|` is the
+A measurement runs batches until all points are done or --budget seconds have passed (passes
+over the points repeat until --min-seconds have passed: a 10,000-point call is a millisecond),
+and reports points / seconds; the `measured on` column says how many points that was (a peer's
+rate on a subset stands for the full size: their cost is linear in the points). fuzzc exact f64
+and pyfuzzylite are measured alternately, --repeats rounds: the rates are the medians of the
+rounds, the ratios the median of each round's ratio (adjacent measurements share the moment's
+load). `max |diff|` is the
 largest difference from pyfuzzylite on the points both evaluated; `ratio` is fuzzc exact
 (float64)'s evals/s divided by the row's.
 """
@@ -168,18 +172,57 @@ class Measurement:
 
 
 def timed(evaluate: Callable[[np.ndarray], np.ndarray], x: np.ndarray, batch: int,
-          budget: float) -> Measurement:  # fmt: skip
-    """Evaluate batches until done or out of time; the rate is points / seconds."""
+          budget: float, min_seconds: float = 0.0) -> Measurement:  # fmt: skip
+    """Evaluate batches until done or out of time; the rate is points / seconds. With
+    `min_seconds`, passes over all the points repeat until that much time has gone (a single
+    call of 10,000 points takes a millisecond: one timing of it is mostly the moment's load)."""
     evaluate(x[: min(len(x), 64)])  # warm-up: first-call allocations and imports
     done, results = 0, []
     start = time.perf_counter()
-    while done < len(x):
-        results.append(evaluate(x[done : done + batch]))
-        done += min(batch, len(x) - done)
-        if time.perf_counter() - start > budget:
+    while True:
+        position = 0
+        while position < len(x):
+            step = min(batch, len(x) - position)
+            y = evaluate(x[position : position + step])
+            if done < len(x):  # the first pass's outputs (for max |diff|)
+                results.append(y)
+            position += step
+            done += step
+            if time.perf_counter() - start > budget:
+                break
+        elapsed = time.perf_counter() - start
+        if position < len(x) or elapsed >= min_seconds:
             break
-    elapsed = time.perf_counter() - start
     return Measurement(done / elapsed, done, np.concatenate(results))
+
+
+@dataclass
+class Paired:
+    """fuzzc exact f64 and pyfuzzylite measured alternately, `repeats` rounds: each rate the
+    median of its rounds, the ratio the median of the rounds' ratios (adjacent measurements see
+    about the same load, so their ratio moves less than either rate)."""
+
+    fuzzc: Measurement
+    peer: Measurement
+    ratio: float
+
+
+def paired(ours: Callable[[np.ndarray], np.ndarray], peer: Callable[[np.ndarray], np.ndarray],
+           x: np.ndarray, args) -> Paired:  # type: ignore[no-untyped-def]  # fmt: skip
+    rounds: list[tuple[Measurement, Measurement]] = []
+    for _ in range(args.repeats):
+        theirs = timed(peer, x, min(len(x), 20_000), args.budget, args.min_seconds)
+        mine = timed(ours, x, args.batch, args.budget, args.min_seconds)
+        rounds.append((mine, theirs))
+
+    def median_of(ms: list[Measurement]) -> Measurement:
+        return sorted(ms, key=lambda m: m.rate)[len(ms) // 2]
+
+    return Paired(
+        median_of([m for m, _ in rounds]),
+        median_of([t for _, t in rounds]),
+        statistics.median(m.rate / t.rate for m, t in rounds),
+    )
 
 
 # ------------------------------------------------------------------------------------ fuzzc
@@ -384,15 +427,15 @@ def peers_section(args, console: Console, targets: list[Target]) -> None:  # typ
             x = points(system, size)
             rows: list[tuple[str, Measurement | str]] = []
             pyfuzzylite = pyfuzzylite_evaluator(case, args.resolution)
-            reference = timed(pyfuzzylite, x, min(size, 20_000), args.budget)
+            pair = paired(fuzzc_evaluator(system, "exact", torch.float64), pyfuzzylite, x, args)
+            reference = pair.peer
+            rows.append(("fuzzc exact f64", pair.fuzzc))
             for label, mode, dtype in (
-                ("fuzzc exact f64", "exact", torch.float64),
                 ("fuzzc exact f32", "exact", torch.float32),
                 ("fuzzc smooth f32", "smooth", torch.float32),
             ):
-                rows.append(
-                    (label, timed(fuzzc_evaluator(system, mode, dtype), x, args.batch, args.budget))
-                )
+                evaluate = fuzzc_evaluator(system, mode, dtype)
+                rows.append((label, timed(evaluate, x, args.batch, args.budget, args.min_seconds)))
             rows.append(("pyfuzzylite (vectorised)", reference))
             subset = x[: args.loop_points]
             for label, make in (
@@ -417,11 +460,13 @@ def peers_section(args, console: Console, targets: list[Target]) -> None:  # typ
                     label,
                     fmt_rate(m.rate),
                     f"{m.measured:,}",
-                    f"{base.rate / m.rate:.2f}x" if label != rows[0][0] else "1",
+                    f"{pair.ratio if m is reference else base.rate / m.rate:.2f}x"
+                    if label != rows[0][0]
+                    else "1",
                     f"{max_diff(m, reference):.1e}",
                 )
             table.add_section()
-            ratio = base.rate / reference.rate
+            ratio = pair.ratio
             need = 100.0 if case.name.startswith("tipper") else 10.0
             if case.name.startswith("tipper") and size < 1_000_000:
                 continue  # the Mamdani targets are at 1M points
@@ -454,11 +499,9 @@ def grid_section(args, console: Console, targets: list[Target]) -> None:  # type
             system = case.system(args.resolution)
             for size in args.sizes:
                 x = points(system, size)
-                reference = timed(pyfuzzylite_evaluator(case, args.resolution), x,
-                                  min(size, 20_000), args.budget)  # fmt: skip
-                fuzzc = timed(fuzzc_evaluator(system, "exact", torch.float64), x, args.batch,
-                              args.budget)  # fmt: skip
-                ratio = fuzzc.rate / reference.rate
+                pair = paired(fuzzc_evaluator(system, "exact", torch.float64),
+                              pyfuzzylite_evaluator(case, args.resolution), x, args)  # fmt: skip
+                fuzzc, reference, ratio = pair.fuzzc, pair.peer, pair.ratio
                 worst = min(worst, (ratio, f"{case.name} at {size:,}"))
                 table.add_row(
                     case.name,
@@ -660,6 +703,18 @@ def main() -> None:
     parser.add_argument("--busy", action="store_true", help="a spinning process beside the run")
     parser.add_argument("--sections", nargs="+", default=["peers", "grid", "reference", "latency"],
                         choices=["peers", "grid", "reference", "latency"])  # fmt: skip
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=3,
+        help="alternate rounds of fuzzc and pyfuzzylite per row (medians)",
+    )
+    parser.add_argument(
+        "--min-seconds",
+        type=float,
+        default=0.3,
+        help="repeat passes over the points until a measurement is this long",
+    )
     parser.add_argument("--reference-points", type=int, default=10_000)
     parser.add_argument("--latency-calls", type=int, default=2_000)
     parser.add_argument("--robustness", action="store_true", help=argparse.SUPPRESS)

@@ -41,9 +41,11 @@ def compile_command(
     layout: Annotated[
         str,
         typer.Option(
-            "--layout", help="named (a tensor per term parameter) or packed (per group, faster)."
+            "--layout",
+            help="packed (a few tensors per group of terms: fast, small) or named (a tensor "
+            "per term parameter).",
         ),
-    ] = "named",
+    ] = "packed",
     debug: Debug = False,
 ) -> None:
     """Compile a fuzzy system to a torch module and save it (IR + state dict).

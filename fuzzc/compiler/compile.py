@@ -19,8 +19,13 @@ Bounds are `Learn.bounds` where declared, otherwise the variable's universe, wid
 the initial values. Knots that start equal (a shoulder `triangle(0, 0, 4)`) or on a bound start a
 small gap apart (1e-3 of the span) so the offset has a gradient. Fixed terms and weights are
 buffers holding their exact values, so a system with nothing to learn computes exactly what its
-IR says. Names read `inputs.<variable>.<term>.<param>`, `outputs.<variable>.<term>.<param>` and
-`rules.<block>.<index>.weight`; a name that is not a valid attribute gets a trailing `_`.
+IR says. Per-term names read `inputs.<variable>.<term>.<param>`,
+`outputs.<variable>.<term>.<param>` and `rules.<block>.<index>.weight` (a name that is not a valid
+attribute gets a trailing `_`): the named layout stores one tensor under each; the packed layout
+(the default) stores a few tensors, `inputs.<kind>_terms.weight` with one row per term (under the
+term itself, `inputs.<variable>.<term>.packed.weight`, for a group of one), and
+`rules.<block>.learned` / `rules.<block>.fixed`, and `named_stored()` maps the per-term names to
+views of them.
 """
 
 from __future__ import annotations
@@ -85,7 +90,7 @@ class FuzzyModule(nn.Module):
         dtype: torch.dtype = torch.float32,
         clamp: bool | None = None,
         nan_policy: str = "default",
-        layout: str = "named",
+        layout: str = "packed",
     ) -> None:
         super().__init__()
         if mode not in MODES:
@@ -104,12 +109,15 @@ class FuzzyModule(nn.Module):
         # By (variable, term name); with repeated names the last term wins, as in fuzzylite.
         self._terms: dict[tuple[str, str], TermParameters] = {}
         self._positions: dict[tuple[str, int], TermParameters] = {}
+        self._paths: dict[tuple[str, int], str] = {}  # the term's name path, for named access
+        self._pack_homes: list[tuple[str, str, PackedParameters]] = []
         packs = self._packs(system, dtype) if layout == "packed" else {}
         for group, variables in (("inputs", system.inputs), ("outputs", system.outputs)):
             container = getattr(self, group)
             for variable in variables:
                 holder = Namespace()
-                container.add_module(safe_key(variable.name), holder)
+                variable_key = safe_key(variable.name)
+                container.add_module(variable_key, holder)
                 for index, term in enumerate(variable.terms):
                     spec = term_spec(system, group, variable, term)
                     packed = packs.get((variable.name, index))
@@ -120,7 +128,18 @@ class FuzzyModule(nn.Module):
                     holder.add_module(key, module)
                     self._terms[(variable.name, term.name)] = module
                     self._positions[(variable.name, index)] = module
-        self.rules = RuleWeights(system, dtype)
+                    self._paths[(variable.name, index)] = f"{group}.{variable_key}.{key}"
+                    if packed is not None and packed[0].weight.shape[0] == 1:
+                        module.add_module("packed", packed[0])  # a group of one: under its term
+        # Groups of several terms sit beside the variables, under a key no variable holds.
+        for group, holder_key, pack in self._pack_homes:
+            container = getattr(self, group)
+            if pack.weight.shape[0] == 1:
+                continue
+            while holder_key in container._modules:
+                holder_key += "_"
+            container.add_module(holder_key, pack)
+        self.rules = RuleWeights(system, dtype, packed=layout == "packed")
         self.register_buffer(
             "previous_outputs",
             torch.full((len(system.outputs),), math.nan, dtype=dtype),
@@ -156,12 +175,12 @@ class FuzzyModule(nn.Module):
                     )
                     raw = unconstrained(spec, term.params)
                     groups.setdefault(key, []).append((variable.name, index, spec, raw))
-        self.packed = Namespace()
         packs: dict[tuple[str, int], tuple[PackedParameters, int]] = {}
-        for number, (key, members) in enumerate(groups.items()):
+        self._pack_homes: list[tuple[str, str, PackedParameters]] = []
+        for key, members in groups.items():
             names = [(v, system.variable(v).terms[i].name) for v, i, _, _ in members]
             holder = PackedParameters([raw for _, _, _, raw in members], names, dtype)
-            self.packed.add_module(f"{key[0]}_{key[1]}_{number}", holder)
+            self._pack_homes.append((key[0], f"{key[1]}_terms", holder))
             for row, (variable, index, _, _) in enumerate(members):
                 packs[(variable, index)] = (holder, row)
         return packs
@@ -170,6 +189,95 @@ class FuzzyModule(nn.Module):
     def term_parameters(self) -> dict[tuple[str, str], Tensor]:
         """Constrained parameter values per (variable, term), differentiable."""
         return {key: module.constrained() for key, module in self._terms.items()}
+
+    def named_stored(self) -> dict[str, Tensor]:
+        """Every stored value under its per-term name, whatever the layout:
+        `inputs.<variable>.<term>.<param>`, `outputs.<variable>.<term>.<param>` and
+        `rules.<block>.<index>.weight` -> a 0-d tensor.
+
+        In the packed layout these are views into the packed tensors: differentiable, and an
+        in-place change under `torch.no_grad()` writes through. The keys are those of the named
+        layout's `state_dict()`, so `load_state_dict` takes such a dict too.
+        """
+        return {name: base[index] for name, (base, index) in self._slots().items()}
+
+    def named_grads(self) -> dict[str, Tensor | None]:
+        """`named_stored()`'s names -> the gradient of each value after a backward pass (None
+        where the value is fixed or has no gradient yet)."""
+        return {
+            name: None if base.grad is None else base.grad[index]
+            for name, (base, index) in self._slots().items()
+        }
+
+    def _slots(self) -> dict[str, tuple[Tensor, tuple[int, ...]]]:
+        """Per-term name -> (the stored tensor that holds it, its index there)."""
+        slots: dict[str, tuple[Tensor, tuple[int, ...]]] = {}
+        for position, module in self._positions.items():
+            path = self._paths[position]
+            if module._packed:
+                holder, row = module._packed[0]
+                for i, key in enumerate(module.keys_):
+                    slots[f"{path}.{key}"] = (holder.weight, (row, i))
+            else:
+                for key, value in zip(module.keys_, module.parameters_in_order(), strict=True):
+                    slots[f"{path}.{key}"] = (value, ())
+        for key, (base, index) in self.rules.slots_by_name().items():
+            slots[f"rules.{key}"] = (base, index)
+        return slots
+
+    def stored(self, name: str) -> Tensor:
+        """One value of `named_stored()`; a clear error naming the close ones otherwise."""
+        named = self.named_stored()
+        if name not in named:
+            from fuzzc.errors import suggest
+
+            raise FuzzcError(
+                f"no stored parameter named {name!r}",
+                hint=suggest(name, tuple(named)) or "see named_stored() for the names",
+            )
+        return named[name]
+
+    def learnable_names(self) -> list[str]:
+        """The per-term names of the values that learn (those marked `learn`, within bounds)."""
+        names = [
+            f"{self._paths[position]}.{key}"
+            for position, module in self._positions.items()
+            if module.spec.learnable
+            for key, role in zip(module.keys_, module.spec.roles, strict=True)
+            if role != "fixed"
+        ]
+        learns = self.rules.learn.tolist()
+        names += [
+            f"rules.{b}.{r}.weight" for (b, r), a in zip(self.rules.paths, learns, strict=True) if a
+        ]
+        return names
+
+    def load_state_dict(self, state_dict: Any, strict: bool = True, assign: bool = False) -> Any:
+        """torch's, and also a state dict of the other layout (an artifact or checkpoint written
+        with `layout="named"`, the default before 2026-12, loads into a packed module)."""
+        own = self.state_dict(keep_vars=True)
+        given = set(state_dict) if isinstance(state_dict, dict) else set()
+        if not strict or given == set(own) or not given:
+            return super().load_state_dict(state_dict, strict=strict, assign=assign)
+        mine = self.named_stored()
+        if given == set(mine):
+            source = state_dict
+        else:
+            other = "named" if self.layout == "packed" else "packed"
+            twin = FuzzyModule(self.system, self.mode, self.dtype, self.clamp, layout=other)
+            if given != set(twin.state_dict(keep_vars=True)):
+                return super().load_state_dict(state_dict, strict=strict, assign=assign)
+            twin.load_state_dict(state_dict)
+            source = twin.named_stored()
+        with torch.no_grad():
+            for name, value in mine.items():
+                if name in source:
+                    stored = source[name]
+                    if not isinstance(stored, Tensor) or stored.numel() != 1:
+                        raise RuntimeError(f"{name}: expected one value, got {stored!r}")
+                    value.copy_(stored.reshape(()))
+        self._snapshot = None
+        return nn.modules.module._IncompatibleKeys([], [])
 
     def rule_weights(self) -> Tensor:
         """Constrained rule weights in system order, differentiable."""
@@ -363,7 +471,7 @@ def compile_system(
     clamp: bool | None = None,
     *,
     nan_policy: str = "default",
-    layout: str = "named",
+    layout: str = "packed",
 ) -> FuzzyModule:
     """Compile an IR system to a torch module.
 
@@ -371,9 +479,11 @@ def compile_system(
     clamp: None follows each input's lock-range (exact) or clamps (smooth); True/False overrides.
     nan_policy: "default" (NaN inputs give the declared default and a warning) or "propagate"
     (fuzzylite's behaviour, used by conformance).
-    layout: "named" (one tensor per term parameter, `inputs.<variable>.<term>.<param>`) or
-    "packed" (one tensor per group of learnable terms that map alike, `packed.<group>`: much
-    less autograd bookkeeping when training many terms; to_ir and term_parameters work alike).
+    layout: "packed" (the default: one tensor per group of learnable terms that map alike, and
+    per rule block one for learned and one for fixed weights; far less autograd bookkeeping and
+    a small state dict) or "named" (one tensor per term parameter,
+    `inputs.<variable>.<term>.<param>`). Both compute alike; `named_stored()`, `stored(name)`,
+    `to_ir()` and `term_parameters()` give per-term names and values in either.
     """
     for variable in (*system.inputs, *system.outputs):
         for term in variable.terms:

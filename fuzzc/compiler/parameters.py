@@ -311,44 +311,93 @@ def map_parameters(spec: TermSpec, raw: Tensor, lower: Tensor, upper: Tensor) ->
 
 
 class RuleWeights(nn.Module):
-    """Rule weights, one submodule per rule so names read `rules.<block>.<index>.weight`."""
+    """Rule weights in system order.
 
-    def __init__(self, system: ir.FuzzySystem, dtype: torch.dtype) -> None:
+    Named layout: one submodule per rule, so names read `rules.<block>.<index>.weight`. Packed
+    layout: per block one parameter `rules.<block>.learned` holding the weights that learn and
+    one buffer `rules.<block>.fixed` holding the others (10,000 rules are two tensors, not
+    10,000 modules); `slots_by_name()` maps the per-rule names to them.
+    """
+
+    def __init__(self, system: ir.FuzzySystem, dtype: torch.dtype, packed: bool = False) -> None:
         super().__init__()
+        self.packed = packed
         self.paths: list[tuple[str, str]] = []
+        # packed: (block key, "learned" | "fixed", position in that tensor) per rule
+        self.slots: list[tuple[str, str, int]] = []
         learn, lower, upper = [], [], []
         for b, block in enumerate(system.rule_blocks):
             block_key = safe_key(block.name or str(b))
+            if packed:
+                while block_key in self._modules:  # two blocks of one name keep their own weights
+                    block_key += "_"
             if block_key not in self._modules:
                 self.add_module(block_key, Namespace())
             holder = self._modules[block_key]
             assert holder is not None
+            stored: dict[str, list[float]] = {"learned": [], "fixed": []}
             for r, rule in enumerate(block.rules):
                 setting = system.weight_learn(rule)
                 # Undeclared: [0, 1] with slack above, so a weight of 1 starts exactly at 1.
                 lo, hi = setting.bounds or (0.0, 1.0 + _SLACK)
                 lo, hi = min(lo, rule.weight), max(hi, rule.weight)
-                cell = Namespace()
-                if setting.enabled and hi > lo:
-                    p = (rule.weight - lo) / (hi - lo)
-                    value = _logit(_inside(p))
-                    cell.register_parameter(
-                        "weight", nn.Parameter(torch.tensor(value, dtype=dtype))
-                    )
+                learns = setting.enabled and hi > lo
+                value = _logit(_inside((rule.weight - lo) / (hi - lo))) if learns else rule.weight
+                if packed:
+                    part = "learned" if learns else "fixed"
+                    self.slots.append((block_key, part, len(stored[part])))
+                    stored[part].append(value)
                 else:
-                    cell.register_buffer("weight", torch.tensor(rule.weight, dtype=dtype))
-                holder.add_module(str(r), cell)
+                    cell = Namespace()
+                    tensor = torch.tensor(value, dtype=dtype)
+                    if learns:
+                        cell.register_parameter("weight", nn.Parameter(tensor))
+                    else:
+                        cell.register_buffer("weight", tensor)
+                    holder.add_module(str(r), cell)
                 self.paths.append((block_key, str(r)))
-                learn.append(setting.enabled and hi > lo)
+                learn.append(learns)
                 lower.append(lo)
                 upper.append(hi)
+            if stored["learned"]:
+                holder.register_parameter(
+                    "learned", nn.Parameter(torch.tensor(stored["learned"], dtype=dtype))
+                )
+            if stored["fixed"]:
+                holder.register_buffer("fixed", torch.tensor(stored["fixed"], dtype=dtype))
         self.register_buffer("learn", torch.tensor(learn, dtype=torch.bool), persistent=False)
         self.any_learn = any(learn)
         self._cache: tuple[Any, Tensor | None] | None = None
         self.register_buffer("lower", torch.tensor(lower, dtype=dtype), persistent=False)
         self.register_buffer("upper", torch.tensor(upper, dtype=dtype), persistent=False)
+        if packed:
+            # The stored tensors in a fixed order, and where each rule's weight sits in their
+            # concatenation: one cat (and one gather when blocks mix learned and fixed weights).
+            self.pieces = [
+                (key, part)
+                for key in dict.fromkeys(k for k, _, _ in self.slots)
+                for part in ("learned", "fixed")
+                if part in self._modules[key]._parameters  # type: ignore[union-attr]
+                or part in self._modules[key]._buffers  # type: ignore[union-attr]
+            ]
+            offsets, total = {}, 0
+            for key, part in self.pieces:
+                offsets[(key, part)] = total
+                total += len(self._piece(key, part))
+            order = [offsets[(k, part)] + i for k, part, i in self.slots]
+            self.in_order = order == list(range(len(order)))
+            self.register_buffer("order", torch.tensor(order, dtype=torch.long), persistent=False)
+
+    def _piece(self, key: str, part: str) -> Tensor:
+        holder = self._modules[key]
+        assert holder is not None
+        found = holder._parameters.get(part)
+        return found if found is not None else holder._buffers[part]  # type: ignore[return-value]
 
     def _stored(self) -> list[Tensor]:
+        """The stored tensors (their version counters tell when weights change)."""
+        if self.packed:
+            return [self._piece(key, part) for key, part in self.pieces]
         # The modules' own dicts, not attribute access: this runs on every forward pass.
         cells = [self._modules[b]._modules[r] for b, r in self.paths]  # type: ignore[union-attr]
         return [
@@ -356,10 +405,30 @@ class RuleWeights(nn.Module):
             for c in cells
         ]
 
+    def raw(self) -> Tensor:
+        """The stored (unconstrained) weights in system order."""
+        stored = self._stored()
+        if not self.packed:
+            return torch.stack(stored)
+        joined = torch.cat(stored) if len(stored) > 1 else stored[0]
+        return joined if self.in_order else joined.index_select(0, self.order)
+
+    def slots_by_name(self) -> dict[str, tuple[Tensor, tuple[int, ...]]]:
+        """`<block>.<index>.weight` -> (the stored tensor that holds it, its index there)."""
+        if not self.packed:
+            return {
+                f"{b}.{r}.weight": (t, ())
+                for (b, r), t in zip(self.paths, self._stored(), strict=True)
+            }
+        return {
+            f"{b}.{r}.weight": (self._piece(key, part), (i,))
+            for (b, r), (key, part, i) in zip(self.paths, self.slots, strict=True)
+        }
+
     def forward(self) -> Tensor:
         if not self.paths:
             return self.lower
-        raw = torch.stack(self._stored())
+        raw = self.raw()
         if not self.any_learn:
             return raw
         mapped = self.lower + (self.upper - self.lower) * torch.sigmoid(raw)
@@ -378,7 +447,7 @@ class RuleWeights(nn.Module):
         stored = self._stored()
         key = (tuple(w._version for w in stored), stored[0].device, stored[0].dtype)
         if self._cache is None or self._cache[0] != key:
-            weights = torch.stack(stored)
+            weights = self.raw()
             logs = torch.where(weights > 0, torch.log(weights.clamp_min(1e-300)), -1e30)
             self._cache = (key, None if bool((weights == 1).all()) else logs)
         return self._cache[1]

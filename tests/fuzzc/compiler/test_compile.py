@@ -13,7 +13,13 @@ import pytest
 import torch
 
 from fuzzc import ir
-from fuzzc.compiler.compile import compile_system, count_parameters, load_artifact, save_artifact
+from fuzzc.compiler.compile import (
+    FuzzyModule,
+    compile_system,
+    count_parameters,
+    load_artifact,
+    save_artifact,
+)
 from fuzzc.errors import FuzzcError
 from fuzzc.interop import fll
 
@@ -93,15 +99,44 @@ def test_a_fixed_system_has_buffers_only_and_round_trips(nav: ir.FuzzySystem) ->
     assert learn == 0 and fixed > 0
 
 
-def test_parameter_names_read_like_the_system(nav: ir.FuzzySystem) -> None:
-    module = compile_system(learnable(nav))
-    names = [name for name, _ in module.named_parameters()]
+@pytest.mark.parametrize("layout", ["named", "packed"])
+def test_parameter_names_read_like_the_system(nav: ir.FuzzySystem, layout: str) -> None:
+    module = compile_system(learnable(nav), layout=layout)
+    names = module.learnable_names()
     assert "inputs.distance.close.a" in names
     assert "inputs.heading.ahead.width" in names
     assert "outputs.turn.right.distance" in names  # linear: one coefficient per input
     assert "inputs.heading.wiggly.x1" in names
     assert "rules.cruise.2.weight" in names
     assert all(p.requires_grad for p in module.parameters())
+    if layout == "named":  # one tensor under each name
+        assert names == [name for name, _ in module.named_parameters()]
+    else:  # every learnable scalar has exactly one name
+        assert len(names) == sum(p.numel() for p in module.parameters())
+    assert set(module.named_stored()) >= set(names)
+
+
+def test_packed_is_the_default_and_named_access_reads_the_packed_tensors(
+    nav: ir.FuzzySystem,
+) -> None:
+    module = compile_system(learnable(nav), "smooth", torch.float64)
+    assert module.layout == "packed"
+    named = compile_system(learnable(nav), "smooth", torch.float64, layout="named")
+    assert (len(list(module.parameters())), len(list(named.parameters()))) == (11, 37)
+    mean = module.stored("inputs.distance.moderate.mean")
+    assert mean.item() == named.stored("inputs.distance.moderate.mean").item()
+    # a view: writing through it under no_grad moves the term (and the cached plans follow)
+    x = points().double()
+    before = module(x)
+    with torch.no_grad():
+        mean += 0.5
+    moved = module.term_parameters()[("distance", "moderate")][0].item()
+    assert moved != pytest.approx(named.term_parameters()[("distance", "moderate")][0].item())
+    assert not torch.allclose(module(x), before)
+    with pytest.raises(
+        FuzzcError, match="no stored parameter named 'inputs.distance.moderat.mean'"
+    ):
+        module.stored("inputs.distance.moderat.mean")
 
 
 def test_every_learnable_parameter_gets_a_gradient(nav: ir.FuzzySystem) -> None:
@@ -165,10 +200,14 @@ def test_declared_bounds_are_respected(nav: ir.FuzzySystem) -> None:
 
 
 def test_term_parameters_are_differentiable(nav: ir.FuzzySystem) -> None:
-    module = compile_system(learnable(nav))
+    module = compile_system(learnable(nav), layout="named")
     values = module.term_parameters()
     (values[("distance", "close")][1] - values[("distance", "close")][0]).backward()
     raw = dict(module.named_parameters())["inputs.distance.close.b"]
+    packed = compile_system(learnable(nav))
+    values = packed.term_parameters()
+    (values[("distance", "close")][1] - values[("distance", "close")][0]).backward()
+    assert torch.allclose(packed.named_grads()["inputs.distance.close.b"], raw.grad)
     # The same derivative by central differences of the raw parameter.
     h = 1e-3
     with torch.no_grad():
@@ -339,21 +378,23 @@ def test_smooth_gradients_and_trace(nav: ir.FuzzySystem) -> None:
     assert set(trace.memberships) == {"distance", "heading"}
 
 
-def gradient_errors(module: torch.nn.Module, x: torch.Tensor) -> dict[str, tuple[float, float]]:
-    """(autograd, central difference) of sum(module(x)) for every parameter that disagrees."""
+def gradient_errors(module: FuzzyModule, x: torch.Tensor) -> dict[str, tuple[float, float]]:
+    """(autograd, central difference) of sum(module(x)) for every learnable value that
+    disagrees, each reached by its per-term name (a view into a packed tensor, or the tensor)."""
     module.zero_grad()
     module(x).sum().backward()
     h = 1e-6
     errors = {}
-    for name, parameter in module.named_parameters():
-        assert parameter.numel() == 1
-        with torch.no_grad():  # on the parameter itself, so its version counter moves
-            parameter += h
+    stored, grads = module.named_stored(), module.named_grads()
+    for name in module.learnable_names():
+        value = stored[name]
+        with torch.no_grad():  # in place, so the stored tensor's version counter moves
+            value += h
             up = module(x).sum().item()
-            parameter -= 2 * h
+            value -= 2 * h
             down = module(x).sum().item()
-            parameter += h
-        analytic, numeric = parameter.grad.item(), (up - down) / (2 * h)
+            value += h
+        analytic, numeric = grads[name].item(), (up - down) / (2 * h)
         if abs(analytic - numeric) > 1e-4 * abs(numeric) + 1e-6:
             errors[name] = (analytic, numeric)
     return errors
@@ -364,10 +405,11 @@ def gradient_errors(module: torch.nn.Module, x: torch.Tensor) -> dict[str, tuple
 ZERO_DISCRETE_VALUES = ("inputs.heading.wiggly.y0", "inputs.heading.wiggly.y2")
 
 
+@pytest.mark.parametrize("layout", ["named", "packed"])
 @pytest.mark.parametrize("mode", ["exact", "smooth"])
-def test_gradients_match_finite_differences(nav: ir.FuzzySystem, mode: str) -> None:
-    module = compile_system(learnable(nav), mode, torch.float64)
-    assert len(list(module.parameters())) > 30
+def test_gradients_match_finite_differences(nav: ir.FuzzySystem, mode: str, layout: str) -> None:
+    module = compile_system(learnable(nav), mode, torch.float64, layout=layout)
+    assert len(module.learnable_names()) > 30
     errors = gradient_errors(module, points().double())
     if mode == "smooth":
         for name in ZERO_DISCRETE_VALUES:
@@ -473,11 +515,13 @@ def test_packed_layout_computes_and_learns_like_the_named_one(
     nav: ir.FuzzySystem, mode: str, tmp_path: Path
 ) -> None:
     system = learnable(nav)
-    named = compile_system(system, mode, torch.float64)
+    named = compile_system(system, mode, torch.float64, layout="named")
     packed = compile_system(system, mode, torch.float64, layout="packed")
     names = [name for name, _ in packed.named_parameters()]
-    assert all(name.startswith(("packed.", "rules.")) for name in names)
-    assert len(names) == 10 + 4  # ten groups of terms that map alike, four rule weights
+    # ten groups of terms that map alike (a group of one under its term), one tensor of
+    # learned weights for the one rule block
+    assert len(names) == 10 + 1, names
+    assert "inputs.distance.close.packed.weight" in names and "rules.cruise.learned" in names
     x = points().double()
     assert torch.allclose(named(x), packed(x), atol=1e-12)
     named(x).pow(2).sum().backward()
@@ -486,12 +530,22 @@ def test_packed_layout_computes_and_learns_like_the_named_one(
         assert torch.allclose(values, packed.term_parameters()[key])
     # the same gradient, wherever it is stored
     by_name = {n: p.grad for n, p in named.named_parameters()}
-    holder = packed.packed.inputs_gaussian_1
-    row = holder.terms.index(("distance", "moderate"))
-    assert torch.allclose(holder.weight.grad[row, 0], by_name["inputs.distance.moderate.mean"])
+    grads = packed.named_grads()
+    assert set(by_name) == set(packed.learnable_names())
+    for name, grad in by_name.items():
+        assert torch.allclose(grads[name], grad), name
     assert packed.to_ir() == named.to_ir()
     save_artifact(packed, tmp_path / "p.pt")
     assert torch.equal(load_artifact(tmp_path / "p.pt")(x), packed(x))
+    # either layout's state dict loads into the other
+    for source, target in ((named, packed), (packed, named)):
+        fresh = compile_system(system, mode, torch.float64, layout=target.layout)
+        with torch.no_grad():
+            for p in source.parameters():
+                p.add_(0.01)
+        fresh.load_state_dict(source.state_dict())
+        assert torch.allclose(fresh(x), source(x), atol=1e-12)
+        assert fresh.to_ir() == source.to_ir()
 
 
 def test_tsukamoto_with_a_non_monotonic_term_is_a_located_error() -> None:

@@ -72,7 +72,7 @@ def _ramp_fit(text: str = RAMP, **settings):  # type: ignore[no-untyped-def]
 
 def test_the_design_matrix_reproduces_the_module() -> None:
     system = load_system(ROOT / "examples" / "sinc" / "sinc.fz")
-    module = compile_system(system, mode="smooth", dtype=torch.float64)
+    module = compile_system(system, mode="smooth", dtype=torch.float64, layout="named")
     solver = ConsequentSolver.build(module, system, ("z",), 1e-8)
     with torch.no_grad():
         for parameter in solver.parameters():
@@ -85,7 +85,7 @@ def test_the_design_matrix_reproduces_the_module() -> None:
 def test_least_squares_recovers_consequents_exactly() -> None:
     """Data made by the rules themselves: one solve finds the consequents that made it."""
     system = load_system(ROOT / "examples" / "sinc" / "sinc.fz")
-    truth = compile_system(system, mode="smooth", dtype=torch.float64)
+    truth = compile_system(system, mode="smooth", dtype=torch.float64, layout="named")
     generator = torch.Generator().manual_seed(1)
     solver = ConsequentSolver.build(truth, system, ("z",), 0.0)
     wanted = [torch.randn((), generator=generator, dtype=torch.float64) for _ in range(48)]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import os
 import signal
@@ -57,7 +58,7 @@ def test_a_run_directory_holds_what_it_promises(tmp_path: Path) -> None:
         "checkpoint.pt",
         "learned.fz",
         "evaluation.json",
-    }
+    } | ({"tensorboard"} if importlib.util.find_spec("tensorboard") else set())
     record = json.loads((out / "config.json").read_text())
     assert record["config"]["seed"] == 0 and record["argv"] == ["fuzzc", "train"]
     assert set(record["versions"]) == {"fuzzc", "torch", "gymnasium", "numpy", "python"}

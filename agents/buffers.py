@@ -65,11 +65,14 @@ class RolloutBuffer:
         obs_dtype: torch.dtype = torch.float32,
         action_dtype: torch.dtype = torch.float32,
         feature_dim: int = 0,
+        context_dim: int = 0,
     ) -> None:
         self.n_steps, self.n_envs = n_steps, n_envs
         shape = (n_steps, n_envs)
         self.obs = torch.zeros(shape + tuple(obs_shape), dtype=obs_dtype)
         self.features = torch.zeros(shape + (feature_dim,)) if feature_dim else None
+        # What the policy's `context` hook returned for each step (see ppo.py), if it has one.
+        self.context = torch.zeros(shape + (context_dim,)) if context_dim else None
         self.actions = torch.zeros(shape + tuple(action_shape), dtype=action_dtype)
         self.log_probs = torch.zeros(shape)
         self.rewards = torch.zeros(shape)
@@ -96,6 +99,7 @@ class RolloutBuffer:
         return {
             "obs": view(self.obs),
             "features": view(self.features) if self.features is not None else None,
+            "context": view(self.context) if self.context is not None else None,
             "actions": view(self.actions),
             "log_probs": view(self.log_probs),
             "values": view(self.values),

@@ -53,12 +53,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 from torch.distributions import Categorical, Distribution, Independent, Normal, constraints
 
 from fuzzc import ir
 from fuzzc.agents.controller import Binding, bind, with_conditions
+from fuzzc.agents.networks import GumbelCategorical
 from fuzzc.errors import FuzzcError
 
 ADVISORY_FUSIONS = ("additive", "multiplicative", "mixture", "selector")
@@ -200,6 +202,7 @@ class Advice:
     conditions: Tensor  # (N, conditional constraints): their conditions' degrees
     alpha: Tensor | None = None  # mixture gate, or the selector's probability of the actor
     features: Tensor | None = None
+    outputs: Tensor | None = None  # FuzzyLayer.outputs' role and degree columns, it came from
 
 
 @dataclass
@@ -255,6 +258,8 @@ class FuzzyLayer(nn.Module):
             high = torch.as_tensor(action_space.high, dtype=torch.float32)
         self.register_buffer("low", low, persistent=False)
         self.register_buffer("high", high, persistent=False)
+        indices = torch.arange(max(self.n_actions, 1), dtype=torch.float32)
+        self.register_buffer("indices", indices, persistent=False)
 
         fusions = {b.fusion for b in system.rule_blocks if (b.role or "advisory") == "advisory"}
         declared = next((f for f in fusions if f), "additive")
@@ -288,6 +293,8 @@ class FuzzyLayer(nn.Module):
         }
         self.has_gating = bool(self._role_columns["gating"])
         self.needs_trace = self.has_gating or bool(self._role_columns["supervisory"])
+        # Columns of the degree of every gating or supervisory output (after the role columns).
+        self._degree_columns = [c for c in self.columns if c.role != "advisory" and c.rules]
 
         # Safety conditions on the declared sets, in a module that never learns (compiled with
         # nothing learnable, so not even the small gap a learnable set's knots start with).
@@ -298,6 +305,9 @@ class FuzzyLayer(nn.Module):
             parameter.requires_grad_(False)
         self._shield = [shield]  # a list: not a submodule, so never in parameters()/state_dict()
         self._n_outputs = len(system.outputs)
+        self._conditional = any(c.condition is not None for c in self.constraints)
+        self._safety_steps = self._fold_safety()
+        self._gathers = self._gather_indices()
 
         n_features = len(system.inputs)
         if self.fusion == "mixture":
@@ -318,6 +328,8 @@ class FuzzyLayer(nn.Module):
         # warm-up) by switching requires_grad off and on again.
         self._learnable = [p for p in self.parameters() if p.requires_grad]
         self._module_learns = [p for p in self.module.parameters() if p.requires_grad]
+        fast = RolloutOutputs.build(self, expanded, with_conditions(bare), config.mode)
+        self._fast = [fast] if fast is not None else []  # a list, as the shield module
 
     @classmethod
     def build(
@@ -347,61 +359,133 @@ class FuzzyLayer(nn.Module):
             value = config.weight + t * (config.weight_final - config.weight)
         return torch.tensor(value, dtype=torch.float32, device=self.low.device)
 
+    def _lambda(self) -> Tensor | float:
+        """lambda for the fusion arithmetic: a Python float unless it learns (a float32 tensor
+        times a number is the same product, without a tensor built on every step)."""
+        config = self.config
+        if config.weight_schedule == "learned":
+            return nn.functional.softplus(self.raw_weight)
+        if config.weight_schedule == "linear":
+            t = min(max(self.progress, 0.0), 1.0)
+            return float(np.float32(config.weight + t * (config.weight_final - config.weight)))
+        return float(np.float32(config.weight))
+
     def set_progress(self, fraction: float) -> None:
         self.progress = float(fraction)
 
     # ---------------------------------------------------------------------- the advice
-    def advise(self, features: Tensor) -> Advice:
-        """One batched fuzzy forward: every role's value for every action dimension."""
-        x = features.to(torch.float32)
-        n, a = x.shape[0], self.action_dim
-        # Rules with nothing to learn are a constant of the update: evaluated without autograd,
-        # exact mode takes its fast plan (a learner's update calls this for every minibatch).
-        learning = torch.is_grad_enabled() and any(p.requires_grad for p in self._module_learns)
+    def _gather_indices(self) -> dict[str, tuple[Tensor, Tensor, Tensor, Tensor]]:
+        """Per role: for each action dimension, the output column that drives it (the last, as
+        assignments in file order would leave it), whether one does, its degree column, and
+        whether it has one; columns index `outputs`' layout (role columns, then degrees)."""
+        degree_of = {id(c): len(self.columns) + i for i, c in enumerate(self._degree_columns)}
+        position = {id(c): i for i, c in enumerate(self.columns)}
+        found = {}
+        for role in ROLE_ORDER:
+            value = [0] * self.action_dim
+            degree = [0] * self.action_dim
+            driven = [False] * self.action_dim
+            graded = [False] * self.action_dim
+            for c in self._role_columns[role]:
+                value[c.action] = position[id(c)]
+                driven[c.action] = True
+                graded[c.action] = id(c) in degree_of
+                degree[c.action] = degree_of.get(id(c), 0)
+            found[role] = (
+                torch.tensor(value),
+                torch.tensor(driven),
+                torch.tensor(degree),
+                torch.tensor(graded),
+            )
+        return found
+
+    def learning(self) -> bool:
+        """Whether the rules' forward needs a graph now. Rules with nothing to learn are a
+        constant of the update: evaluated without autograd, exact mode takes its fast plans."""
+        return torch.is_grad_enabled() and any(p.requires_grad for p in self._module_learns)
+
+    @property
+    def context_width(self) -> int:
+        """Columns of `Advice.outputs`: what a learner may store to pass back as `outputs`."""
+        return len(self.columns) + len(self._degree_columns)
+
+    def outputs(self, x: Tensor) -> Tensor:
+        """The rules' numbers for a batch (N, inputs): each role column's value, then each
+        gating or supervisory output's degree (the largest firing degree of its rules), then,
+        where `RolloutOutputs` computes them in the same pass, the safety conditions' degrees.
+
+        Without a gradient to build, one no-grad forward of `RolloutOutputs` (the compiler's
+        stacked plan or its one-row path; a few rows go one by one); otherwise the module, with
+        its trace where degrees are needed.
+        """
+        x = x.to(torch.float32)
+        learning = self.learning()
+        fast = self._fast[0] if self._fast else None
+        if not learning and fast is not None and fast.ready(x):
+            return fast(x)
         with torch.set_grad_enabled(learning):
-            if self.needs_trace:
-                y, trace = self.module(x, trace=True)
-                firing = trace.firing.to(torch.float32)
-            else:
-                y, firing = self.module(x), None
-        y = y.to(torch.float32)
-        zeros = x.new_zeros((n, a))
-        flags = torch.zeros((n, a), dtype=torch.bool, device=x.device)
+            if not self._degree_columns:
+                y = self.module(x) if learning else by_rows(self.module, x)
+                return y.to(torch.float32)
+            y, trace = self.module(x, trace=True)
+        firing = trace.firing.to(torch.float32)
+        degrees = [firing[:, list(c.rules)].amax(dim=1) for c in self._degree_columns]
+        return torch.cat([y.to(torch.float32), torch.stack(degrees, dim=1)], dim=1)
+
+    def advise(
+        self, features: Tensor, outputs: Tensor | None = None, conditions: bool = True
+    ) -> Advice:
+        """One batched fuzzy forward: every role's value for every action dimension.
+
+        `outputs`: what `outputs(features)` gave for these rows, stored by a learner (valid
+        while the rules' values have not changed); `conditions=False` leaves the safety
+        conditions out (a learner's update never shields).
+        """
+        x = features.to(torch.float32)
+        y = self.outputs(x) if outputs is None else outputs
+        zero = x.new_zeros(())
 
         def gather(role: str) -> tuple[Tensor, Tensor, Tensor]:
-            values, degree, present = zeros.clone(), zeros.clone(), flags.clone()
-            for c in self._role_columns[role]:
-                value = y[:, c.column]
-                # An output whose rules did not fire takes its default; NaN (no default) says
-                # nothing, so that dimension is left to the actor.
-                known = ~torch.isnan(value)
-                values[:, c.action] = torch.where(known, value, zeros[:, 0])
-                present[:, c.action] = known
-                if firing is not None and c.rules:
-                    d = firing[:, list(c.rules)].amax(dim=1).clamp(0.0, 1.0)
-                    degree[:, c.action] = torch.where(known, d, zeros[:, 0])
-            return values, degree, present
+            value, driven, degree, graded = self._gathers[role]
+            values = y[:, value]
+            # An output whose rules did not fire takes its default; NaN (no default) says
+            # nothing, so that dimension is left to the actor.
+            known = ~torch.isnan(values) & driven
+            if role == "advisory" or not self._degree_columns:
+                return torch.where(known, values, zero), x.new_zeros(values.shape), known
+            degrees = y[:, degree].clamp(0.0, 1.0)
+            return (
+                torch.where(known, values, zero),
+                torch.where(known & graded, degrees, zero),
+                known,
+            )
 
         advisory, _, advised = gather("advisory")
         safe, gate, _ = gather("gating")
         supervisory, fire, _ = gather("supervisory")
         override = fire >= self.config.supervisory_threshold
-        shield = self._shield[0]
-        conditions = zeros[:, :0]
-        if any(c.condition is not None for c in self.constraints):
-            with torch.no_grad():
-                conditions = shield(x.to(shield.dtype))[:, self._n_outputs :].to(torch.float32)
+        found = x[:, :0]
+        if conditions and self._conditional:
+            start = len(self.columns) + len(self._degree_columns)
+            if y.shape[1] > start:  # computed in the same pass
+                found = y[:, start:]
+            else:
+                shield = self._shield[0]
+                with torch.no_grad():
+                    found = by_rows(shield, x.to(shield.dtype))[:, self._n_outputs :]
+                found = found.to(torch.float32)
         alpha = None
         if self.fusion == "mixture":
             alpha = torch.sigmoid(self.gate(x))
         elif self.fusion == "selector":
             alpha = torch.sigmoid(self.selector(x))  # probability of the actor's action
-        return Advice(advisory, advised, gate, safe, override, supervisory, conditions, alpha, x)
+        kept = y[:, : self.context_width]
+        return Advice(advisory, advised, gate, safe, override, supervisory, found, alpha, x, kept)
 
     # ------------------------------------------------------------ fused distributions
     def fused_mean(self, mean: Tensor, advice: Advice) -> tuple[Tensor, Tensor]:
         """(mean, spread factor) after advisory fusion and gating, before sampling."""
-        lam = self.weight()
+        lam = self._lambda()
         f, advised = advice.advisory, advice.advised
         scale = torch.ones_like(mean)
         if self.fusion == "additive":
@@ -429,8 +513,8 @@ class FuzzyLayer(nn.Module):
 
     def fuse_logits(self, logits: Tensor, advice: Advice) -> Distribution:
         """Discrete actions: the fuzzy output biases the actor's logits (see module docstring)."""
-        k = torch.arange(self.n_actions, dtype=logits.dtype, device=logits.device)
-        lam = self.weight()
+        k = self.indices
+        lam = self._lambda()
 
         def bias(value: Tensor) -> Tensor:
             return -self.config.sharpness * (value[:, :1] - k) ** 2
@@ -449,7 +533,7 @@ class FuzzyLayer(nn.Module):
         if self.has_gating:
             g = advice.gate[:, :1]
             logits = (1 - g) * logits + g * bias(advice.safe)
-        return Categorical(logits=logits)
+        return GumbelCategorical(logits)
 
     def _selector(self, mean: Tensor, std: Tensor, advice: Advice) -> Distribution:
         assert advice.alpha is not None
@@ -481,7 +565,7 @@ class FuzzyLayer(nn.Module):
         """
         if self.fusion == "selector":
             raise FuzzcError("selector fusion needs PPO", hint="use --algo ppo, or another fusion")
-        lam = self.weight()
+        lam = self._lambda()
         f, advised = advice.advisory, advice.advised
         zero = torch.zeros_like(action)
         if self.fusion == "additive":
@@ -517,7 +601,82 @@ class FuzzyLayer(nn.Module):
 
         `action` is (N, A) (for Discrete, the index as a float column). Returns the executed
         actions with a record of every intervention.
+
+        Most steps change nothing, so the executed action is first computed in a few batched
+        operations (`_safety_steps`: consecutive unconditional clips fold into one); only where
+        that differs from the sample does the constraint-by-constraint pass below run again,
+        for the record of who changed what. Clips are exact, so both give the same actions.
         """
+        a = action.detach().to(torch.float32)
+        if self.discrete:
+            a = a.reshape(-1, 1)
+        executed = a
+        if self._role_columns["supervisory"]:
+            supervisory = advice.supervisory.round() if self.discrete else advice.supervisory
+            executed = torch.where(advice.override, supervisory, executed)
+        for step in self._safety_steps:
+            if isinstance(step, Constraint):  # conditional: clips the rows where it holds
+                column = executed[:, step.action]
+                clipped = column.clamp(*self._bounds_of(step))
+                holds = advice.conditions[:, step.condition] >= 0.5
+                executed = executed.clone()
+                executed[:, step.action] = torch.where(holds, clipped, column)
+            else:
+                executed = torch.clamp(executed, step[0], step[1])
+        if self.discrete:
+            executed = executed.round()
+        if torch.equal(executed, a):
+            none = torch.zeros(a.shape, dtype=torch.bool, device=a.device)
+            return Shield(executed, none, none, [])
+        return self._shield_recorded(action, advice)
+
+    def _bounds_of(self, constraint: Constraint) -> tuple[float, float]:
+        if not self.discrete:
+            return constraint.lo, constraint.hi
+        lo, hi = constraint.lo, constraint.hi  # as _discrete_clip: whole actions inside
+        return (math.ceil(lo) if math.isfinite(lo) else lo), (
+            math.floor(hi) if math.isfinite(hi) else hi
+        )
+
+    def _fold_safety(self) -> list[Constraint | tuple[Tensor, Tensor]]:
+        """The safety section and the action space's bounds as a few batched clips: a run of
+        unconditional constraints is one clip of every dimension into [L, H], where L and H are
+        what the run makes of -inf and +inf (a composition of clips is the clip between those);
+        a conditional constraint stays a step of its own."""
+        steps: list[Constraint | tuple[Tensor, Tensor]] = []
+        lo = [-math.inf] * self.action_dim
+        hi = [math.inf] * self.action_dim
+        pending = False
+
+        def flush() -> None:
+            steps.append((torch.tensor(lo), torch.tensor(hi)))
+
+        limits = [*self.constraints, None]  # None: the action space's bounds, last
+        for constraint in limits:
+            if constraint is not None and constraint.condition is not None:
+                if pending:
+                    flush()
+                    lo[:] = [-math.inf] * self.action_dim
+                    hi[:] = [math.inf] * self.action_dim
+                    pending = False
+                steps.append(constraint)
+                continue
+            for dim in range(self.action_dim):
+                if constraint is None:
+                    low, high = float(self.low[dim]), float(self.high[dim])
+                elif constraint.action == dim:
+                    low, high = self._bounds_of(constraint)
+                else:
+                    continue
+                # As torch.clamp: max with the floor, then min with the cap.
+                lo[dim] = min(max(lo[dim], low), high)
+                hi[dim] = min(max(hi[dim], low), high)
+            pending = True
+        flush()
+        return steps
+
+    def _shield_recorded(self, action: Tensor, advice: Advice) -> Shield:
+        """The shield constraint by constraint, recording each intervention."""
         a = action.detach().to(torch.float32).clone()
         if self.discrete:
             a = a.reshape(-1, 1)
@@ -587,6 +746,149 @@ class FuzzyLayer(nn.Module):
         if self.discrete:
             return executed[:, 0].to(torch.int64).numpy() + self.action_start
         return executed.numpy()
+
+
+ROWS_ONE_BY_ONE = 6  # up to this many rows, the one-row path row by row beats the stacked plan
+
+
+def by_rows(module: nn.Module, x: Tensor) -> Tensor:
+    """`module(x)` without a graph; a batch of a few rows goes through the one-row path row by
+    row (measured on the shipped rules: 4 rows 190 us against 350 us stacked; from about 8
+    rows the stacked plan wins). The one-row path computes in float64 and rounds once, so a
+    value may differ from the stacked plan's float32 in the last bit, as it does for one row."""
+    n = x.shape[0]
+    if 1 < n <= ROWS_ONE_BY_ONE and x.device.type == "cpu":
+        return torch.cat([module(x[i : i + 1]) for i in range(n)])
+    return module(x)
+
+
+class RolloutOutputs:
+    """`FuzzyLayer.outputs` in one no-grad forward: the role columns, each gating or
+    supervisory output's degree, and (rules that never learn) the safety conditions.
+
+    The trace that gives rule firing degrees costs the term-by-term engine (1.2 ms for one
+    row of rules/nav.fz against 30 us without). Instead each degree is an extra output of a
+    second compiled module: a constant term 1, aggregation maximum, weighted sum, concluded by
+    a copy of every rule that concludes the role's output, in a copy of its block (the same
+    operators), so its value is max over those rules of weight * antecedent: the trace's
+    firing, bit for bit (tests/agents/test_fusion.py). The role columns come first, exactly as
+    the layer's own module computes them (the added blocks touch only the added outputs).
+
+    The layer's module stays the one that learns, exports and explains; this one follows its
+    values: its state dict holds every key of the layer's module, and when their versions move
+    (an optimiser step, load_state_dict) the values are copied over before the next call. The
+    safety conditions join only when nothing in the module can learn (then its sets are the
+    declared ones, which conditions must read); a load that changes such a module's values
+    retires this path (the trace path is always right). NaN inputs take the trace path too
+    (a NaN degree is NaN there, 0 here). Exact mode only: smooth mode's maximum is smooth.
+    """
+
+    def __init__(self, layer: FuzzyLayer, module: nn.Module) -> None:
+        self.layer, self.module = layer, module
+        source = layer.module.state_dict(keep_vars=True)
+        self.source = [(k, t) for k, t in source.items() if k != "previous_outputs"]
+        learns = {id(p) for p in layer._module_learns}
+        # Only what may learn is followed; any other change (a load of other rules' values)
+        # retires this path, as our degree rules copied those values when built.
+        self.follows = {k for k, t in self.source if id(t) in learns}
+        self.retired = False
+        self.seen = self._versions()
+
+    @classmethod
+    def build(
+        cls,
+        layer: FuzzyLayer,
+        expanded: ir.FuzzySystem,
+        conditions: ir.FuzzySystem,
+        mode: str,
+    ) -> RolloutOutputs | None:
+        from fuzzc.compiler.compile import compile_system
+
+        if mode != "exact" or any(v.lock_previous for v in expanded.outputs):
+            return None
+        rules = list(expanded.rules())
+        degree_of: dict[int, list[str]] = {}
+        outputs = []
+        for c in layer._degree_columns:
+            name = f"{_copy_name(c.output, c.role)}@degree"
+            outputs.append(
+                ir.OutputVariable(
+                    name,
+                    0.0,
+                    1.0,
+                    terms=(ir.Term("one", "constant", (1.0,), learn=ir.Learn(enabled=False)),),
+                    aggregation="maximum",
+                    defuzzifier=ir.Defuzzifier("weighted_sum", ts_type="takagi_sugeno"),
+                    default=0.0,
+                    learn=ir.Learn(enabled=False),
+                )
+            )
+            for index in c.rules:
+                block, rule = rules[index]
+                if block.activation.kind != "general" or not rule.enabled:
+                    return None  # the trace's degrees are not a maximum of firings there
+                degree_of.setdefault(index, []).append(name)
+        blocks, index = [], 0
+        for block in expanded.rule_blocks:
+            copied = []
+            for rule in block.rules:
+                names = degree_of.get(index, [])
+                index += 1
+                if names:
+                    conclusions = tuple(ir.Proposition(n, "one") for n in names)
+                    copied.append(replace(rule, consequents=conclusions, name=None))
+            if copied:
+                blocks.append(replace(block, name=f"{block.name}@degrees", rules=tuple(copied)))
+        extra_outputs: tuple[ir.OutputVariable, ...] = ()
+        extra_blocks: tuple[ir.RuleBlock, ...] = ()
+        if layer._conditional and not layer._module_learns:
+            extra_outputs = conditions.outputs[len(layer.system.outputs) :]
+            extra_blocks = conditions.rule_blocks[-1:]
+        system = replace(
+            expanded,
+            outputs=(*expanded.outputs, *outputs, *extra_outputs),
+            rule_blocks=(*expanded.rule_blocks, *blocks, *extra_blocks),
+        )
+        try:
+            module = compile_system(system, mode="exact")
+        except FuzzcError:
+            return None
+        for parameter in module.parameters():
+            parameter.requires_grad_(False)
+        ours, theirs = module.state_dict(), layer.module.state_dict()
+        if any(k not in ours or ours[k].shape != t.shape for k, t in theirs.items()):
+            return None  # another layout of parameters: values could not follow
+        found = cls(layer, module)
+        if not found._copy():
+            return None
+        return found
+
+    def _versions(self) -> tuple[int, ...]:
+        return tuple(t._version for _, t in self.source)
+
+    def _copy(self) -> bool:
+        """Take the layer module's values; False where they cannot be followed."""
+        ours = self.module.state_dict(keep_vars=True)
+        changed = [(k, t) for k, t in self.source if not torch.equal(ours[k], t)]
+        if any(k not in self.follows for k, _ in changed):
+            return False
+        with torch.no_grad():
+            for key, value in changed:
+                ours[key].copy_(value)
+        self.seen = self._versions()
+        return True
+
+    def ready(self, x: Tensor) -> bool:
+        if self.retired or x.device.type != "cpu":
+            return False
+        if self._versions() != self.seen and not self._copy():
+            self.retired = True
+            return False
+        return not bool(torch.isnan(x).any())
+
+    def __call__(self, x: Tensor) -> Tensor:
+        with torch.no_grad():
+            return by_rows(self.module, x).to(torch.float32)
 
 
 def _discrete_clip(index: Tensor, lo: float, hi: float) -> Tensor:

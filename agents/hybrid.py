@@ -72,22 +72,44 @@ class FusedPolicy(nn.Module):
         self.tally = Tally()
 
     # ------------------------------------------------------------------ the learner's side
-    def advise(self, obs: Tensor, features: Tensor | None) -> Advice:
+    def advise(self, obs: Tensor, features: Tensor | None, context: Tensor | None = None) -> Advice:
         # The rollout asks for the distribution, then executes the sample: one fuzzy forward.
         cached = self.tally.advice
         if cached is not None and cached[0] is obs and cached[1] is features:
             return cached[2]
-        advice = self.layer.advise(self.layer.binding.gather(obs, features))
-        if not torch.is_grad_enabled():
+        layer = self.layer
+        x = layer.binding.gather(obs, features)
+        acting = not torch.is_grad_enabled()  # only an action to execute needs the conditions
+        if context is not None and not layer.learning():
+            advice = layer.advise(x, outputs=context, conditions=acting)
+        else:
+            advice = layer.advise(x, conditions=acting)
+        if acting:
             self.tally.advice = (obs, features, advice)
         return advice
+
+    # A learner may store `context(obs, features)` (the rules' outputs for those rows, as the
+    # rollout's own forward computed them: `context_width` columns) with its transitions and
+    # pass it back with the same rows (`context=`): where nothing in the rules learns (no
+    # gradient through them, and their values have not moved since), the update then skips the
+    # fuzzy forward. Where they learn, the context is ignored and the rules run with a graph.
+    @property
+    def context_width(self) -> int:
+        return self.layer.context_width
+
+    def context(self, obs: Tensor, features: Tensor | None) -> Tensor:
+        outputs = self.advise(obs, features).outputs
+        assert outputs is not None
+        return outputs
 
     def forward(self, obs: Tensor, features: Tensor | None = None) -> Tensor:
         return self.actor(obs, features)
 
     # SAC's actor (a squashed Gaussian): a fused reparameterised draw, and the mean action.
-    def sample(self, obs: Tensor, features: Tensor | None = None) -> tuple[Tensor, Tensor]:
-        advice = self.advise(obs, features)
+    def sample(
+        self, obs: Tensor, features: Tensor | None = None, context: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
+        advice = self.advise(obs, features, context)
         action, log_prob = self.actor.sample(obs, features)
         return self.layer.fuse_sample(action, log_prob, advice, self.actor.action_bias)
 
@@ -100,8 +122,10 @@ class FusedPolicy(nn.Module):
             self._measure((fused - action).abs())
         return fused
 
-    def distribution(self, obs: Tensor, features: Tensor | None = None) -> Distribution:
-        advice = self.advise(obs, features)
+    def distribution(
+        self, obs: Tensor, features: Tensor | None = None, context: Tensor | None = None
+    ) -> Distribution:
+        advice = self.advise(obs, features, context)
         proposal = self.actor(obs, features)
         if self.layer.discrete:
             dist = self.layer.fuse_logits(proposal, advice)
@@ -115,12 +139,18 @@ class FusedPolicy(nn.Module):
         return dist
 
     def _measure(self, change: Tensor) -> None:
-        self.tally.contribution += float(change.sum())
-        self.tally.contributions += change.numel()
+        tally = self.tally
+        # The step's sum stays a tensor (no .item() per step); folded into the total now and
+        # then and when read.
+        tally.pending.append(change.sum())
+        tally.contributions += change.numel()
+        if len(tally.pending) >= 1024:
+            tally.fold()
 
     def contribution_size(self) -> float:
         """Mean |fused - proposal| per action dimension (Discrete: share of changed argmaxes)."""
         tally = self.tally
+        tally.fold()
         return tally.contribution / tally.contributions if tally.contributions else 0.0
 
     def execute(
@@ -130,15 +160,16 @@ class FusedPolicy(nn.Module):
         sample = action.reshape(-1, 1).float() if self.layer.discrete else action
         shield = self.layer.shield(sample, advice)
         tally = self.tally
-        for record in shield.interventions:
-            tally.interventions[record["by"]] += 1
-        intervened = shield.intervened
-        tally.steps += int(intervened.shape[0])
-        if shield.interventions:
-            tally.intervened += int(intervened.sum())
+        tally.steps += int(shield.executed.shape[0])
         executed = shield.executed
         if self.layer.discrete:
             executed = executed[:, 0].to(torch.int64)
+        if not shield.interventions:  # nothing changed: no penalty (adding 0 changes nothing)
+            return executed, None
+        for record in shield.interventions:
+            tally.interventions[record["by"]] += 1
+        intervened = shield.intervened
+        tally.intervened += int(intervened.sum())
         penalty = None
         if self.intervention_penalty:
             penalty = -self.intervention_penalty * intervened.float()
@@ -180,8 +211,14 @@ class Tally:
         self.intervened = 0  # rows the shield changed
         self.interventions: Counter[str] = Counter()  # by block or constraint
         self.contribution = 0.0  # sum of |fused - proposal|
+        self.pending: list[Tensor] = []  # steps' sums not yet in `contribution`
         self.contributions = 0  # how many values that sum has
         self.advice: tuple[Tensor, Tensor | None, Advice] | None = None  # the last no-grad one
+
+    def fold(self) -> None:
+        if self.pending:
+            self.contribution += float(torch.stack(self.pending).sum(dtype=torch.float64))
+            self.pending = []
 
     def reset(self) -> None:
         advice = self.advice

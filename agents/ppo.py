@@ -33,6 +33,11 @@ Optional policy hooks, looked up once when the learner is built:
         a shield between the stored sample and the environment: the learner stores `action`
         and its log-prob, sends `env_action` (Box: then clipped into bounds), and adds the
         (N,) adjustment (say -penalty per intervention) to the reward it learns from.
+    policy.context(obs, features) -> Tensor (N, policy.context_width)
+        called after `distribution` on each rollout step; the learner stores it with the step
+        and the update passes the minibatch's rows back: `distribution(obs, features,
+        context=rows)` (say the rules' outputs, which need no recomputing where nothing in
+        them learns).
 
 Truncation: a sub-environment cut by a time limit (truncated and not terminated) ends its
 episode, but its reward is raised by gamma * V(final observation), the value of the state the
@@ -203,6 +208,7 @@ class PPO:
         self.parameters = [p for group in self.optimizer.param_groups for p in group["params"]]
         self._regularization = getattr(policy, "regularization", None)
         self._execute = getattr(policy, "execute", None)
+        self._context = getattr(policy, "context", None)
         self._bounds = None if self.discrete else action_bounds(action_space)
 
         # Storage: one rollout, preallocated.
@@ -215,6 +221,7 @@ class PPO:
             obs_dtype=obs_dtype,
             action_dtype=torch.int64 if self.discrete else torch.float32,
             feature_dim=len(self.feature_names or ()),
+            context_dim=policy.context_width if self._context is not None else 0,
         )
         self.rollout_steps = cfg.n_envs * cfg.n_steps
         self.num_iterations = cfg.total_steps // self.rollout_steps
@@ -258,6 +265,8 @@ class PPO:
             buf.actions[t] = action
             buf.log_probs[t] = dist.log_prob(action)
             buf.values[t] = self.critic(obs, features)
+            if buf.context is not None:
+                buf.context[t] = self._context(obs, features)
 
             env_action, adjustment = action, None
             if self._execute is not None:
@@ -319,8 +328,11 @@ class PPO:
     ) -> None:
         """One gradient step; adds (policy, value, entropy, approx. KL, clip share) to `stats`."""
         cfg = self.config
-        obs, features = batch["obs"], batch["features"]
-        dist = self.policy.distribution(obs, features)
+        obs, features, context = batch["obs"], batch["features"], batch["context"]
+        if context is None:
+            dist = self.policy.distribution(obs, features)
+        else:
+            dist = self.policy.distribution(obs, features, context=context)
         log_ratio = dist.log_prob(batch["actions"]) - batch["log_probs"]
         ratio = log_ratio.exp()
         advantages = batch["advantages"]

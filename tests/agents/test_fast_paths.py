@@ -1,0 +1,175 @@
+"""The hot path's shortcuts give what the long way gives: rule degrees without a trace, the
+shield's batched clips, rules' values followed after an optimiser step, stored rule outputs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import pytest
+import torch
+
+import fuzzc.agents.envs  # noqa: F401  (registers fuzzc/)
+from fuzzc.agents.fusion import FusionConfig, FuzzyLayer
+from fuzzc.agents.hybrid import FusedPolicy
+from fuzzc.agents.networks import GaussianPolicy, MLPEncoder
+from fuzzc.agents.ppo import PPO, PPOConfig
+from fuzzc.api import load_system, parse_text
+
+from .test_fusion import BINDING, ROLES, SPACE, random_features, roles_layer
+
+RULES = Path(__file__).resolve().parents[2] / "rules"
+FIELDS = ("advisory", "advised", "gate", "safe", "override", "supervisory", "conditions")
+
+
+def advice_both_ways(layer: FuzzyLayer, x: torch.Tensor) -> tuple[object, object]:
+    with torch.no_grad():
+        fast = layer.advise(x)
+        kept, layer._fast = layer._fast, []  # the module with its trace, as before the shortcut
+        try:
+            slow = layer.advise(x)
+        finally:
+            layer._fast = kept
+    return fast, slow
+
+
+def nav_layer() -> FuzzyLayer:
+    env = gym.make("fuzzc/DynamicNav-v0")
+    system = load_system(RULES / "nav.fz")
+    return FuzzyLayer.build(
+        system, "fuzzc/DynamicNav-v0", env.action_space, None, env.observation_space
+    )
+
+
+@pytest.mark.parametrize("learn", [True, False])
+def test_degrees_without_a_trace_are_the_traces_bit_for_bit(learn: bool) -> None:
+    layer = roles_layer(learn=learn)
+    assert layer._fast, "the layer takes the no-trace path"
+    x = random_features(layer.system, 400, seed=3)  # a batch: both use the stacked plan
+    fast, slow = advice_both_ways(layer, x)
+    for name in FIELDS:
+        assert torch.equal(getattr(fast, name), getattr(slow, name)), name
+    assert bool(fast.override.any()) and bool((fast.gate > 0).any())  # the roles do act here
+
+
+def test_nav_rules_take_one_forward_and_agree_with_the_trace() -> None:
+    layer = nav_layer()
+    assert layer._fast and layer._degree_columns  # supervisory degrees and conditions folded in
+    assert layer._fast[0].module.output_names[-1] == "safety condition 0"
+    x = random_features(layer.system, 300, seed=4)
+    fast, slow = advice_both_ways(layer, x)
+    for name in FIELDS:
+        assert torch.equal(getattr(fast, name), getattr(slow, name)), name
+    # A few rows go one by one through the one-row path (float64, rounded once): the same
+    # decisions, values within a float32 ulp or two.
+    fast, slow = advice_both_ways(layer, x[:3])
+    for name in ("advised", "override", "conditions"):
+        assert torch.equal(getattr(fast, name), getattr(slow, name)), name
+    for name in ("advisory", "supervisory", "gate"):
+        torch.testing.assert_close(getattr(fast, name), getattr(slow, name), rtol=0, atol=1e-6)
+
+
+@pytest.mark.filterwarnings("ignore:.*hold NaN:RuntimeWarning")
+def test_nan_inputs_take_the_traced_path() -> None:
+    layer = roles_layer()
+    x = torch.tensor([[float("nan"), 0.9], [0.5, 0.9]])
+    fast, slow = advice_both_ways(layer, x)
+    assert torch.isnan(fast.gate[0, 0])  # NaN says NaN, as the trace does
+    for name in FIELDS:
+        u, v = getattr(fast, name), getattr(slow, name)
+        torch.testing.assert_close(u, v, rtol=0, atol=0, equal_nan=True, msg=name)
+
+
+def test_the_no_grad_path_sees_the_values_after_an_optimiser_step() -> None:
+    layer = roles_layer()  # everything learns
+    x = random_features(layer.system, 200, seed=6)
+    optimizer = torch.optim.Adam(layer.fuzzy_parameters(), lr=0.2)
+    with torch.no_grad():
+        before = layer.advise(x).advisory.clone()  # builds (and caches) the plan
+    dist = layer.fuse_gaussian(torch.zeros((200, 2)), torch.zeros(2), layer.advise(x))
+    (-dist.log_prob(torch.full((200, 2), 1.5)).mean()).backward()
+    optimizer.step()
+    fast, slow = advice_both_ways(layer, x)
+    assert not torch.equal(fast.advisory, before)  # the step moved the rules, and it shows
+    for name in FIELDS:
+        assert torch.equal(getattr(fast, name), getattr(slow, name)), name
+
+
+def test_a_load_that_changes_fixed_rules_retires_the_shortcut() -> None:
+    layer = roles_layer(learn=False)
+    state = layer.state_dict()
+    key = next(k for k in state if k.startswith("module.inputs."))
+    state[key] = state[key] + 0.25
+    layer.load_state_dict(state)
+    x = random_features(layer.system, 50, seed=8)
+    fast, slow = advice_both_ways(layer, x)
+    assert layer._fast[0].retired  # the conditions read these sets: the trace path again
+    for name in FIELDS:
+        assert torch.equal(getattr(fast, name), getattr(slow, name)), name
+
+
+@pytest.mark.parametrize("fusion", ["additive", "mixture"])
+def test_the_batched_shield_is_the_recorded_one(fusion: str) -> None:
+    layer = roles_layer(fusion)
+    x = random_features(layer.system, 500, seed=9)
+    g = torch.Generator().manual_seed(10)
+    actions = 4 * torch.rand((500, 2), generator=g) - 2  # inside and outside every limit
+    actions[:100] = 0.0  # rows no limit touches where nothing overrides
+    with torch.no_grad():
+        advice = layer.advise(x)
+        for rows in (slice(0, 100), slice(0, 500), slice(3, 4)):
+            part = type(advice)(**{k: v[rows] if isinstance(v, torch.Tensor) and v.dim() else v
+                                   for k, v in vars(advice).items()})  # fmt: skip
+            quick = layer.shield(actions[rows], part)
+            recorded = layer._shield_recorded(actions[rows], part)
+            assert torch.equal(quick.executed, recorded.executed)
+            assert torch.equal(quick.overridden, recorded.overridden)
+            assert torch.equal(quick.clipped, recorded.clipped)
+            assert quick.interventions == recorded.interventions
+
+
+def test_ppo_updates_from_the_stored_rule_outputs() -> None:
+    text = ROLES.replace("system roles learn", "system roles")
+    layer = FuzzyLayer(parse_text(text), BINDING, SPACE, FusionConfig())
+    actor = GaussianPolicy(MLPEncoder((2,), (16,)), 2)
+    policy = FusedPolicy(actor, layer)
+    seen: list[torch.Tensor | None] = []
+    forward = layer.outputs
+
+    def counting(x: torch.Tensor) -> torch.Tensor:
+        seen.append(x)
+        return forward(x)
+
+    layer.outputs = counting  # type: ignore[method-assign]
+    agent = PPO(
+        lambda: _TwoFeatures(),
+        PPOConfig(total_steps=64, n_envs=2, n_steps=32, n_epochs=2, minibatch_size=32),
+        policy=policy,
+        feature_names=("a", "b"),
+    )
+    agent.learn()
+    # One forward per rollout step, none in the update (4 minibatch steps): its rows are the
+    # stored ones (4 role columns, 2 degrees), nothing in these rules learns.
+    assert len(seen) == 32 and all(x.shape[0] == 2 for x in seen)
+    assert agent.buffer.context is not None and agent.buffer.context.shape == (32, 2, 6)
+
+
+class _TwoFeatures(gym.Env):
+    """Two features a and b in info, a 2-d action; episodes of 10 steps."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (2,))
+    action_space = SPACE
+
+    def reset(self, *, seed: int | None = None, options: object = None):  # type: ignore[override]
+        super().reset(seed=seed)
+        self.t = 0
+        return self._obs()
+
+    def _obs(self):  # type: ignore[no-untyped-def]
+        obs = self.np_random.uniform(-1, 1, 2).astype("float32")
+        return obs, {"features": {"a": float(obs[0]), "b": abs(float(obs[1]))}}
+
+    def step(self, action):  # type: ignore[no-untyped-def]
+        self.t += 1
+        obs, info = self._obs()
+        return obs, -float((action**2).sum()), False, self.t >= 10, info

@@ -1,6 +1,6 @@
 """Fitting benchmarks: fuzzc fit (each method) against an MLP of about the same size, one run.
 
-    python benchmarks/bench_fit.py [--suite sinc mackey-glass] [--seeds 0 1 2]
+    python benchmarks/bench_fit.py [--suite sinc mackey-glass plant plant3] [--seeds 0 1 2]
         [--methods hybrid adam lbfgs] [--sinc-epochs 300] [--mg-epochs 2000] [--lbfgs-epochs 100]
 
 Two problems from Jang's ANFIS paper (1993):
@@ -10,14 +10,22 @@ Two problems from Jang's ANFIS paper (1993):
   grid of cell midpoints (examples/sinc/make_data.py). Rules: examples/sinc/sinc.fz (16
   first-order rules, 4 bells per input). "adam (old default)" is the setting this benchmark
   used before the hybrid rule (Adam lr 0.1, constant, 1000 epochs).
-- Mackey-Glass (example 3): the delay equation dx/dt = 0.2 x(t-17) / (1 + x(t-17)^10) - 0.1 x(t),
-  x(0) = 1.2, x(t<0) = 0, integrated here by 4th-order Runge-Kutta with step 0.1 (the delayed
-  value at a half step is the mean of its neighbours); inputs x(t-18), x(t-12), x(t-6), x(t),
-  target x(t+6), t = 118 ... 1117: the first 500 rows train (fit's default 20% validation
-  split is held out of them), the last 500 test. Rules: `fuzzc init --terms 2` on the training
-  rows (2 Gaussians per input, 16 first-order rules, 112 learnable parameters with the rule
-  weights). Error: NDEI, the test
-  RMSE over the standard deviation of the test target; Jang reports 0.007.
+- Mackey-Glass (example 3): the series of examples/mackey_glass/make_data.py, generated the
+  way Jang's own program made the paper's data (4th-order Runge-Kutta, step 0.1, tau 17,
+  x(0) = 1.2, zero history, the delayed value held over each step); inputs x(t-18), x(t-12),
+  x(t-6), x(t), target x(t+6), t = 118 ... 1117: the first 500 rows train (fit's default 20%
+  validation split is held out of them), the last 500 test. Rules: `fuzzc init --terms 2` on the
+  training rows (2 Gaussians per input, 16 first-order rules, 112 learnable parameters with the
+  rule weights). Error: NDEI, the test RMSE over the standard deviation of the test target;
+  Jang reports 0.007.
+
+Plant identification (Narendra and Parthasarathy 1990), series-parallel, generated in code:
+800 training rows driven by u uniform on [-2, 2], 500 test rows driven by the paper's sinusoids;
+rules from `fuzzc init` on the training rows; error: test NDEI.
+- plant (example 2): y(k), y(k-1), u(k) -> y(k+1), 2 sets per input (8 rules), MLP 3-10-1;
+- plant3 (example 3): y(k), u(k) -> y(k+1) = y/(1+y^2) + u^3, 3 sets per input (9 rules),
+  MLP 2-12-1.
+(The Box-Jenkins gas furnace series is not here: no package on PyPI that we found ships it.)
 
 Each fuzzy row is `fuzzc.learning.fit` with its defaults except the method (and the epochs);
 the MLP (tanh, one hidden layer, inputs standardised) trains with Adam on the full batch on the
@@ -25,7 +33,8 @@ same training rows, keeps its best validation epoch, and runs the same number of
 "time to target" is the wall time until the validation RMSE (sinc: the training RMSE, there is
 no validation split) first reaches the target given in the table's title. Medians over seeds;
 the fuzzy seed changes the validation split and the row order, the MLP's also its weights. One
-torch thread, time.perf_counter.
+torch thread, time.perf_counter; the load average is printed before and after each table (the
+machine may be shared: compare rows within one table, not across runs).
 """
 
 from __future__ import annotations
@@ -33,10 +42,12 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import math
+import os
 import statistics
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from types import ModuleType
 
 import torch
 from rich.console import Console
@@ -50,41 +61,26 @@ from fuzzc.learning.init import initial_rules
 
 ROOT = Path(__file__).resolve().parents[1]
 SINC = ROOT / "examples" / "sinc"
+MACKEY_GLASS = ROOT / "examples" / "mackey_glass"
 JANG_NDEI = 0.007
 
 
 # ------------------------------------------------------------------------------------ data
 
 
-def mackey_glass(
-    length: float = 1200.0, tau: float = 17.0, step: float = 0.1, x0: float = 1.2
-) -> list[float]:
-    """x(0), x(1), ... x(length): the Mackey-Glass series at whole time units."""
-    lag, steps = round(tau / step), round(length / step)
-    x = [0.0] * (steps + 1)
-    x[0] = x0
-
-    def delayed(i: int) -> float:
-        return x[i - lag] if i >= lag else 0.0
-
-    def slope(now: float, then: float) -> float:
-        return 0.2 * then / (1 + then**10) - 0.1 * now
-
-    for i in range(steps):
-        d0, d1 = delayed(i), delayed(i + 1)
-        mid = 0.5 * (d0 + d1)
-        k1 = slope(x[i], d0)
-        k2 = slope(x[i] + 0.5 * step * k1, mid)
-        k3 = slope(x[i] + 0.5 * step * k2, mid)
-        k4 = slope(x[i] + step * k3, d1)
-        x[i + 1] = x[i] + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return x[:: round(1 / step)]
+def _example(folder: Path) -> ModuleType:
+    """An example's make_data.py (the benchmark reads the same generator the example ships)."""
+    spec = importlib.util.spec_from_file_location(f"{folder.name}_data", folder / "make_data.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def mackey_glass_rows() -> tuple[list[str], list[list[float]], list[list[float]]]:
-    s = mackey_glass()
-    rows = [[s[t - 18], s[t - 12], s[t - 6], s[t], s[t + 6]] for t in range(118, 1118)]
-    return ["x_18", "x_12", "x_6", "x_0", "next"], rows[:500], rows[500:]
+    module = _example(MACKEY_GLASS)
+    train, test = module.rows()
+    return list(module.HEADER), train, test
 
 
 def plant_rows(
@@ -108,11 +104,31 @@ def plant_rows(
     return ["y_0", "y_1", "u_0", "y_next"], run(train_u), run(test_u)
 
 
+def plant3_rows(
+    train_steps: int = 800, test_steps: int = 500, seed: int = 0
+) -> tuple[list[str], list[list[float]], list[list[float]]]:
+    """Narendra and Parthasarathy (1990), example 3: y(k+1) = y(k) / (1 + y(k)^2) + u(k)^3,
+    identified from y(k), u(k) -> y(k+1). Training input: u uniform on [-2, 2]; test input:
+    u(k) = sin(2 pi k / 25) + sin(2 pi k / 10), as in the paper."""
+
+    def run(inputs: Sequence[float]) -> list[list[float]]:
+        y, rows = 0.0, []
+        for u in inputs:
+            nxt = y / (1 + y * y) + u**3
+            rows.append([y, u, nxt])
+            y = nxt
+        return rows
+
+    generator = torch.Generator().manual_seed(seed)
+    train_u = (torch.rand(train_steps, generator=generator, dtype=torch.float64) * 4 - 2).tolist()
+    test_u = [
+        math.sin(2 * math.pi * k / 25) + math.sin(2 * math.pi * k / 10) for k in range(test_steps)
+    ]
+    return ["y_0", "u_0", "y_next"], run(train_u), run(test_u)
+
+
 def sinc_rows() -> tuple[list[str], list[list[float]], list[list[float]]]:
-    spec = importlib.util.spec_from_file_location("make_data", SINC / "make_data.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _example(SINC)
     return ["x", "y", "z"], module.training_grid().tolist(), module.test_grid().tolist()
 
 
@@ -271,7 +287,35 @@ def mackey_glass_suite(args: argparse.Namespace, console: Console) -> None:
 
 def plant_suite(args: argparse.Namespace, console: Console) -> None:
     header, train, test = plant_rows()
-    system = parse(initial_rules(header, train, header[-1], terms=2, name="plant"))
+    title = (
+        "Narendra-Parthasarathy plant 2 (y(k), y(k-1), u(k) -> y(k+1)): 800 training rows "
+        "(u uniform on [-2, 2], 20% validation), 500 test rows (u = sin(2 pi k / 25))"
+    )
+    _identification_suite(args, console, title, header, train, test, terms=2, hidden=10)
+
+
+def plant3_suite(args: argparse.Namespace, console: Console) -> None:
+    header, train, test = plant3_rows()
+    title = (
+        "Narendra-Parthasarathy plant 3 (y(k), u(k) -> y(k+1) = y/(1+y^2) + u^3): 800 training "
+        "rows (u uniform on [-2, 2], 20% validation), 500 test rows "
+        "(u = sin(2 pi k / 25) + sin(2 pi k / 10))"
+    )
+    _identification_suite(args, console, title, header, train, test, terms=3, hidden=12)
+
+
+def _identification_suite(
+    args: argparse.Namespace,
+    console: Console,
+    title: str,
+    header: list[str],
+    train: list[list[float]],
+    test: list[list[float]],
+    terms: int,
+    hidden: int,
+) -> None:
+    """Rules from `fuzzc init --terms N` on the training rows; an MLP n-hidden-1 beside them."""
+    system = parse(initial_rules(header, train, header[-1], terms=terms, name="plant"))
     spread = statistics.pstdev(row[-1] for row in train)
     target = args.plant_target * spread
     runs: dict[str, list[dict[str, float]]] = {}
@@ -282,14 +326,12 @@ def plant_suite(args: argparse.Namespace, console: Console) -> None:
             runs.setdefault(f"fuzzy {method}", []).append(
                 run_fuzzy(system, header, train, test, config, target)
             )
-        runs.setdefault("MLP 3-10-1", []).append(
-            run_mlp(train, test, 10, args.plant_epochs, args.mlp_lr, seed, 0.2, target)
+        runs.setdefault(f"MLP {len(header) - 1}-{hidden}-1", []).append(
+            run_mlp(train, test, hidden, args.plant_epochs, args.mlp_lr, seed, 0.2, target)
         )
-    title = (
-        "Narendra-Parthasarathy plant 2 (y(k), y(k-1), u(k) -> y(k+1)): 800 training rows "
-        f"(u uniform on [-2, 2], 20% validation), 500 test rows (u = sin(2 pi k / 25)), "
-        f"{args.plant_epochs} epochs (lbfgs {args.lbfgs_epochs}), seeds {args.seeds} (medians); "
-        f"target: validation RMSE <= {target:.4g}"
+    title += (
+        f", {args.plant_epochs} epochs (lbfgs {args.lbfgs_epochs}), seeds {args.seeds} (medians); "
+        f"target: validation RMSE <= {args.plant_target} x std = {target:.4g}"
     )
     _table(console, title, runs, "test NDEI", "ndei")
 
@@ -316,11 +358,19 @@ def _table(
             "not reached" if math.isinf(reached) else f"{reached:.2f}",
         )
     console.print(table)
+    console.print(f"load average after this table: {_load()}")
+
+
+def _load() -> str:
+    try:
+        return " ".join(f"{v:.2f}" for v in os.getloadavg())
+    except OSError:
+        return "unknown"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--suite", nargs="+", default=["sinc", "mackey-glass", "plant"])
+    parser.add_argument("--suite", nargs="+", default=["sinc", "mackey-glass", "plant", "plant3"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--methods", nargs="+", default=["hybrid", "adam", "lbfgs"])
     parser.add_argument("--sinc-epochs", type=int, default=300)
@@ -334,12 +384,15 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     console = Console(width=160)
+    console.print(f"load average at start: {_load()}")
     if "sinc" in args.suite:
         sinc_suite(args, console)
     if "mackey-glass" in args.suite:
         mackey_glass_suite(args, console)
     if "plant" in args.suite:
         plant_suite(args, console)
+    if "plant3" in args.suite:
+        plant3_suite(args, console)
 
 
 if __name__ == "__main__":

@@ -439,6 +439,15 @@ def _fit(
     def task_loss(x: Tensor, y: Tensor) -> Tensor:
         return torch.mean((module(x)[:, output_columns] - y) ** 2)
 
+    x_seen, y_seen = torch.cat([x_train, x_val]), torch.cat([y_train, y_val])
+
+    def evaluate() -> tuple[float, float]:
+        """(train MSE, validation MSE; the train MSE again when there is no validation set)."""
+        squared = (module(x_seen)[:, output_columns] - y_seen) ** 2
+        train_mse = torch.mean(squared[: len(train_rows)]).item()
+        val_mse = torch.mean(squared[len(train_rows) :]).item() if len(val_rows) else train_mse
+        return train_mse, val_mse
+
     def objective(x: Tensor, y: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         task = task_loss(x, y)
         reg = interp = torch.zeros((), dtype=dtype)
@@ -477,9 +486,11 @@ def _fit(
         )
         save_checkpoint(checkpoint, checkpoint_path)
 
+    # The compiled modules behave the same in train and eval mode (no dropout, no batch
+    # statistics), and switching walks every submodule: once here, not twice an epoch.
+    module.train()
     with _stop_requests() as stop_requested:
         while state["epoch"] < config.epochs and not state["finished"]:
-            module.train()
             if solver is not None:  # Jang's forward pass: consequents by least squares
                 solver.solve(module, x_train, y_train, output_columns)
             reg = interp = torch.zeros((), dtype=dtype)
@@ -496,11 +507,10 @@ def _fit(
                     loss.backward()
                     optimizer.step()
 
-            # Early stopping on the validation MSE (the task alone: that is what we report).
-            module.eval()
+            # Early stopping on the validation MSE (the task alone: that is what we report);
+            # one forward pass over the training and validation rows together.
             with torch.no_grad():
-                train_mse = task_loss(x_train, y_train).item()
-                val_mse = task_loss(x_val, y_val).item() if len(val_rows) else train_mse
+                train_mse, val_mse = evaluate()
             state["epoch"] += 1
             stats = {
                 "epoch": float(state["epoch"]),

@@ -144,6 +144,9 @@ class _WeightedOutput:
     coefficients: Tensor | None
     weighted_sum: bool
     used_inputs: list[int]  # inputs some linear consequent has a nonzero coefficient for
+    # (activation row, the consequent's constant value) per activation, where one matrix
+    # product may compute the weighted sum (see `Prepared.dense`), else None
+    dense: list[tuple[int, float]] | None = None
 
 
 @dataclass
@@ -164,6 +167,14 @@ class Prepared:
     unit_safe: bool = False
     # About how many element operations a row costs (what `threads` weighs a call by).
     cost_per_row: int = 1
+    # Every output a weighted average or sum of constant values (constant terms, linear terms
+    # that read no input) whose grouped degrees are plain sums: with finite inputs and
+    # unit-safe degrees, one product of this matrix by the (activations, N) degrees gives per
+    # output the rows sum_r w_r c_r and sum_r w_r (from `dense_layout[j]` on), the output their
+    # quotient: one pass over the degrees instead of a selection, the grouping sums, the
+    # products and two sums.
+    dense: Tensor | None = None
+    dense_layout: list[int] = field(default_factory=list)
 
 
 class StackedExact:
@@ -387,6 +398,7 @@ class StackedExact:
                     )
                 )
 
+        dense, dense_layout = _dense(outputs, extra_row, tensor)
         clamp = self.engine.clamp
         locks = [v.lock_range if clamp is None else clamp for v in system.inputs]
         lower = upper = None
@@ -406,6 +418,8 @@ class StackedExact:
             values,
             self._unit_safe(groups, weights, values),
             _cost(groups, rules, outputs),
+            dense,
+            dense_layout,
         )
 
     def _unit_safe(
@@ -499,6 +513,16 @@ class StackedExact:
         all_kind = None
         if len(parts) == 1 and parts[0][0] in ("constant", "linear"):
             all_kind = parts[0][0]
+        dense = None
+        plain_sums = not steps or (out.aggregation or "unbounded_sum") == "unbounded_sum"
+        values_only = all(kind in ("constant", "linear") for kind, _, _ in parts)
+        if values_only and plain_sums and not used:
+            # Constant values only: the product sums w_r c_r in BLAS's order, which differs
+            # from fuzzylite's by at most about (rules) ulps of max |c| (measured on the reference
+            # set: within 1e-13). Linear terms of inputs stay on the grouped path: factoring
+            # sum_r w_r (c_r . x) as sum_i x_i (sum_r w_r c_ri) moved cancelling outputs of
+            # `invkine1.fll` (49 rules, large coefficients) by 1e-13 to 5e-13.
+            dense = [(row, values[(out.name, a.term.name)][0][-1]) for row, a in mine]
         d = out.defuzzifier
         return _WeightedOutput(
             tensor(first_rows, torch.long),
@@ -511,6 +535,7 @@ class StackedExact:
             coefficients,
             d is not None and d.kind == "weighted_sum",
             used,
+            dense,
         )
 
     # -- evaluation ------------------------------------------------------------------------------
@@ -569,8 +594,16 @@ class StackedExact:
             activated.nan_to_num_(nan=0.0, posinf=1.0, neginf=0.0)
         results, states = [], []
         nan = None
+        sums = torch.mm(prepared.dense, activated) if safe and prepared.dense is not None else None
         for j, out in enumerate(system.outputs):
             plan = prepared.outputs[j]
+            if sums is not None:
+                assert isinstance(plan, _WeightedOutput)
+                raw = _dense_value(plan, sums, prepared.dense_layout[j])
+                value, last = finalise(out, raw, previous[j])
+                results.append(value)
+                states.append(last)
+                continue
             if plan is None:
                 if nan is None:
                     nan = columns.new_full((n,), math.nan)
@@ -684,6 +717,30 @@ class StackedExact:
         if plan.weighted_sum:
             y = y * weights
         return y
+
+
+def _dense(
+    outputs: list[object], width: int, tensor: Callable[..., Tensor]
+) -> tuple[Tensor | None, list[int]]:
+    """`Prepared.dense` and its layout, or (None, []) where some output cannot use it."""
+    if not outputs or not all(isinstance(o, _WeightedOutput) and o.dense for o in outputs):
+        return None, []
+    matrix: list[list[float]] = []
+    for plan in outputs:
+        assert isinstance(plan, _WeightedOutput) and plan.dense is not None
+        values, weights = [0.0] * width, [0.0] * width
+        for row, constant in plan.dense:  # a rule's two conclusions on one output add up
+            values[row] += constant
+            weights[row] += 1.0
+        matrix.extend((values, weights))
+    return tensor(matrix), list(range(0, len(matrix), 2))
+
+
+def _dense_value(plan: _WeightedOutput, sums: Tensor, first: int) -> Tensor:
+    """An output from its two rows of `Prepared.dense` times the degrees (see there)."""
+    weights = sums[first + 1]
+    y = sums[first] / weights
+    return y * weights if plan.weighted_sum else y
 
 
 def _fusable(kind: str, p: list[float]) -> str | None:

@@ -381,3 +381,59 @@ def test_einstein_sweep_is_the_two_division_formula_within_ulps() -> None:
     assert not _einstein_in_unit_range(
         replace(output, aggregation="maximum"), parts, degrees, [None] * k, resolution
     )
+
+
+CONSTANT_TSK = """\
+Engine: constant_tsk
+InputVariable: a
+  range: 0.000 1.000
+  term: low Triangle -1.000 0.000 1.000
+  term: high Triangle 0.000 1.000 2.000
+InputVariable: b
+  range: 0.000 1.000
+  term: low Gaussian 0.000 0.400
+  term: high Gaussian 1.000 0.400
+OutputVariable: y
+  range: -100.000 100.000
+  aggregation: {aggregation}
+  defuzzifier: {defuzzifier} TakagiSugeno
+  default: nan
+  term: down Constant -70.250
+  term: middle Linear 0.000 0.000 3.500
+  term: up Constant 90.125
+RuleBlock:
+  conjunction: AlgebraicProduct
+  activation: General
+  rule: if a is low and b is low then y is down
+  rule: if a is low and b is high then y is middle
+  rule: if a is high and b is low then y is middle
+  rule: if a is high and b is high then y is up
+"""
+
+
+@pytest.mark.parametrize(
+    ("aggregation", "defuzzifier", "dense"),
+    [("none", "WeightedAverage", True), ("none", "WeightedSum", True),
+     ("Maximum", "WeightedAverage", False)],
+)  # fmt: skip
+def test_constant_consequents_by_one_matrix_product(
+    aggregation: str, defuzzifier: str, dense: bool
+) -> None:
+    text = CONSTANT_TSK.format(aggregation=aggregation, defuzzifier=defuzzifier)
+    module = compile_system(fll.read(text), "exact", torch.float64, nan_policy="propagate")
+    x = torch.rand(5000, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(4))
+    fast, slow = both(module, x * 1.4 - 0.2)
+    prepared, _ = module._prepared()
+    # the grouped "middle" sums two rules' degrees; a maximum of them is no plain sum
+    assert (prepared.dense is not None) == dense
+    torch.testing.assert_close(fast, slow, rtol=1e-13, atol=1e-13)
+    edges, edges_slow = both(module, torch.tensor([[math.nan, 0.5], [math.inf, 0.5]]))
+    torch.testing.assert_close(edges, edges_slow, equal_nan=True)  # not finite: the careful path
+
+
+def test_linear_consequents_of_inputs_keep_the_grouped_sum() -> None:
+    text = TSK.format(defuzzifier="WeightedAverage TakagiSugeno", aggregation="none")
+    module = compile_system(fll.read(text), "exact", torch.float64)
+    with torch.no_grad():
+        module(torch.zeros(2, 1, dtype=torch.float64))
+    assert module._prepared()[0].dense is None

@@ -7,7 +7,18 @@ from __future__ import annotations
 
 import typer
 
-from fuzzc.commands import bench, explain, interop, language, learning, model, runs, train, verify
+from fuzzc.commands import (
+    bench,
+    experiment,
+    explain,
+    interop,
+    language,
+    learning,
+    model,
+    runs,
+    train,
+    verify,
+)
 
 app = typer.Typer(
     name="fuzzc",
@@ -17,7 +28,18 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-for commands in (language, model, interop, learning, runs, train, explain, verify, bench):
+for commands in (
+    language,
+    model,
+    interop,
+    learning,
+    runs,
+    train,
+    experiment,
+    explain,
+    verify,
+    bench,
+):
     commands.register(app)
 
 

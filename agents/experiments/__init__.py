@@ -7,4 +7,5 @@ backends.py the local process pool and Ray
 stats.py    interquartile means, stratified bootstrap intervals, probability of improvement
 results.py  read the run directories into per-cell figures
 report.py   RESULTS.md, results.json and the plots
+runner.py   the whole experiment: checks, sweep, runs, report
 """

@@ -51,6 +51,18 @@ rules main
     if service is good and food is tasty then tip is high
 end
 """
+EXPERIMENT = """\
+name = "hostile"
+seeds = 2
+variants = ["drl", "rules"]
+
+[tasks.cartpole]
+env = "fuzzc/DriftCartPole-v0"
+rules = "{rules}"
+steps = 512
+metric = "failure"
+direction = "down"
+"""
 DATA = "service,food,tip\n1,2,5\n9,9,25\n5,5,15\n2,8,10\n8,2,12\n"
 POINTS = "service,food\n1,2\n9,9\n5,5\n"
 
@@ -117,6 +129,7 @@ ROWS: list[Row] = [
     Row("record", ("record", IN, "--max-steps", "2", "-o", "run.gif"), "dir"),
     Row("verify", ("verify", IN, "--max-boxes", "20", "--time-limit", "1"), "fz"),
     Row("bench", ("bench", IN, "--points", "64", "--rows", "4", "--seconds", "0.2"), "fz"),
+    Row("experiment", ("experiment", IN, "--dry-run"), "toml", expect={"truncated": EITHER}),
 ]
 
 # ------------------------------------------------------------------------------------ corpus
@@ -240,13 +253,14 @@ def good(tmp_path_factory: pytest.TempPathFactory) -> dict[str, bytes | Path]:
         "pt": (where / "tip.pt").read_bytes(),
         "checkpoint": (where / "l.run" / "last.pt").read_bytes(),
         "envfz": (REPO / "rules" / "control.fz").read_bytes(),
+        "toml": EXPERIMENT.replace("{rules}", (REPO / "rules" / "control.fz").as_posix()).encode(),
         "rules": where / "tip.fz",
         "data": where / "tip.csv",
     }
 
 
 SUFFIX = {"fz": ".fz", "envfz": ".fz", "fll": ".fll", "pt": ".pt", "checkpoint": ".pt"}
-SUFFIX |= {"csv": ".csv", "points": ".csv"}
+SUFFIX |= {"csv": ".csv", "points": ".csv", "toml": ".toml"}
 
 
 def argv(row: Row, good: dict, source: Path, out: Path | None) -> list[str]:

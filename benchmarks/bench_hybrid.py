@@ -4,8 +4,10 @@
 
 Same environment, learner, settings and seed; the only difference is `--rules`. Reported: the
 median steps/s of each (whole runs timed with time.perf_counter, environment steps included),
-and the ratio hybrid / DRL-only (target: at least 0.9). Pairs run interleaved, so a change in
-the machine's load hits both alike.
+the median of the per-pair ratios hybrid / DRL-only (target: at least 0.9) and whether it is met,
+with the load average at the start and the end. Pairs run back to back, alternating which goes
+first, so a change in the machine's load hits both alike. `--profile` prints where a hybrid
+run's time goes instead (cProfile, the 25 costliest functions by own time).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ CASES = [
     ("fuzzc/DriftCartPole-v0", "ppo", "control.fz", 4, {}),
     ("fuzzc/DynamicNav-v0", "sac", "nav.fz", 1, {"learning_starts": 0, "batch_size": 256}),
 ]
+TARGET = 0.9  # hybrid steps/s at least this share of the DRL-only agent's
 
 
 def timed(config: TrainConfig, rules: Path | None) -> float:
@@ -48,12 +51,15 @@ def main() -> None:
     parser.add_argument("--sac-steps", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--mode", default="exact", help="how the rules are compiled")
+    parser.add_argument("--profile", action="store_true", help="where a hybrid run's time goes")
     args = parser.parse_args()
     torch.set_num_threads(1)
     table = Table(
-        title=f"hybrid overhead (median of {args.repeats}; load {os.getloadavg()[0]:.1f})"
+        title=f"hybrid overhead (median of {args.repeats} pairs; load at the start "
+        f"{os.getloadavg()[0]:.1f})"
     )
-    for column in ("env", "algo", "steps", "DRL-only steps/s", "hybrid steps/s", "ratio"):
+    columns = ("env", "algo", "steps", "DRL-only steps/s", "hybrid steps/s", "ratio", "≥ 0.9x")
+    for column in columns:
         table.add_column(column, justify="left" if column in ("env", "algo") else "right")
     with tempfile.TemporaryDirectory() as scratch:
         for env_id, algo, rules, n_envs, learner in CASES:
@@ -67,13 +73,37 @@ def main() -> None:
                 mode=args.mode,
                 learner=learner,
             )
-            plain, fused = [], []
-            for _ in range(args.repeats):
-                plain.append(timed(config, None))
-                fused.append(timed(config, RULES / rules))
+            if args.profile:
+                profile(config, RULES / rules)
+                continue
+            plain, fused, ratios = [], [], []
+            for repeat in range(args.repeats):
+                order = [None, RULES / rules] if repeat % 2 == 0 else [RULES / rules, None]
+                speeds = {rules_: timed(config, rules_) for rules_ in order}
+                plain.append(speeds[None])
+                fused.append(speeds[RULES / rules])
+                ratios.append(fused[-1] / plain[-1])
             a, b = statistics.median(plain), statistics.median(fused)
-            table.add_row(env_id, algo, str(steps), f"{a:,.0f}", f"{b:,.0f}", f"{b / a:.2f}x")
-    Console(width=160).print(table)
+            ratio = statistics.median(ratios)
+            met = "yes" if ratio >= TARGET else "no"
+            table.add_row(env_id, algo, str(steps), f"{a:,.0f}", f"{b:,.0f}", f"{ratio:.2f}x", met)
+    if not args.profile:
+        Console(width=160).print(table)
+        print(f"load average at the end {os.getloadavg()[0]:.1f}")
+
+
+def profile(config: TrainConfig, rules: Path) -> None:
+    import cProfile
+    import pstats
+
+    agent = build_agent(config, load_system(rules))
+    profiler = cProfile.Profile()
+    profiler.enable()
+    agent.learner.learn()
+    profiler.disable()
+    agent.learner.close()
+    print(f"{config.env_id} {config.algo} with {rules.name}, {config.steps} steps:")
+    pstats.Stats(profiler).sort_stats("tottime").print_stats(25)
 
 
 if __name__ == "__main__":

@@ -172,6 +172,7 @@ def write_results(
     wall_s: float,
     versions: Mapping[str, str],
     run_times: Mapping[str, float],
+    invocations: Sequence[Mapping[str, Any]] = (),
 ) -> None:
     plots = out / "plots"
     plots.mkdir(parents=True, exist_ok=True)
@@ -187,6 +188,11 @@ def write_results(
         "- versions: " + ", ".join(f"{k} {v}" for k, v in versions.items()),
         f"- wall time of this invocation: {wall_s:,.0f} s; training and evaluation time summed "
         f"over the runs: {sum(run_times.values()):,.0f} s",
+        *[
+            f"  - invocation finished {i['finished_at']}: {i['wall_s']:,.0f} s, "
+            f"{i['runs_now']} runs run, {i['runs_skipped']} already finished"
+            for i in invocations
+        ],
         f"- seeds per cell: {len(experiment.seeds)} ({seeds}); evaluation episodes are held out "
         "(seed + 10,000 onwards, never a training seed)",
         f"- every figure: interquartile mean over seeds [{s.confidence:.0%} stratified bootstrap "

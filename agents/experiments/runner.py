@@ -123,6 +123,7 @@ def run_experiment(
         if variant != "drl" and "drl" in experiment.variants
     }
     wall = time.perf_counter() - began
+    invocations = _log_invocation(out, command, wall, counts)
     report.write_results(
         experiment,
         out,
@@ -134,6 +135,7 @@ def run_experiment(
         wall,
         versions(backend),
         report.run_times([*tuning, *main]),
+        invocations,
     )
     return Summary(
         out,
@@ -144,6 +146,29 @@ def run_experiment(
         chosen,
         report.table(experiment, figures),
     )
+
+
+def _log_invocation(
+    out: Path, command: str, wall: float, counts: dict[str, int]
+) -> list[dict[str, Any]]:
+    """DIR/invocations.json: every invocation's wall time and what it ran, so the report of a
+    resumed experiment still says how long the whole took."""
+    path = out / "invocations.json"
+    try:
+        logged = json.loads(path.read_text(encoding="utf-8")) if path.exists() else []
+    except ValueError:
+        logged = []
+    logged.append(
+        {
+            "finished_at": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
+            "command": command,
+            "wall_s": round(wall, 1),
+            "runs_now": counts["trained"],
+            "runs_skipped": counts["skipped"],
+        }
+    )
+    write_atomic(path, json.dumps(logged, indent=1) + "\n")
+    return logged
 
 
 def versions(backend: str) -> dict[str, str]:

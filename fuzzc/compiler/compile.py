@@ -145,10 +145,11 @@ class FuzzyModule(nn.Module):
             torch.full((len(system.outputs),), math.nan, dtype=dtype),
             persistent=False,
         )
-        self.stacked: StackedExact | None = None
+        # The stacked plan is built on first use: `fuzzc compile` and `load_artifact` never
+        # evaluate, and at 10,000 rules the plan is the larger part of compiling.
+        self._stacked_plan: list[StackedExact | None] = []
         if mode == "exact":
             self.engine: Any = ExactInference(system, clamp=clamp, nan_policy=nan_policy)
-            self.stacked = StackedExact.build(self.engine)
         else:
             self.engine = SmoothInference(system, clamp=True if clamp is None else clamp)
         self._cost_per_row = _cost_per_row(system)
@@ -184,6 +185,14 @@ class FuzzyModule(nn.Module):
             for row, (variable, index, _, _) in enumerate(members):
                 packs[(variable, index)] = (holder, row)
         return packs
+
+    @property
+    def stacked(self) -> StackedExact | None:
+        """Exact mode's stacked plan (None where the system needs `ExactInference` itself)."""
+        if not self._stacked_plan:
+            plan = StackedExact.build(self.engine) if self.mode == "exact" else None
+            self._stacked_plan.append(plan)
+        return self._stacked_plan[0]
 
     # -- parameters ----------------------------------------------------------------------------
     def term_parameters(self) -> dict[tuple[str, str], Tensor]:
@@ -514,7 +523,9 @@ def compile_system(
 _FIELDS: dict[type, tuple[str, ...]] = {}
 
 
-def _record(obj: Any) -> dict[str, Any]:
+def _record(obj: Any) -> dict[str, Any] | list[Any]:
+    if type(obj) is ir.Span:  # a span in every record: a short list, not a dict of names
+        return [obj.file, obj.line, obj.column, obj.end_line, obj.end_column]
     names = _FIELDS.get(type(obj))
     if names is None:
         if not dataclasses.is_dataclass(obj) or isinstance(obj, type):
@@ -532,8 +543,9 @@ def system_json(system: ir.FuzzySystem) -> str:
 
     Artifacts hold the IR as this one string rather than nested dicts: torch's weights-only
     unpickler is pure Python and took 6.6 s to read 10,000 rules as dicts. NaN and infinities are
-    legal in the IR; JSON's NaN/Infinity extension keeps them. Artifacts holding dicts still
-    load."""
+    legal in the IR; JSON's NaN/Infinity extension keeps them. A span is the list [file, line,
+    column, end_line, end_column] (a third of the text at 10,000 rules); `serialize` reads both
+    that and the record form, and artifacts holding dicts still load."""
     return json.dumps(system, default=_record, separators=(",", ":"))
 
 

@@ -37,7 +37,12 @@ _CLASSES = {
 
 
 def to_data(obj: Any) -> Any:
-    """An IR object as nested dicts with a `"type"` key; floats stay floats (NaN and inf too)."""
+    """An IR object as nested dicts with a `"type"` key; floats stay floats (NaN and inf too).
+
+    A span, which every record holds, is the short list [file, line, column, end_line,
+    end_column]; `from_data` reads that and the record form older files hold."""
+    if type(obj) is ir.Span:
+        return [obj.file, obj.line, obj.column, obj.end_line, obj.end_column]
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         data: dict[str, Any] = {"type": type(obj).__name__}
         for f in dataclasses.fields(obj):
@@ -58,6 +63,9 @@ def from_data(data: Any) -> Any:
         if cls is None:
             raise FuzzcError(f"not a fuzzc system: unknown record type {name!r}")
         kwargs = {k: from_data(v) for k, v in data.items() if k != "type"}
+        span = kwargs.get("span")
+        if isinstance(span, list):  # the compact form artifacts write: [file, line, column, ...]
+            kwargs["span"] = _span(span)
         for f in dataclasses.fields(cls):
             if f.name in kwargs and isinstance(kwargs[f.name], list):
                 kwargs[f.name] = tuple(kwargs[f.name])
@@ -70,6 +78,12 @@ def from_data(data: Any) -> Any:
     if isinstance(data, float) and math.isnan(data):
         return ir.NAN
     return data
+
+
+def _span(values: list[Any]) -> ir.Span:
+    if not 3 <= len(values) <= 5 or not isinstance(values[0], str):
+        raise FuzzcError(f"not a fuzzc system: a malformed span {values!r}"[:120])
+    return ir.Span(*values)
 
 
 def system_to_data(system: ir.FuzzySystem) -> dict[str, Any]:

@@ -153,11 +153,18 @@ def membership_complexity(
 
 
 def rule_sparsity(weights: Iterable[Tensor]) -> Tensor:
-    """L_interp: mean absolute rule weight over the learnable weights (0 when none learn)."""
+    """L_interp: mean absolute learnable rule weight over the largest one (0 when none learn).
+
+    Relative, not absolute: under a weighted average only the ratios of the weights matter, and a
+    plain mean would shrink every weight alike (to 0.02 on Mackey-Glass) without changing the
+    output, until `--simplify` pruned them all. Over the largest, the penalty falls only as rules
+    fade against the strongest one.
+    """
     flat = [w.reshape(-1).abs() for w in weights]
     if not flat:
         return torch.zeros(())
-    return torch.cat(flat).mean()
+    values = torch.cat(flat)
+    return values.mean() / values.max().clamp_min(1e-12)
 
 
 def _stack(values: Sequence[Tensor | float]) -> Tensor:

@@ -58,6 +58,13 @@ def test_rule_sparsity_is_mean_absolute_weight() -> None:
     assert rule_sparsity([]).item() == 0.0
 
 
+def test_rule_sparsity_is_relative_to_the_largest_weight() -> None:
+    """Shrinking every weight alike changes nothing a weighted average computes: no reward."""
+    assert rule_sparsity([torch.tensor([0.25, 0.5]), torch.tensor(0.0)]).item() == 0.5
+    assert rule_sparsity([torch.tensor([0.02, 0.02])]).item() == 1.0
+    assert rule_sparsity([torch.tensor([1.0, 0.0, 0.0, 0.0])]).item() == 0.25
+
+
 def test_fixed_sets_only_take_part_in_the_order() -> None:
     fixed = SetPlace("x", "fixed", 0.0, 10.0, torch.tensor(12.0), torch.tensor(0.0), False)
     learned = _place("learned", 11.0)

@@ -70,6 +70,11 @@ def test_default_fit_learns_a_readable_file(tmp_path: Path) -> None:
         assert all(variable.minimum <= c <= variable.maximum for c in centres)
         assert all(0 < w < span for w in widths), (variable.name, widths, span)
 
+    # Relative weights: the strongest rule keeps a weight near 1, so --min-weight pruning
+    # removes only rules that faded against it (once, every weight shrank to about 0.02).
+    weights = [rule.weight for block in system.rule_blocks for rule in block.rules]
+    assert max(weights) > 0.9, weights
+
     moved = runner.invoke(app, ["diff", str(start), str(learned)])
     assert moved.exit_code == 0, moved.output
     for variable in system.inputs:  # every input's sets moved, and the table names them

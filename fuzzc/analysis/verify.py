@@ -18,6 +18,10 @@ Properties (what exactly is proved, for inputs in the box; NaN inputs are out of
   order, a conditional one where its condition's degree >= 0.5) satisfy each constraint wherever
   it applies. Clipping makes this hold unless a later constraint on the same output moves the value
   out again, or the output may be NaN.
+- `monotone`: for every two inputs in the box that differ only in the declared input, the output
+  at the larger value is >= (increasing) or <= (decreasing) the output at the smaller one. Proved
+  by bounding the output's slope along that input (`fuzzc.analysis.monotone`); refuted by a pair
+  of inputs whose plain evaluation falls by more than `MONOTONE_TOLERANCE` (relative).
 - `supervisory`: after fusion with any actor action in the action bounds (and any supervisory
   override), the shield (`FuzzyLayer.shield`: constraints in order, conditions on the declared
   sets with minimum/maximum, then the action bounds) executes a value that satisfies each
@@ -45,6 +49,9 @@ THRESHOLD_MARGIN = 1e-6
 # A box narrower than this (relative to the root) on every side is not split further.
 SMALLEST = 1e-9
 BATCH = 64  # open boxes split per round; their centres are evaluated in one batch
+# A pair of points refutes monotonicity when the output moves the wrong way by more than this
+# (relative to the larger value, at least 1): float64 rounding is not a counterexample.
+MONOTONE_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -144,12 +151,34 @@ def condition_system(
     return replace(system, outputs=tuple(outputs), rule_blocks=(block,), safety=())
 
 
+def fixed(system: ir.FuzzySystem) -> ir.FuzzySystem:
+    """The system with nothing learnable: the compiler stores learnable knots under ordering
+    constraints that move coinciding ones apart (a learnable triangle(0, 0, 10) evaluates as
+    triangle(-1e-4, 0.0101, 10.0001)), so only a fixed copy computes the file's own function."""
+
+    def variable(v):  # type: ignore[no-untyped-def]
+        return replace(v, learn=None, terms=tuple(replace(t, learn=None) for t in v.terms))
+
+    blocks = tuple(
+        replace(b, rules=tuple(replace(r, learn_weight=None) for r in b.rules))
+        for b in system.rule_blocks
+    )
+    return replace(
+        system,
+        learn=None,
+        inputs=tuple(variable(v) for v in system.inputs),
+        outputs=tuple(variable(v) for v in system.outputs),
+        rule_blocks=blocks,
+    )
+
+
 class Concrete:
     """Plain evaluation in exact mode (float64): the outputs and condition degrees of points."""
 
     def __init__(self, system: ir.FuzzySystem) -> None:
         from fuzzc.compiler.compile import compile_system
 
+        system = fixed(system)
         self.system = system
         self.module = compile_system(system, "exact", torch.float64)
         self._conditions: dict[tuple, torch.nn.Module] = {}
@@ -195,6 +224,23 @@ def _split(box: Box, root: Box) -> tuple[Box, Box] | None:
     mid = 0.5 * (box[k].lo + box[k].hi)
     left = (*box[:k], Interval(box[k].lo, mid), *box[k + 1 :])
     right = (*box[:k], Interval(mid, box[k].hi), *box[k + 1 :])
+    return left, right
+
+
+def _split_at(box: Box, root: Box, cuts: Sequence[Sequence[float]]) -> tuple[Box, Box] | None:
+    """Like `_split`, but at the breakpoint inside the chosen side nearest its middle, if any:
+    a term's slope then has one piece on each half."""
+    halves = _split(box, root)
+    if halves is None:
+        return None
+    k = next(i for i, (a, b) in enumerate(zip(box, halves[0], strict=True)) if a != b)
+    lo, hi = box[k].lo, box[k].hi
+    inside = [c for c in cuts[k] if lo < c < hi]
+    if not inside:
+        return halves
+    mid = min(inside, key=lambda c: abs(c - 0.5 * (lo + hi)))
+    left = (*box[:k], Interval(lo, mid), *box[k + 1 :])
+    right = (*box[:k], Interval(mid, hi), *box[k + 1 :])
     return left, right
 
 
@@ -562,3 +608,112 @@ class Verifier:
         label = declared.name or f"safety {k + 1}"
         what = "supervisory guarantee" if shield else "rule file"
         return self._decide(f"{label} ({what})", kind, settled, violation, witness)
+
+    # -- monotonicity --------------------------------------------------------------------------
+    def monotone(self, output: str, along: str, direction: str) -> Result:
+        """Whether `output` is monotone `direction` ("increasing" / "decreasing") in `along`."""
+        from fuzzc.analysis.monotone import NoRuleMayFire, SlopeSystem, _Jump, kinks
+
+        start = time.monotonic()
+        name = f"{output} monotone {direction} in {along}"
+        j = self._column(output)
+        names = [v.name for v in self.system.inputs]
+        if along not in names:
+            raise FuzzcError(f"{along!r} is not an input (inputs: {', '.join(names)})")
+        k = names.index(along)
+        sign = 1.0 if direction == "increasing" else -1.0
+        slopes = SlopeSystem(self.system, output, along)
+        reason = slopes.unsupported
+        cuts = [kinks(v) for v in self.system.inputs]
+        troubles: set[str] = set()
+        deadline = start + self.limits.time
+        open_boxes, explored = [self.root], 0
+        verdict, detail = "proved", ""
+        pair: tuple[torch.Tensor, torch.Tensor, float, float] | None = None
+        while open_boxes:
+            batch, open_boxes = open_boxes[:BATCH], open_boxes[BATCH:]
+            pair = self._falls(batch, j, k, sign)
+            if pair is not None:
+                verdict = "refuted"
+                break
+            troubles.clear()  # only what keeps the boxes still open matters
+            for box in batch:
+                explored += 1
+                if box[k].lo == box[k].hi:
+                    continue
+                if reason is None:
+                    try:
+                        d = slopes.slope(box)
+                        if (d.lo >= 0.0) if sign > 0 else (d.hi <= 0.0):
+                            continue
+                    except NoRuleMayFire:
+                        troubles.add("no rule fires somewhere (the default may jump in)")
+                    except _Jump as term:
+                        troubles.add(f"term {term} jumps along {along}")
+                    except Unsupported as why:
+                        reason = str(why)
+                halves = _split_at(box, self.root, cuts)
+                if halves is None:
+                    verdict, detail = "unknown", "boxes too small to split further"
+                    open_boxes = []
+                    break
+                open_boxes.extend(halves)
+            if verdict == "unknown":
+                break
+            if explored >= self.limits.boxes and open_boxes:
+                verdict, detail = "unknown", f"box limit ({self.limits.boxes}) reached"
+                break
+            if time.monotonic() > deadline and open_boxes:
+                verdict, detail = "unknown", f"time limit ({self.limits.time:g} s) reached"
+                break
+        if verdict == "unknown":
+            why = [f"unsupported: {reason}"] if reason else sorted(troubles)
+            detail = "; ".join([detail, *why])
+        result = Result(name, "monotone", verdict, time.monotonic() - start, explored, detail)
+        if pair is not None:
+            first, second, y_first, y_second = pair
+            result.counterexample = _point(self.system, first)
+            result.witness = {
+                f"{output} there": y_first,
+                f"with {along}": float(second[k]),
+                f"{output} then": y_second,
+            }
+        return result
+
+    def _falls(
+        self, boxes: Sequence[Box], j: int, k: int, sign: float
+    ) -> tuple[torch.Tensor, torch.Tensor, float, float] | None:
+        """A pair of points in one of `boxes`, differing in input k only, where the output
+        moves against `sign` (by plain evaluation), or None."""
+        rows = []
+        for box in boxes:
+            rests = [
+                [0.5 * (i.lo + i.hi) for i in box],
+                [i.lo for i in box],
+                [i.hi for i in box],
+            ]
+            lo, hi = box[k].lo, box[k].hi
+            for rest in rests:
+                for x in (lo, 0.5 * (lo + hi), hi):
+                    row = list(rest)
+                    row[k] = x
+                    rows.append(row)
+        points = torch.tensor(rows, dtype=torch.float64)
+        y = self.concrete.outputs(points)[:, j].reshape(-1, 3)
+        first = torch.cat([y[:, 0], y[:, 1]])
+        second = torch.cat([y[:, 1], y[:, 2]])
+        scale = torch.clamp(torch.maximum(first.abs(), second.abs()), min=1.0)
+        nan = torch.isnan(first) | torch.isnan(second)
+        bad = nan | (sign * (second - first) < -MONOTONE_TOLERANCE * scale)
+        hits = torch.nonzero(bad)
+        if not hits.numel():
+            return None
+        index = int(hits[0])
+        triples = points.reshape(-1, 3, points.shape[1])
+        triple, step = index % y.shape[0], index // y.shape[0]
+        return (
+            triples[triple, step],
+            triples[triple, step + 1],
+            float(first[index]),
+            float(second[index]),
+        )

@@ -176,6 +176,9 @@ def _verify(
     if bounds is not None and any(r.verdict == "refuted" for r in shielded):
         confirm_with_shield(system, shielded)
     results += shielded
+    for output in system.outputs:
+        for m in output.monotone:
+            results.append(verifier.monotone(output.name, m.input, m.direction))
     for text, constraint in parsed:
         results.append(verifier.bound(Constraint.of(constraint), text))
     return verifier, results, source
@@ -252,7 +255,8 @@ def verify_command(
 
     Every output's range over the box; each safety constraint for the rule file's executed
     outputs and, after fusion with any actor action in the action bounds, for the shield (the
-    supervisory guarantee); each --property. Verdicts: proved, refuted (with a counterexample
+    supervisory guarantee); each `monotone increasing in INPUT` the file declares; each
+    --property. Verdicts: proved, refuted (with a counterexample
     that plain evaluation gives), unknown (time or box limit, or an unsupported construct).
     With --run, the learned rules of a training run beside the expert rules it started from,
     and which proofs learning lost. Exit status 1 when a property of the (learned) file is

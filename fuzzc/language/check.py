@@ -81,6 +81,7 @@ def check(system: ir.FuzzySystem) -> list[Diagnostic]:
     for block in system.rule_blocks:
         _check_block(system, block, never, report)
     _check_safety(system, report)
+    _check_monotone(system, report)
     _check_usage(system, report)
     _check_coverage(system, report)
     _check_learn(system, report)
@@ -770,6 +771,50 @@ def _check_safety(system: ir.FuzzySystem, report: _Report) -> None:
             for node in _walk(c.condition):
                 if isinstance(node, ir.Proposition):
                     _check_proposition(system, node, consequent=False, report=report)
+
+
+def _check_monotone(system: ir.FuzzySystem, report: _Report) -> None:
+    """`monotone increasing in X`: X an input, each input declared once per output."""
+    inputs = {v.name for v in system.inputs}
+    outputs = {v.name for v in system.outputs}
+    for output in system.outputs:
+        seen: dict[str, ir.Monotonicity] = {}
+        for m in output.monotone:
+            if m.direction not in ir.MONOTONE_DIRECTIONS:
+                report.error(f"monotone {m.direction!r}: expected increasing or decreasing", m.span)
+            if m.input not in inputs:
+                if m.input in outputs:
+                    report.error(
+                        f"output {output.name!r} is declared monotone in {m.input!r}, which is "
+                        "an output",
+                        m.span,
+                        hint="monotonicity is declared in an input",
+                    )
+                else:
+                    report.error(
+                        f"output {output.name!r} is declared monotone in unknown input {m.input!r}",
+                        m.span,
+                        hint=suggest(m.input, inputs),
+                    )
+                continue
+            first = seen.get(m.input)
+            if first is None:
+                seen[m.input] = m
+                continue
+            where = f" (first at {first.span.line}:{first.span.column})" if first.span else ""
+            if first.direction == m.direction:
+                report.error(
+                    f"output {output.name!r} is declared monotone {m.direction} in "
+                    f"{m.input!r} twice{where}",
+                    m.span,
+                )
+            else:
+                report.error(
+                    f"output {output.name!r} is declared both {first.direction} and "
+                    f"{m.direction} in {m.input!r}{where}",
+                    m.span,
+                    hint="both at once would mean it does not depend on it at all: keep one",
+                )
 
 
 # ------------------------------------------------------------------------------ usage

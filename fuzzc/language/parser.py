@@ -101,6 +101,14 @@ class _Setting:
 
 
 @dataclass(frozen=True)
+class _Monotone:
+    """`monotone DIRECTION in A, B` inside a variable block: one declaration per input."""
+
+    declarations: tuple[ir.Monotonicity, ...]
+    span: ir.Span
+
+
+@dataclass(frozen=True)
 class _TermDecl:
     term: ir.Term
     # Keyword coefficients of a `linear(...)` term, resolved once all inputs are known.
@@ -221,9 +229,20 @@ class _ToIR(Transformer):  # type: ignore[type-arg]
     ) -> tuple[dict[str, _Setting], list[_TermDecl]]:
         settings: dict[str, _Setting] = {}
         terms: list[_TermDecl] = []
+        monotone: list[ir.Monotonicity] = []
         for item in items:
             if isinstance(item, _TermDecl):
                 terms.append(item)
+                continue
+            if isinstance(item, _Monotone):
+                if kind != "output":
+                    raise FuzzcError(
+                        "'monotone' is not a setting of an input variable",
+                        item.span,
+                        hint="declare it on the output: `monotone increasing in "
+                        f"{name}` inside the output's block",
+                    )
+                monotone.extend(item.declarations)
                 continue
             if item.key not in allowed:
                 raise FuzzcError(
@@ -232,6 +251,8 @@ class _ToIR(Transformer):  # type: ignore[type-arg]
                     hint=_WRONG_PLACE_HINTS.get((kind, item.key)),
                 )
             _set_once(settings, item, f"{kind} {name!r}")
+        if monotone:
+            settings["monotone"] = _Setting("monotone", tuple(monotone), None)
         return settings, terms
 
     def input_block(self, children: list[Any]) -> ir.InputVariable:
@@ -285,8 +306,16 @@ class _ToIR(Transformer):  # type: ignore[type-arg]
             action=value.get("action"),
             learn=value.get("learn"),
             span=span,
+            monotone=value.get("monotone", ()),
         )
         return variable, decls
+
+    def monotone(self, children: list[Token]) -> _Monotone:
+        direction, *names = children
+        declarations = tuple(
+            ir.Monotonicity(self._name(n), direction.lower(), self._span(n)) for n in names
+        )
+        return _Monotone(declarations, self._span(direction))
 
     def unit(self, children: list[Token]) -> _Setting:
         return _Setting("unit", self._string(children[0]), self._span(children[0]))

@@ -30,7 +30,7 @@ _LANGUAGE_WORDS = """
     default disabled threshold role fusion advisory gating supervisory additive multiplicative
     mixture automatic takagi_sugeno tsukamoto inverse_tsukamoto description unit from to action
     clamp enabled aggregation defuzzifier resolution samples keep previous height conjunction
-    disjunction implication activation environment"""
+    disjunction implication activation environment monotone increasing decreasing"""
 QUOTED_WORDS = frozenset(_LANGUAGE_WORDS.split())
 
 
@@ -240,6 +240,8 @@ def _output_lines(v: ir.OutputVariable, inputs: Sequence[str]) -> list[_Line]:
         lines.append((f"{INDENT}keep previous", None))
     if v.lock_range:
         lines.append((f"{INDENT}clamp on", None))
+    for m in v.monotone:
+        lines.append((f"{INDENT}monotone {m.direction} in {format_name(m.input)}", m.span))
     lines.append(("end", None))
     return lines
 

@@ -116,6 +116,7 @@ class Transitions(NamedTuple):
     terminated: Tensor
     features: Tensor | None
     next_features: Tensor | None
+    context: Tensor | None = None  # the policy's `context` for obs (see sac.py), if stored
 
 
 class ReplayBuffer:
@@ -124,6 +125,9 @@ class ReplayBuffer:
     `add` writes one vector step (n_envs rows) at the ring position; `sample` draws a batch
     uniformly from what has been written, with the global torch generator (seeded by the
     learner) so a run is reproducible. `state_dict` holds only the filled part, for checkpoints.
+    With `context_dim`, each transition also keeps what the policy's `context` hook gave for
+    its observation (a checkpoint without them, from before they were kept, leaves `sample`
+    returning none, so the learner recomputes what they would have saved).
     """
 
     def __init__(
@@ -133,6 +137,7 @@ class ReplayBuffer:
         action_dim: int,
         obs_dtype: torch.dtype = torch.float32,
         feature_dim: int = 0,
+        context_dim: int = 0,
     ) -> None:
         if capacity < 1:
             raise ValueError("replay buffer capacity must be at least 1")
@@ -144,6 +149,8 @@ class ReplayBuffer:
         self.terminated = torch.zeros(capacity)
         self.features = torch.zeros(capacity, feature_dim) if feature_dim else None
         self.next_features = torch.zeros(capacity, feature_dim) if feature_dim else None
+        self.context = torch.zeros(capacity, context_dim) if context_dim else None
+        self.context_kept = self.context is not None
         self.position = 0
         self.size = 0
 
@@ -156,6 +163,7 @@ class ReplayBuffer:
         terminated: Tensor,
         features: Tensor | None = None,
         next_features: Tensor | None = None,
+        context: Tensor | None = None,
     ) -> None:
         rows = obs.shape[0]
         start = self.position
@@ -171,6 +179,8 @@ class ReplayBuffer:
         if self.features is not None and self.next_features is not None:
             self.features[where] = features
             self.next_features[where] = next_features
+        if self.context is not None:
+            self.context[where] = context
         self.position = (start + rows) % self.capacity
         self.size = min(self.size + rows, self.capacity)
 
@@ -184,6 +194,7 @@ class ReplayBuffer:
             self.terminated[index],
             self.features[index] if self.features is not None else None,
             self.next_features[index] if self.next_features is not None else None,
+            self.context[index] if self.context is not None and self.context_kept else None,
         )
 
     def state_dict(self) -> dict[str, object]:
@@ -200,6 +211,8 @@ class ReplayBuffer:
         if self.features is not None and self.next_features is not None:
             state["features"] = self.features[:n].clone()
             state["next_features"] = self.next_features[:n].clone()
+        if self.context is not None:
+            state["context"] = self.context[:n].clone()
         return state
 
     def load_state_dict(self, state: dict[str, object]) -> None:
@@ -213,5 +226,10 @@ class ReplayBuffer:
         if self.features is not None and self.next_features is not None:
             self.features[:n] = state["features"]
             self.next_features[:n] = state["next_features"]
+        if self.context is not None:
+            kept = state.get("context")
+            self.context_kept = isinstance(kept, Tensor) and kept.shape == self.context[:n].shape
+            if self.context_kept:
+                self.context[:n] = kept
         self.position = int(state["position"])  # type: ignore[call-overload]
         self.size = n

@@ -26,6 +26,7 @@ import numbers
 import random
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -257,6 +258,113 @@ def evaluate(
         return totals
     finally:
         envs.close()
+
+
+Callback = Callable[[dict[str, Any]], None]
+
+
+class Learner:
+    """What PPO and SAC set up and keep alike; the algorithm itself stays in its own file.
+
+    A learner's `__init__` reads top to bottom as:
+
+        obs_space, action_space = self._open(env, config, feature_names, env_kwargs)
+        ...its networks, optimisers and buffer...
+        self._start()
+
+    `_open` sets torch's threads, seeds everything and builds the vector environment; `_start`,
+    once the networks have drawn their initial weights, makes the episode tracker, resets the
+    environments with the run's seed and starts the run's own random stream (RandomStream).
+    Checkpoint boundaries (`_boundary`) reset the environments with a seed derived from the
+    run's seed and the boundary, then save; `_common_state` and `_resume` are the parts of a
+    checkpoint every learner has (algorithm tag, config, episodes, last boundary, random state).
+    """
+
+    algo = ""  # the checkpoint's tag
+    config: Any
+    step: int
+
+    def _open(
+        self,
+        env: EnvSpec,
+        config: Any,
+        feature_names: Sequence[str] | None,
+        env_kwargs: Mapping[str, Any] | None,
+    ) -> tuple[spaces.Space, spaces.Space]:
+        self.config = config
+        torch.set_num_threads(config.num_threads)
+        seed_everything(config.seed)
+        self.env, self.env_kwargs = env, dict(env_kwargs or {})
+        self.feature_names = tuple(feature_names) if feature_names else None
+        self.envs = make_vector_env(env, config.n_envs, config.async_envs, env_kwargs)
+        return self.envs.single_observation_space, self.envs.single_action_space
+
+    def _start(self) -> None:
+        self.tracker = EpisodeTracker(self.config.n_envs)
+        self._boundary_done = 0
+        self._reset_envs(self.config.seed)
+        # From here on the run draws from its own stream (see RandomStream).
+        self.random = RandomStream()
+
+    def _reset_envs(self, seed: int) -> None:
+        obs, info = self.envs.reset(seed=seed)
+        self.obs = as_obs(obs)
+        self.features = read_features(info, self.feature_names)
+        self.tracker.restart()
+
+    def _boundary(self, index: int, checkpoint: str | Path | None) -> None:
+        """Checkpoint boundary `index` (an iteration or a step): reset, then save."""
+        self._reset_envs(boundary_seed(self.config.seed, index))
+        self._boundary_done = index
+        if checkpoint is not None:
+            self.save(checkpoint)
+
+    # ---- acting -------------------------------------------------------------------------
+    def act(self, obs: Tensor, features: Tensor | None = None) -> Tensor:
+        raise NotImplementedError
+
+    def evaluate(self, episodes: int = 10, seed: int | None = None) -> np.ndarray:
+        """Returns of `episodes` deterministic episodes on fresh environments."""
+        seed = self.config.seed + 10_000 if seed is None else seed
+        return evaluate(self.act, self.env, episodes, seed, self.feature_names, self.env_kwargs)
+
+    # ---- checkpoints --------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def _common_state(self) -> dict[str, Any]:
+        return {
+            "algo": self.algo,
+            "config": asdict(self.config),
+            "episodes": self.tracker.total,
+            "boundary_done": self._boundary_done,
+            "torch_rng": self.random.current(),
+        }
+
+    def save(self, path: str | Path) -> None:
+        save_checkpoint(path, self.state_dict())
+
+    def _read(self, path: str | Path) -> dict[str, Any]:
+        """A checkpoint of this algorithm written with this config."""
+        state = load_checkpoint(path)
+        if state.get("algo") != self.algo:
+            raise ValueError(f"{path}: not a {self.algo.upper()} checkpoint")
+        if state["config"] != asdict(self.config):
+            name = type(self.config).__name__
+            raise ValueError(f"{path}: checkpoint was written with another {name}")
+        return state
+
+    def _resume(self, state: Mapping[str, Any]) -> None:
+        """After the algorithm's own parts (and its step counter) are restored."""
+        self.tracker = EpisodeTracker(self.config.n_envs)
+        self.tracker.total = int(state["episodes"])
+        self._boundary_done = int(state["boundary_done"])
+        if self.step > 0:  # the boundary's reset, as the unbroken run did before saving
+            self._reset_envs(boundary_seed(self.config.seed, self._boundary_done))
+        self.random.restore(state["torch_rng"])
+
+    def close(self) -> None:
+        self.envs.close()
 
 
 def save_checkpoint(path: str | Path, state: Mapping[str, Any]) -> None:

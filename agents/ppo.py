@@ -56,8 +56,8 @@ the iteration before it, as at the end of every rollout.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -68,20 +68,14 @@ from torch import Tensor, nn
 
 from fuzzc.agents.buffers import RolloutBuffer
 from fuzzc.agents.common import (
+    Callback,
     EnvSpec,
-    EpisodeTracker,
-    RandomStream,
+    Learner,
     action_bounds,
     as_obs,
-    boundary_seed,
     clip_grad_norm,
-    evaluate,
     final_features,
-    load_checkpoint,
-    make_vector_env,
     read_features,
-    save_checkpoint,
-    seed_everything,
     summarise,
 )
 from fuzzc.agents.networks import (
@@ -90,8 +84,6 @@ from fuzzc.agents.networks import (
     ValueCritic,
     make_encoder,
 )
-
-Callback = Callable[[dict[str, Any]], None]
 
 
 @dataclass(frozen=True)
@@ -155,8 +147,10 @@ class PPOConfig:
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
 
 
-class PPO:
+class PPO(Learner):
     """A PPO learner on its own vector environment; see the module docstring."""
+
+    algo = "ppo"
 
     def __init__(
         self,
@@ -167,13 +161,8 @@ class PPO:
         feature_names: tuple[str, ...] | None = None,
         env_kwargs: Mapping[str, Any] | None = None,
     ) -> None:
-        self.config = cfg = config or PPOConfig()
-        torch.set_num_threads(cfg.num_threads)
-        seed_everything(cfg.seed)
-        self.env, self.env_kwargs = env, dict(env_kwargs or {})
-        self.feature_names = tuple(feature_names) if feature_names else None
-        self.envs = make_vector_env(env, cfg.n_envs, cfg.async_envs, env_kwargs)
-        obs_space, action_space = self.envs.single_observation_space, self.envs.single_action_space
+        cfg = config or PPOConfig()
+        obs_space, action_space = self._open(env, cfg, feature_names, env_kwargs)
         if not isinstance(obs_space, spaces.Box):
             raise ValueError(f"PPO needs a Box observation space, got {obs_space}")
         self.discrete = isinstance(action_space, spaces.Discrete)
@@ -226,31 +215,16 @@ class PPO:
         self.rollout_steps = cfg.n_envs * cfg.n_steps
         self.num_iterations = cfg.total_steps // self.rollout_steps
         self.iteration = 0
-        self.tracker = EpisodeTracker(cfg.n_envs)
-        self._boundary_done = 0
-        self._reset_envs(cfg.seed)
-        # From here on the run draws from its own stream (see common.RandomStream).
-        self.random = RandomStream()
+        self._start()
 
     @property
-    def step(self) -> int:
+    def step(self) -> int:  # type: ignore[override]
         return self.iteration * self.rollout_steps
-
-    def _reset_envs(self, seed: int) -> None:
-        obs, info = self.envs.reset(seed=seed)
-        self.obs = as_obs(obs)
-        self.features = read_features(info, self.feature_names)
-        self.tracker.restart()
 
     # ---- acting -------------------------------------------------------------------------
     def act(self, obs: Tensor, features: Tensor | None = None) -> Tensor:
         """The deterministic action (the distribution's mode) for evaluation."""
         return self.policy.distribution(obs, features).mode
-
-    def evaluate(self, episodes: int = 10, seed: int | None = None) -> np.ndarray:
-        """Returns of `episodes` deterministic episodes on fresh environments."""
-        seed = self.config.seed + 10_000 if seed is None else seed
-        return evaluate(self.act, self.env, episodes, seed, self.feature_names, self.env_kwargs)
 
     # ---- one iteration: rollout, advantages, update ------------------------------------------
     def collect(self) -> None:
@@ -394,10 +368,7 @@ class PPO:
         while self.iteration < self.num_iterations:
             started = time.perf_counter()
             if every and self.iteration % every == 0 and self._boundary_done < self.iteration:
-                self._reset_envs(boundary_seed(cfg.seed, self.iteration))
-                self._boundary_done = self.iteration
-                if checkpoint is not None:
-                    self.save(checkpoint)
+                self._boundary(self.iteration, checkpoint)
             frac = 1.0 - self.iteration / self.num_iterations
             for group in self.optimizer.param_groups:
                 group["lr"] = group["base_lr"] * (frac if cfg.anneal_lr else 1.0)
@@ -430,43 +401,24 @@ class PPO:
     # ---- checkpoints --------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         return {
-            "algo": "ppo",
-            "config": asdict(self.config),
+            **self._common_state(),
             "iteration": self.iteration,
-            "episodes": self.tracker.total,
-            "boundary_done": self._boundary_done,
             "policy": self.policy.state_dict(),
             "critic": self.critic.state_dict(),
             "optimizer": self.optimizer.state_dict(),
-            "torch_rng": self.random.current(),
         }
-
-    def save(self, path: str | Path) -> None:
-        save_checkpoint(path, self.state_dict())
 
     def load(self, path: str | Path) -> PPO:
         """Continue from a checkpoint written by `save` with the same config."""
-        state = load_checkpoint(path)
-        if state.get("algo") != "ppo":
-            raise ValueError(f"{path}: not a PPO checkpoint")
-        if state["config"] != asdict(self.config):
-            raise ValueError(f"{path}: checkpoint was written with another PPOConfig")
+        state = self._read(path)
         self.policy.load_state_dict(state["policy"])
         self.critic.load_state_dict(state["critic"])
         self.optimizer.load_state_dict(state["optimizer"])
         for group in self.optimizer.param_groups:  # base_lr is restored with the groups
             group.setdefault("base_lr", group["lr"])
         self.iteration = int(state["iteration"])
-        self.tracker = EpisodeTracker(self.config.n_envs)
-        self.tracker.total = int(state["episodes"])
-        self._boundary_done = int(state["boundary_done"])
-        if self.iteration > 0:  # the boundary's reset, as the unbroken run did before saving
-            self._reset_envs(boundary_seed(self.config.seed, self._boundary_done))
-        self.random.restore(state["torch_rng"])
+        self._resume(state)
         return self
-
-    def close(self) -> None:
-        self.envs.close()
 
 
 LOSS_NAMES = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")

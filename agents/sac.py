@@ -38,6 +38,8 @@ and the adjusted reward; the environment gets `env_action`, clipped into bounds)
 attribute `explores_with_policy = True`, which replaces the uniformly random actions of the
 first `learning_starts` steps by the policy's own samples (a policy fused with rules then
 fills the buffer with the rules' behaviour from the first step).
+`context(obs, features)` with `context_width`, as in ppo.py: stored with each transition and
+passed back to the actor loss's draw, `sample(obs, features, context)`.
 
 Truncation: the replay buffer stores each transition's real next observation (the final one
 where an episode ended; Gymnasium's SAME_STEP autoreset puts it in info["final_obs"]) and a
@@ -53,8 +55,8 @@ from __future__ import annotations
 
 import copy
 import time
-from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -65,20 +67,14 @@ from torch import Tensor, nn
 
 from fuzzc.agents.buffers import ReplayBuffer, Transitions
 from fuzzc.agents.common import (
+    Callback,
     EnvSpec,
-    EpisodeTracker,
-    RandomStream,
+    Learner,
     action_bounds,
     as_obs,
-    boundary_seed,
-    evaluate,
     final_features,
     final_observations,
-    load_checkpoint,
-    make_vector_env,
     read_features,
-    save_checkpoint,
-    seed_everything,
     summarise,
 )
 from fuzzc.agents.networks import (
@@ -88,8 +84,6 @@ from fuzzc.agents.networks import (
     is_image,
     make_encoder,
 )
-
-Callback = Callable[[dict[str, Any]], None]
 
 
 @dataclass(frozen=True)
@@ -145,8 +139,10 @@ class SACConfig:
         object.__setattr__(self, "log_std_bounds", tuple(float(b) for b in self.log_std_bounds))
 
 
-class SAC:
+class SAC(Learner):
     """A SAC learner on its own vector environment; see the module docstring."""
+
+    algo = "sac"
 
     def __init__(
         self,
@@ -157,13 +153,8 @@ class SAC:
         feature_names: tuple[str, ...] | None = None,
         env_kwargs: Mapping[str, Any] | None = None,
     ) -> None:
-        self.config = cfg = config or SACConfig()
-        torch.set_num_threads(cfg.num_threads)
-        seed_everything(cfg.seed)
-        self.env, self.env_kwargs = env, dict(env_kwargs or {})
-        self.feature_names = tuple(feature_names) if feature_names else None
-        self.envs = make_vector_env(env, cfg.n_envs, cfg.async_envs, env_kwargs)
-        obs_space, action_space = self.envs.single_observation_space, self.envs.single_action_space
+        cfg = config or SACConfig()
+        obs_space, action_space = self._open(env, cfg, feature_names, env_kwargs)
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"SAC needs a Box (continuous) action space, got {action_space}")
         if not isinstance(obs_space, spaces.Box):
@@ -211,13 +202,16 @@ class SAC:
         )
         self.log_alpha = torch.tensor(float(np.log(cfg.alpha)), requires_grad=cfg.autotune)
         self.alpha_optimizer = (
-            torch.optim.Adam([self.log_alpha], lr=cfg.learning_rate) if cfg.autotune else None
+            torch.optim.Adam([self.log_alpha], lr=cfg.learning_rate, fused=True)
+            if cfg.autotune
+            else None
         )
         self.target_entropy = (
             -float(action_dim) if cfg.target_entropy is None else float(cfg.target_entropy)
         )
         self._regularization = getattr(policy, "regularization", None)
         self._execute = getattr(policy, "execute", None)
+        self._context = getattr(policy, "context", None)
         self._random_start = not getattr(policy, "explores_with_policy", False)
 
         obs_dtype = torch.uint8 if obs_space.dtype == np.uint8 else torch.float32
@@ -227,19 +221,10 @@ class SAC:
             action_dim,
             obs_dtype=obs_dtype,
             feature_dim=len(self.feature_names or ()),
+            context_dim=policy.context_width if self._context is not None else 0,
         )
         self.step = 0
-        self.tracker = EpisodeTracker(cfg.n_envs)
-        self._boundary_done = 0
-        self._reset_envs(cfg.seed)
-        # From here on the run draws from its own stream (see common.RandomStream).
-        self.random = RandomStream()
-
-    def _reset_envs(self, seed: int) -> None:
-        obs, info = self.envs.reset(seed=seed)
-        self.obs = as_obs(obs)
-        self.features = read_features(info, self.feature_names)
-        self.tracker.restart()
+        self._start()
 
     @property
     def alpha(self) -> Tensor:
@@ -249,11 +234,6 @@ class SAC:
     def act(self, obs: Tensor, features: Tensor | None = None) -> Tensor:
         """The deterministic action for evaluation."""
         return self.policy.deterministic(obs, features)
-
-    def evaluate(self, episodes: int = 10, seed: int | None = None) -> np.ndarray:
-        """Returns of `episodes` deterministic episodes on fresh environments."""
-        seed = self.config.seed + 10_000 if seed is None else seed
-        return evaluate(self.act, self.env, episodes, seed, self.feature_names, self.env_kwargs)
 
     def collect(self) -> None:
         """One vector step: act, step the environments, store the transitions."""
@@ -292,6 +272,7 @@ class SAC:
             torch.from_numpy(terminated).float(),
             features,
             real_next_features,
+            self._context(obs, features) if self._context is not None else None,
         )
         self.obs, self.features = as_obs(next_obs), next_features
         self.step += cfg.n_envs
@@ -302,7 +283,10 @@ class SAC:
         returns (critic loss, actor loss, alpha, alpha loss, mean Q) as one tensor."""
         cfg = self.config
         batch: Transitions = self.buffer.sample(cfg.batch_size)
-        actions_pi, log_pi = self.policy.sample(batch.obs, batch.features)
+        if batch.context is None:
+            actions_pi, log_pi = self.policy.sample(batch.obs, batch.features)
+        else:
+            actions_pi, log_pi = self.policy.sample(batch.obs, batch.features, batch.context)
         alpha = self.alpha
         alpha_loss = torch.zeros(())
         if self.alpha_optimizer is not None:
@@ -373,10 +357,7 @@ class SAC:
         started, last_report = time.perf_counter(), self.step
         while self.step < cfg.total_steps:
             if every and self.step % every == 0 and self._boundary_done < self.step:
-                self._reset_envs(boundary_seed(cfg.seed, self.step))
-                self._boundary_done = self.step
-                if checkpoint is not None:
-                    self.save(checkpoint)
+                self._boundary(self.step, checkpoint)
             with torch.inference_mode():
                 self.collect()
             if self.step > cfg.learning_starts:
@@ -406,11 +387,8 @@ class SAC:
     # ---- checkpoints --------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         state = {
-            "algo": "sac",
-            "config": asdict(self.config),
+            **self._common_state(),
             "step": self.step,
-            "episodes": self.tracker.total,
-            "boundary_done": self._boundary_done,
             "policy": self.policy.state_dict(),
             "critic": self.critic.state_dict(),
             "target": self.target.state_dict(),
@@ -418,22 +396,14 @@ class SAC:
             "critic_optimizer": self.critic_optimizer.state_dict(),
             "log_alpha": self.log_alpha.detach().clone(),
             "buffer": self.buffer.state_dict(),
-            "torch_rng": self.random.current(),
         }
         if self.alpha_optimizer is not None:
             state["alpha_optimizer"] = self.alpha_optimizer.state_dict()
         return state
 
-    def save(self, path: str | Path) -> None:
-        save_checkpoint(path, self.state_dict())
-
     def load(self, path: str | Path) -> SAC:
         """Continue from a checkpoint written by `save` with the same config."""
-        state = load_checkpoint(path)
-        if state.get("algo") != "sac":
-            raise ValueError(f"{path}: not a SAC checkpoint")
-        if state["config"] != asdict(self.config):
-            raise ValueError(f"{path}: checkpoint was written with another SACConfig")
+        state = self._read(path)
         self.policy.load_state_dict(state["policy"])
         self.critic.load_state_dict(state["critic"])
         self.target.load_state_dict(state["target"])
@@ -445,16 +415,8 @@ class SAC:
             self.alpha_optimizer.load_state_dict(state["alpha_optimizer"])
         self.buffer.load_state_dict(state["buffer"])
         self.step = int(state["step"])
-        self.tracker = EpisodeTracker(self.config.n_envs)
-        self.tracker.total = int(state["episodes"])
-        self._boundary_done = int(state["boundary_done"])
-        if self.step > 0:  # the boundary's reset, as the unbroken run did before saving
-            self._reset_envs(boundary_seed(self.config.seed, self._boundary_done))
-        self.random.restore(state["torch_rng"])
+        self._resume(state)
         return self
-
-    def close(self) -> None:
-        self.envs.close()
 
 
 LOSS_NAMES = ("critic_loss", "actor_loss", "alpha", "alpha_loss", "q_mean")

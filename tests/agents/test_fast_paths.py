@@ -173,3 +173,29 @@ class _TwoFeatures(gym.Env):
         self.t += 1
         obs, info = self._obs()
         return obs, -float((action**2).sum()), False, self.t >= 10, info
+
+
+def test_sac_draws_the_actor_loss_from_the_stored_rule_outputs() -> None:
+    from fuzzc.agents.networks import SquashedGaussianPolicy
+    from fuzzc.agents.sac import SAC, SACConfig
+
+    text = ROLES.replace("system roles learn", "system roles")
+    layer = FuzzyLayer(parse_text(text), BINDING, SPACE, FusionConfig())
+    actor = SquashedGaussianPolicy(MLPEncoder((2,), (16,), orthogonal=False), SPACE.low, SPACE.high)
+    policy = FusedPolicy(actor, layer)
+    seen: list[int] = []
+    forward = layer.outputs
+
+    def counting(x: torch.Tensor) -> torch.Tensor:
+        seen.append(x.shape[0])
+        return forward(x)
+
+    layer.outputs = counting  # type: ignore[method-assign]
+    config = SACConfig(total_steps=40, batch_size=16, learning_starts=20, hidden=(16, 16))
+    agent = SAC(lambda: _TwoFeatures(), config, policy=policy, feature_names=("a", "b"))
+    agent.learn()
+    # 40 acting steps of one row; 20 updates, each running the rules once (the targets' next
+    # observations), the actor loss's draw taking the stored outputs.
+    assert seen.count(1) == 40 and seen.count(16) == 20
+    state = agent.buffer.state_dict()
+    assert torch.equal(state["context"], agent.buffer.context[:40])  # checkpoints keep them

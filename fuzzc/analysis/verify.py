@@ -717,3 +717,144 @@ class Verifier:
             float(first[index]),
             float(second[index]),
         )
+
+
+# ------------------------------------------------------------------------ kept guarantees
+
+
+@dataclass
+class Guarantee:
+    """A property the expert system proves, and its verdict on the learned one."""
+
+    name: str
+    kind: str
+    expert: Result
+    learned: Result
+
+    @property
+    def kept(self) -> bool:
+        return self.learned.verdict == "proved"
+
+    def to_data(self) -> dict[str, object]:
+        return {
+            "property": self.name,
+            "kind": self.kind,
+            "kept": self.kept,
+            "expert": self.expert.to_data(),
+            "learned": self.learned.to_data(),
+        }
+
+
+# Output ranges are held to the expert's universe, with room for the bounds' rounding slack
+# (1e-9 of the magnitude), so an output that reaches its universe's end exactly still proves.
+RANGE_SLACK = 1e-8
+
+
+def _guarantees(
+    system: ir.FuzzySystem,
+    carried: ir.FuzzySystem,
+    verifier: Verifier,
+    action_bounds: Mapping[str, tuple[float, float]] | None,
+    discrete: bool,
+    properties: Sequence[tuple[str, ir.SafetyConstraint]],
+) -> list[Result]:
+    """Every guarantee `carried` (the expert's declarations) asks of `system`, in one order."""
+    results: list[Result] = []
+    outputs = {o.name for o in system.outputs}
+    inputs = {v.name for v in system.inputs}
+
+    def missing(name: str, kind: str, what: str) -> Result:
+        return Result(name, kind, "unknown", 0.0, 0, f"the system has no {what}")
+
+    for out in carried.outputs:
+        lo, hi = out.minimum, out.maximum
+        slack = RANGE_SLACK * max(1.0, abs(lo), abs(hi))
+        name = f"{out.name} within [{lo:g}, {hi:g}]"
+        if out.name not in outputs:
+            results.append(missing(name, "bound", f"output {out.name!r}"))
+            continue
+        results.append(verifier.bound(Constraint(out.name, lo - slack, hi + slack), name))
+    safe = all(
+        c.output in outputs
+        and (c.condition is None or all(p.variable in inputs for p in ir.propositions(c.condition)))
+        for c in carried.safety
+    )
+    if safe:
+        results += verifier.safety()
+        results += verifier.supervisory(action_bounds, discrete)
+    else:
+        for k, c in enumerate(carried.safety):
+            label = c.name or f"safety {k + 1}"
+            results.append(missing(f"{label} (rule file)", "safety", "output or input it reads"))
+    for out in carried.outputs:
+        for m in out.monotone:
+            name = f"{out.name} monotone {m.direction} in {m.input}"
+            if out.name not in outputs or m.input not in inputs:
+                results.append(missing(name, "monotone", f"{out.name!r} or {m.input!r}"))
+                continue
+            results.append(verifier.monotone(out.name, m.input, m.direction))
+    for text, constraint in properties:
+        names = [constraint.output]
+        if constraint.condition is not None:
+            names += [p.variable for p in ir.propositions(constraint.condition)]
+        if constraint.output not in outputs or any(n not in inputs for n in names[1:]):
+            results.append(missing(text, "bound", "variable it reads"))
+            continue
+        results.append(verifier.bound(Constraint.of(constraint), text))
+    return results
+
+
+def _carry(expert: ir.FuzzySystem, learned: ir.FuzzySystem) -> ir.FuzzySystem:
+    """The learned system held to the expert's promises: the expert's safety section, and the
+    expert's monotonicity declarations on the outputs both have."""
+    declared = {o.name: o.monotone for o in expert.outputs}
+    outputs = tuple(replace(o, monotone=declared.get(o.name, ())) for o in learned.outputs)
+    return replace(learned, outputs=outputs, safety=expert.safety)
+
+
+def kept_guarantees(
+    expert: ir.FuzzySystem,
+    learned: ir.FuzzySystem,
+    *,
+    box: Mapping[str, tuple[float, float]] | None = None,
+    limits: Limits | None = None,
+    action_bounds: Mapping[str, tuple[float, float]] | None = None,
+    discrete: bool = False,
+    properties: Sequence[tuple[str, ir.SafetyConstraint]] = (),
+) -> list[Guarantee]:
+    """Every property the expert system proves, rerun on the learned one (`fuzzc train --verify`).
+
+    The properties: each output within its universe (the expert's), each constraint of the
+    expert's safety section for the rule file and as a supervisory guarantee (`action_bounds`
+    and `discrete` as `fuzzc.commands.verify.action_bounds` gives them; None: any actor value),
+    each monotonicity the expert declares, and `properties` (`(text, constraint)` pairs, as
+    `--property` parses them). The learned system is held to the expert's safety section and
+    declarations whatever its own file says. Returns one `Guarantee` per property the expert
+    proves, with both results; `[g for g in result if not g.kept]` are the ones learning lost
+    (the learned verdict is `refuted`, with a counterexample, or `unknown`).
+    """
+    expert_results = _guarantees(
+        expert,
+        expert,
+        Verifier(expert, box, limits),
+        action_bounds,
+        discrete,
+        properties,
+    )
+    carried = _carry(expert, learned)
+    learned_results = _guarantees(
+        carried,
+        expert,
+        Verifier(carried, box, limits),
+        action_bounds,
+        discrete,
+        properties,
+    )
+    by_name = {r.name: r for r in learned_results}
+    kept = []
+    for r in expert_results:
+        if r.verdict != "proved":
+            continue
+        other = by_name.get(r.name) or Result(r.name, r.kind, "unknown", 0.0, 0, "not checked")
+        kept.append(Guarantee(r.name, r.kind, r, other))
+    return kept

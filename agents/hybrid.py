@@ -184,7 +184,9 @@ class FusedPolicy(nn.Module):
         return groups
 
     def regularization(self) -> Tensor:
-        if self.regulariser is None:
+        # Where nothing in the rules learns now (none marked, or held by a warm-up), the
+        # regulariser has no gradient to give (and is 0 for sets as written): skip its 2-6 ms.
+        if self.regulariser is None or not self.layer.learning():
             return torch.zeros(())
         return self.regulariser()
 

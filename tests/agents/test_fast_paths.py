@@ -10,7 +10,7 @@ import pytest
 import torch
 
 import fuzzc.agents.envs  # noqa: F401  (registers fuzzc/)
-from fuzzc.agents.fusion import FusionConfig, FuzzyLayer
+from fuzzc.agents.fusion import FusionConfig, FuzzyLayer, FuzzyRegulariser
 from fuzzc.agents.hybrid import FusedPolicy
 from fuzzc.agents.networks import GaussianPolicy, MLPEncoder
 from fuzzc.agents.ppo import PPO, PPOConfig
@@ -199,3 +199,24 @@ def test_sac_draws_the_actor_loss_from_the_stored_rule_outputs() -> None:
     assert seen.count(1) == 40 and seen.count(16) == 20
     state = agent.buffer.state_dict()
     assert torch.equal(state["context"], agent.buffer.context[:40])  # checkpoints keep them
+
+
+def test_the_regulariser_runs_only_where_the_rules_learn() -> None:
+    fixed = FusedPolicy(GaussianPolicy(MLPEncoder((2,), (8,)), 2), roles_layer(learn=False))
+    learns = FusedPolicy(GaussianPolicy(MLPEncoder((2,), (8,)), 2), roles_layer(learn=True))
+    calls: list[int] = []
+    for policy in (fixed, learns):
+        regulariser = policy.regulariser
+        assert regulariser is not None
+
+        def counted(r=regulariser) -> torch.Tensor:  # type: ignore[no-untyped-def]
+            calls.append(1)
+            return FuzzyRegulariser.__call__(r)
+
+        policy.regulariser = counted  # type: ignore[assignment]
+    assert float(fixed.regularization()) == 0.0 and not calls  # nothing to learn: skipped
+    learns.regularization()
+    assert len(calls) == 1
+    learns.warmup(True)  # held by a critic warm-up: no gradient to give either
+    learns.regularization()
+    assert len(calls) == 1

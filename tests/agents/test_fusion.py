@@ -383,8 +383,9 @@ def test_learned_inputs_and_advisory_consequents_come_back_out() -> None:
     system = parse_text(text)
     layer = FuzzyLayer(system, BINDING, SPACE, FusionConfig())
     regulariser = FuzzyRegulariser(layer, beta=1.0, eta=1.0)
-    # Untouched sets cost nothing; the one learnable weight (0.8) costs eta * 0.8.
-    assert float(regulariser().detach()) == pytest.approx(0.8, abs=1e-6)
+    # Untouched sets cost nothing; the one learnable weight costs eta * mean|w| / max|w|
+    # (fuzzc.learning.losses.rule_sparsity, relative to the largest): 0.8 / 0.8.
+    assert float(regulariser().detach()) == pytest.approx(1.0, abs=1e-6)
     with torch.no_grad():
         for parameter in layer.module.parameters():
             parameter.add_(0.3)

@@ -27,6 +27,7 @@ takes the output's default, as in exact mode.
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass
 
@@ -167,6 +168,10 @@ class SmoothInference(nn.Module):
             )
             picks = torch.tensor([r for r, _ in rules], dtype=torch.long)
             self.register_buffer(f"output_rules_{j}", picks, persistent=False)
+        self.grid = self._grid(system)
+        self.grid_sizes = [len(v.terms) for v in system.inputs]
+        self.grid_outputs = [self._grid_output(j, out) for j, out in enumerate(system.outputs)]
+        self.output_index = {out.name: j for j, out in enumerate(system.outputs)}
         self.formulas = {
             (v.name, t.name): expression.parse_formula(t.formula or "", t.span)
             for v in (*system.inputs, *system.outputs)
@@ -212,6 +217,45 @@ class SmoothInference(nn.Module):
                 f"group_inputs_{g}", torch.tensor(group.inputs, dtype=torch.long), persistent=False
             )
 
+    def _grid(self, system: ir.FuzzySystem) -> list[int] | None:
+        """For a grid partition (ANFIS's: one rule per combination of the inputs' terms, each a
+        plain conjunction over every input) the rule of each combination, in row-major order;
+        None otherwise. Such a rule base's firing strengths sum to the product over the inputs
+        of their memberships' sums, so they normalise per input (see `_grid_weights`)."""
+        if not self.fast_is_all or self.extras or not self.fast or not system.inputs:
+            return None
+        sizes = [len(v.terms) for v in system.inputs]
+        if math.prod(sizes) != len(self.fast):
+            return None
+        strides = [math.prod(sizes[i + 1 :]) for i in range(len(sizes))]
+        order = [-1] * len(self.fast)
+        for rule, counts in self.fast:
+            literals = [self.literals[c] for c in counts]
+            if sorted(lit.input for lit in literals) != list(range(len(sizes))):
+                return None
+            if any(count != 1 for count in counts.values()):
+                return None
+            cell = sum(lit.term * strides[lit.input] for lit in literals)
+            if order[cell] != -1:
+                return None
+            order[cell] = rule
+        return order
+
+    def _grid_output(self, j: int, out: ir.OutputVariable) -> bool:
+        """Whether output j can be computed from the grid's factorised firing strengths: a
+        Takagi-Sugeno weighted average of linear or constant consequents over every rule."""
+        d = out.defuzzifier
+        if self.grid is None or d is None or d.kind != "weighted_average" or not out.enabled:
+            return False
+        rules = self.outputs_rules[j]
+        if not self.identity_rules[j] or any(p.hedges for _, p in rules):
+            return False
+        kinds = {t.kind for t in self.term_lists[j]}
+        ts_type = d.ts_type
+        if ts_type is None or ts_type == "automatic":
+            ts_type = "tsukamoto" if kinds <= MONOTONIC else "takagi_sugeno"
+        return ts_type == "takagi_sugeno" and kinds <= {"linear", "constant"}
+
     def _literal(self, p: ir.Proposition, input_index: dict[str, int]) -> _Literal:
         i = input_index[p.variable]
         if p.hedges and p.hedges[-1] == "any":
@@ -254,13 +298,21 @@ class SmoothInference(nn.Module):
         if self.clamp:
             x = torch.maximum(torch.minimum(x, self.upper.to(x.dtype)), self.lower.to(x.dtype))
         base = self._base_log_memberships(x, terms)
-        literals = self._literal_matrix(base)
         log_weights = module.rules.log_weights()  # type: ignore[attr-defined]
-        log_firing = self._log_firing(x, literals, base, terms, log_weights)
+        factorised = None
+        if self.grid is not None and log_weights is None and not trace:
+            factorised = self._grid_weights(base)
+        log_firing: Tensor | None = None
         context = Context(x, {v.name: x[:, i] for i, v in enumerate(system.inputs)})
         ys, fell_back = [], []
         for j, out in enumerate(system.outputs):
-            y, none_fired = self._output(j, out, x, log_firing, terms, context)
+            if factorised is not None and self.grid_outputs[j]:
+                y, none_fired = self._grid_output_value(out, factorised, terms, context)
+            else:
+                if log_firing is None:
+                    literals = self._literal_matrix(base)
+                    log_firing = self._log_firing(x, literals, base, terms, log_weights)
+                y, none_fired = self._output(j, out, x, log_firing, terms, context)
             ys.append(y)
             fell_back.append(none_fired)
         y = torch.stack(ys, dim=1) if ys else x[:, :0]
@@ -279,6 +331,43 @@ class SmoothInference(nn.Module):
             fell,
             tuple(o.name for o in system.outputs),
         )
+
+    def _grid_weights(self, base: Tensor) -> tuple[Tensor, Tensor]:
+        """Normalised firing strengths of a grid partition, (N, rules), and the rows where no
+        rule fires. Each input's log-memberships are normalised first (minus their logsumexp);
+        the incidence product then gives log firing strengths that already sum to 1 in linear
+        space, so no row maximum, shift or sum over the rules is needed."""
+        n = base.shape[0]
+        sizes = self.grid_sizes
+        if len(set(sizes)) == 1:
+            logs = base.view(n, len(sizes), sizes[0])
+            totals = torch.logsumexp(logs, dim=2)
+            normalised = (logs - totals[:, :, None]).view(n, -1)
+        else:
+            pieces, sums, start = [], [], 0
+            for size in sizes:
+                logs = base[:, start : start + size]
+                start += size
+                total = torch.logsumexp(logs, dim=1, keepdim=True)
+                pieces.append(logs - total)
+                sums.append(total)
+            normalised, totals = torch.cat(pieces, dim=1), torch.cat(sums, dim=1)
+        weights = torch.exp(normalised @ self.incidence.to(base.dtype))
+        return weights, totals.sum(dim=1) <= _FIRED
+
+    def _grid_output_value(self, out, factorised, terms, context):  # type: ignore[no-untyped-def]
+        weights, none_fired = factorised
+        term_list = self.term_lists[self.output_index[out.name]]
+        if {t.kind for t in term_list} == {"constant"}:
+            y = weights @ self._constant_vector(out, term_list, terms)
+        else:
+            coefficients = self._consequent_matrix(out, term_list, terms, context.inputs)
+            augmented = torch.cat([context.inputs, context.inputs.new_ones(len(weights), 1)], 1)
+            y = ((weights @ coefficients) * augmented).sum(dim=1)
+        y = torch.where(none_fired | torch.isnan(y), out.default, y)
+        if out.lock_range:
+            y = torch.clamp(y, out.minimum, out.maximum)
+        return y, none_fired
 
     def _base_log_memberships(self, x: Tensor, terms) -> Tensor:  # type: ignore[no-untyped-def]
         pieces = []

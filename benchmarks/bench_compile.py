@@ -1,21 +1,32 @@
-"""Front-end speed: parse + check + compile of generated .fz files of 100, 1,000 and 10,000 rules.
+"""Front-end speed: parse + check + compile of generated .fz files, and `fuzzc compile` end to end.
 
     python benchmarks/bench_compile.py [--sizes 100 1000 10000] [--repeats 3] [--mode exact]
+    python benchmarks/bench_compile.py --cli [--sizes 1000 3000 10000] [--repeats 3]
 
 Each file has 8 inputs with 5 triangle terms each (universe [0, 10], fully covered), 2 outputs
 with 5 terms each, and N distinct rules on 4 of the inputs (`if a is .. and b is .. and c is ..
 and d is .. then y is .. and z is ..`, 43,750 possible), drawn with a fixed seed. The table
 shows the best of `repeats` runs for each stage (time.perf_counter) and seconds per 1,000
 rules: a constant last column is linear growth (the 100-rule row carries fixed costs).
-Target: 10,000 rules in under 2 s for the three stages together.
+
+`--cli` times the command a user runs, `fuzzc compile FILE -o OUT.pt`, in a fresh process
+(Python start and every import included), median of `repeats`, next to the stages measured in
+one process: Python start with the CLI's imports, `import torch`, parse, check, compile (the
+module), save (the artifact) and the summary table's parameter counts. Target (issue 9): 10,000
+rules in under 2 s end to end.
 """
 
 from __future__ import annotations
 
 import argparse
 import random
+import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from rich.console import Console
@@ -72,12 +83,93 @@ def best(repeats: int, stage: Callable[[], Any]) -> tuple[float, Any]:
     return min(times), result
 
 
+def _seconds(code: str) -> float:
+    """What a fresh interpreter prints for `code` (a time it measured itself)."""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return float(done.stdout.strip().splitlines()[-1])
+
+
+def cli_stages(path: Path, target: Path, mode: str = "exact") -> dict[str, float]:
+    """Seconds per stage of `fuzzc compile`, measured in one process (imports excluded)."""
+    from fuzzc.api import read_source
+    from fuzzc.compiler.compile import compile_system, count_parameters, save_artifact
+    from fuzzc.language.check import check
+    from fuzzc.language.parser import parse
+
+    times: dict[str, float] = {}
+    start = time.perf_counter()
+    system = parse(read_source(path), str(path))
+    times["parse"] = time.perf_counter() - start
+    start = time.perf_counter()
+    check(system)
+    times["check"] = time.perf_counter() - start
+    start = time.perf_counter()
+    module = compile_system(system, mode)
+    times["compile"] = time.perf_counter() - start
+    start = time.perf_counter()
+    save_artifact(module, target)
+    times["save"] = time.perf_counter() - start
+    start = time.perf_counter()
+    count_parameters(module)
+    times["summary"] = time.perf_counter() - start
+    return times
+
+
+def cli_table(sizes: list[int], repeats: int) -> Table:
+    start_code = "import time; t = time.perf_counter(); import {0}; print(time.perf_counter() - t)"
+    table = Table(title=f"fuzzc compile end to end (fresh process), median of {repeats}")
+    for column in (
+        "rules",
+        "CLI s",
+        "start+CLI imports s",
+        "import torch s",
+        "parse s",
+        "check s",
+        "compile s",
+        "save s",
+        "summary s",
+    ):
+        table.add_column(column, justify="right")
+    median = statistics.median
+    imports = median(_seconds(start_code.format("fuzzc.cli")) for _ in range(repeats))
+    torch_s = median(_seconds(start_code.format("torch")) for _ in range(repeats))
+    with tempfile.TemporaryDirectory() as folder:
+        for size in sizes:
+            path = Path(folder) / f"generated_{size}.fz"
+            path.write_text(generate(size))
+            target = Path(folder) / f"generated_{size}.pt"
+            runs = []
+            for _ in range(repeats):
+                start = time.perf_counter()
+                subprocess.run(
+                    [sys.executable, "-m", "fuzzc.cli", "compile", str(path), "-o", str(target)],
+                    check=True,
+                    capture_output=True,
+                )
+                runs.append(time.perf_counter() - start)
+            stages = [cli_stages(path, target) for _ in range(repeats)]
+            split = {k: median(s[k] for s in stages) for k in stages[0]}
+            table.add_row(
+                f"{size:,}",
+                f"{median(runs):.2f}",
+                f"{imports:.2f}",
+                f"{torch_s:.2f}",
+                *(f"{split[k]:.3f}" for k in ("parse", "check", "compile", "save", "summary")),
+            )
+    return table
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1_000, 10_000])
+    parser.add_argument("--sizes", type=int, nargs="+", default=None)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--mode", default="exact", choices=["exact", "smooth"])
+    parser.add_argument("--cli", action="store_true", help="time `fuzzc compile` end to end")
     args = parser.parse_args()
+    if args.cli:
+        Console(width=140).print(cli_table(args.sizes or [1_000, 3_000, 10_000], args.repeats))
+        return
+    args.sizes = args.sizes or [100, 1_000, 10_000]
 
     try:
         from fuzzc.compiler.compile import compile_system

@@ -10,8 +10,10 @@
    gaussian terms each and all 81 rules (membership and consequent parameters learnable, rule
    weights fixed, as in ANFIS; also zeroth order, constant consequents) against an MLP
    4-64-64-1 (ReLU), in the same run: the two are timed alternately, `repeats` times each, and
-   the table shows the medians (time.perf_counter) and their ratio; `layout=packed` stores one
-   tensor per group of terms instead of one per named parameter. The CPU time of the timing
+   the table shows the medians (time.perf_counter) and their ratio. The default layout (packed)
+   stores one tensor per group of terms, `layout=named` one per term parameter; the general path
+   (log firing strengths, a row maximum and a softmax over the rules) is what a grid partition
+   such as this one skips by normalising per input. The CPU time of the timing
    thread (time.thread_time) is shown too: on a machine shared with other work it is the
    steadier of the two.
 """
@@ -150,7 +152,8 @@ def training_step_ratio(
     batch: int = 4096,
     learnable: bool = True,
     order: int = 1,
-    layout: str = "named",
+    layout: str = "packed",
+    grid: bool = True,
 ) -> dict[str, float]:
     """One training step of each model. With `learnable=False` the fuzzy system's parameters are
     fixed and the gradient flows to the inputs instead: the same computation minus the
@@ -161,6 +164,8 @@ def training_step_ratio(
     if not learnable:
         system = replace(system, learn=None)
     fuzzy = compile_system(system, "smooth", torch.float32, layout=layout)
+    if not grid:  # the general path: log firing strengths, row maximum, softmax over rules
+        fuzzy.engine.grid = None
     mlp = torch.nn.Sequential(
         torch.nn.Linear(4, 64),
         torch.nn.ReLU(),
@@ -225,16 +230,16 @@ def main() -> None:
         table.add_column(column, justify="right")
     learned: dict[str, float] = {}
     cases = (
-        ("1st order, learnable", True, 1, 1, "named"),
-        ("1st order, learnable", True, 2, 1, "named"),
-        ("1st order, learnable, layout=packed", True, 1, 1, "packed"),
-        ("1st order, learnable, layout=packed", True, 2, 1, "packed"),
-        ("0th order, learnable", True, 1, 0, "named"),
-        ("1st order, fixed (grad to x)", False, 1, 1, "named"),
+        ("1st order, learnable (packed, the default)", True, 1, 1, "packed", True),
+        ("1st order, learnable (packed, the default)", True, 2, 1, "packed", True),
+        ("1st order, learnable, general path", True, 1, 1, "packed", False),
+        ("1st order, learnable, layout=named", True, 1, 1, "named", True),
+        ("0th order, learnable", True, 1, 0, "packed", True),
+        ("1st order, fixed (grad to x)", False, 1, 1, "packed", True),
     )
-    for label, learnable, threads, order, layout in cases:
+    for label, learnable, threads, order, layout, grid in cases:
         r = training_step_ratio(
-            threads, args.repeats, learnable=learnable, order=order, layout=layout
+            threads, args.repeats, learnable=learnable, order=order, layout=layout, grid=grid
         )
         learned = learned or r
         table.add_row(
@@ -250,9 +255,10 @@ def main() -> None:
     console.print(table)
     console.print(
         f"fuzzy: {learned['fuzzy_parameters']:.0f} learnable parameters in "
-        f"{learned['fuzzy_tensors']:.0f} tensors (one per term parameter, so each is named; "
-        f"layout=packed: one per group of terms); MLP: {learned['mlp_parameters']:.0f} in 6 "
-        "tensors. Target: ratio <= 1.2x."
+        f"{learned['fuzzy_tensors']:.0f} tensors (packed: one per group of terms; named: one "
+        f"per term parameter); MLP: {learned['mlp_parameters']:.0f} in 6 tensors. The general "
+        "path is the one any rule base takes; a grid partition normalises per input instead. "
+        "Target (issue 12): ratio <= 1.0x."
     )
 
 

@@ -203,8 +203,12 @@ def export_learned_command(
         bool, flag("--simplify", help="Merge, drop and prune (Setnes 1998).")
     ] = False,
     similarity: Annotated[float, typer.Option(help="Merge sets with Jaccard above this.")] = 0.8,
-    min_weight: Annotated[float, typer.Option(help="Prune rules weighing less.")] = 0.05,
-    min_firing: Annotated[float, typer.Option(help="Prune rules firing less on average.")] = 0.01,
+    min_weight: Annotated[
+        float, typer.Option(help="Prune rules weighing less than this x the block's largest.")
+    ] = 0.05,
+    min_firing: Annotated[
+        float, typer.Option(help="Prune rules firing less on average than this x the largest.")
+    ] = 0.01,
     universe: Annotated[float, typer.Option(help="Drop sets this alike to the universe.")] = 0.8,
     debug: Debug = False,
 ) -> None:

@@ -10,7 +10,9 @@ Four passes, each reported in words:
 3. merge rules that became identical (same antecedent and consequents): one rule, the larger
    weight;
 4. prune rules whose weight, or whose average firing strength on the training inputs, is below a
-   threshold.
+   share of the block's largest (relative: under a weighted average only the ratios count, and
+   a four-input product fires weakly everywhere; absolute thresholds pruned every rule of the
+   learned Mackey-Glass system).
 The error the simplification costs is measured by `fuzzc.learning.export` (outputs before vs after).
 """
 
@@ -39,8 +41,8 @@ from fuzzc.learning.similarity import jaccard, universe_similarity
 @dataclass(frozen=True)
 class SimplifyConfig:
     similarity: float = 0.8  # merge sets more alike than this (Jaccard)
-    min_weight: float = 0.05  # prune rules weighing less than this
-    min_firing: float = 0.01  # prune rules firing less than this on average over the sample
+    min_weight: float = 0.05  # prune rules weighing less than this share of the block's largest
+    min_firing: float = 0.01  # ... or firing on average less than this share of its largest
     universe: float = 0.8  # drop input sets more alike than this to the whole universe
 
 
@@ -194,12 +196,20 @@ def _prune_rules(result: Simplified, config: SimplifyConfig, firing: FiringFunct
     blocks = []
     for block in result.system.rule_blocks:
         kept = []
-        for index, rule in enumerate(block.rules):
-            average = use.get((block.name, index))
-            if rule.weight < config.min_weight:
-                reason = f"weight {rule.weight:.4g} < {config.min_weight:g}"
-            elif average is not None and average < config.min_firing:
-                reason = f"average firing {average:.4g} < {config.min_firing:g} on the data"
+        heaviest = max((rule.weight for rule in block.rules), default=0.0)
+        averages = [use.get((block.name, index)) for index in range(len(block.rules))]
+        busiest = max((a for a in averages if a is not None), default=0.0)
+        for rule, average in zip(block.rules, averages, strict=True):
+            if rule.weight < config.min_weight * heaviest:
+                reason = (
+                    f"weight {rule.weight:.4g} < {config.min_weight:g} x the block's largest "
+                    f"({heaviest:.4g})"
+                )
+            elif average is not None and average < config.min_firing * busiest:
+                reason = (
+                    f"average firing {average:.4g} < {config.min_firing:g} x the block's largest "
+                    f"({busiest:.4g}) on the data"
+                )
             else:
                 kept.append(rule)
                 continue

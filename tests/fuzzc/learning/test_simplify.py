@@ -83,3 +83,21 @@ def test_a_block_never_ends_up_empty() -> None:
     result = simplify(system, SimplifyConfig(similarity=0.999, min_weight=2.0))
     assert len(result.system.rule_blocks[0].rules) == 1
     assert any("not empty" in c for c in result.changes)
+
+
+def test_pruning_is_relative_to_the_block_s_largest() -> None:
+    """Weights shrunk alike and the weak firing of a product of many sets prune nothing; a rule
+    that fades against the others still goes."""
+    text = SYSTEM.replace("with 0.7", "with 0.15").replace("with 0.01", "with 0.15")
+
+    def firing(system):  # type: ignore[no-untyped-def]
+        return {("drive", i): 0.00002 if i == 4 else 0.004 for i in range(5)}
+
+    config = SimplifyConfig(similarity=1.0, universe=1.0)
+    result = simplify(parse(text), config, firing=firing)
+    rules = result.system.rule_blocks[0].rules
+    assert len(rules) == 4
+    assert [c for c in result.changes if "pruned" in c] == [
+        "pruned a rule of block 'drive' (if heading is left): "
+        "average firing 2e-05 < 0.01 x the block's largest (0.004) on the data"
+    ]

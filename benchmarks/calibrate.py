@@ -5,7 +5,10 @@ with its shift (and, with --drl, a DRL-only run at the task's budget).
     python benchmarks/calibrate.py --select nav cluster --episodes 40
     python benchmarks/calibrate.py --kinds none drift abrupt both
     python benchmarks/calibrate.py --drl --drl-steps 10000   # also train DRL-only once per task
+    python benchmarks/calibrate.py --reference               # and hand-written reference laws
 
+The reference laws (cart-pole, pendulum, lane keeping) are not learners and not rule files: they
+show that a calibrated task can still be solved by a better controller than the shipped rules.
 The calibration is documented in docs/environments.md ("Calibration for the experiments"); the
 task tables' format in docs/experiments.md. Each rules-alone figure is the mean over one seed
 set's episodes (episode i reset with seed S + i); two seed sets show how far 20 episodes move.
@@ -66,6 +69,80 @@ def rules_alone(
     return {name: summary.get(name, (math.nan,))[0] for name in metric_names(task)}, steps / elapsed
 
 
+def cartpole_law(features: dict[str, float], env: Any) -> Any:
+    """Bang-bang on a linear state feedback: push towards sign(K . state)."""
+    f = features
+    s = (
+        0.5 * f["cart_position"]
+        + 1.0 * f["cart_velocity"]
+        + 20.0 * f["pole_angle"]
+        + 3.0 * f["angular_velocity"]
+    )
+    return int(s > 0.0)
+
+
+def pendulum_law(features: dict[str, float], env: Any) -> Any:
+    """Energy pumping with the true length, a stiffer PD law (gain 12 against the rules' 6)
+    within 0.6 rad of the top."""
+    import numpy as np
+
+    angle, velocity = features["angle"], features["angular_velocity"]
+    if abs(angle) < 0.6:
+        torque = -12.0 * angle - 2.5 * velocity
+    else:
+        energy = env.length * velocity**2 / (3.0 * env.gravity) + math.cos(angle)
+        torque = (1.0 if velocity >= 0.0 else -1.0) if energy < 1.0 else 0.0
+    return np.array([min(max(torque, -1.0), 1.0)], dtype=np.float32)
+
+
+def lanekeep_law(features: dict[str, float], env: Any) -> Any:
+    """The rules' tracking law with twice the offset gain and heading gain 4 (not 3)."""
+    import numpy as np
+
+    f = features
+    steer = (
+        -0.6 * f["lateral_offset"]
+        - 4.0 * f["heading_error"]
+        - 0.5 * f["yaw_rate"]
+        + 27.0 * f["curvature"]
+    )
+    return np.array([min(max(steer, -1.0), 1.0)], dtype=np.float32)
+
+
+REFERENCE_LAWS = {
+    "fuzzc/DriftCartPole-v0": cartpole_law,
+    "fuzzc/DriftPendulum-v0": pendulum_law,
+    "fuzzc/LaneKeep-v0": lanekeep_law,
+}
+
+
+def reference_alone(task: dict[str, Any], kind: str, episodes: int, seed: int) -> dict[str, float]:
+    """Mean of each metric over `episodes` episodes of the task's reference law."""
+    import gymnasium as gym
+
+    import fuzzc.agents.envs  # noqa: F401  (registers fuzzc/)
+    from fuzzc.agents.envs.shifts import with_shift
+
+    law = REFERENCE_LAWS[task["env"]]
+    totals: dict[str, list[float]] = {}
+    for i in range(episodes):
+        env = gym.make(task["env"], **with_shift(task.get("env_kwargs", {}), kind))
+        _, info = env.reset(seed=seed + i)
+        while True:
+            _, _, terminated, truncated, info = env.step(law(info["features"], env.unwrapped))
+            if terminated or truncated:
+                break
+        for name in metric_names(task):
+            value = info["metrics"].get(name, math.nan)
+            if not math.isnan(value):
+                totals.setdefault(name, []).append(value)
+        env.close()
+    return {
+        name: sum(totals[name]) / len(totals[name]) if totals.get(name) else math.nan
+        for name in metric_names(task)
+    }
+
+
 def drl_alone(
     task: dict[str, Any], steps: int, seed: int, episodes: int, kinds: list[str]
 ) -> tuple[dict[str, dict[str, float]], float]:
@@ -111,6 +188,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--drl", action="store_true", help="also one DRL-only run per task")
     parser.add_argument("--drl-steps", type=int, help="its budget (default: the task's steps)")
     parser.add_argument("--drl-seed", type=int, default=0)
+    parser.add_argument(
+        "--reference", action="store_true", help="also the hand-written reference law, if any"
+    )
     args = parser.parse_args(argv)
 
     import torch
@@ -144,6 +224,15 @@ def main(argv: list[str] | None = None) -> int:
             text = ", ".join(f"{m} {' / '.join(v)}" for m, v in cells.items())
             print(f"| {name} | rules | {kind} | {text} | {sum(speeds) / len(speeds):.0f} |")
             sys.stdout.flush()
+        if args.reference and task["env"] in REFERENCE_LAWS:
+            for kind in kinds:
+                cells = {}
+                for seed in args.seeds:
+                    for metric, value in reference_alone(task, kind, args.episodes, seed).items():
+                        cells.setdefault(metric, []).append(fmt(value))
+                text = ", ".join(f"{m} {' / '.join(v)}" for m, v in cells.items())
+                print(f"| {name} | reference law | {kind} | {text} | |")
+                sys.stdout.flush()
         if args.drl:
             steps = args.drl_steps or task["steps"]
             results, speed = drl_alone(task, steps, args.drl_seed, args.episodes, kinds)

@@ -67,6 +67,8 @@ TASK_KEYS = (
     "metric",
     "direction",
     "metrics",
+    "efficiency_metric",
+    "efficiency_direction",
     "violation",
     "violation_unit",
     "eval_every",
@@ -91,6 +93,8 @@ class Task:
     shift: str = "both"
     train_shift: str = "none"
     metrics: tuple[str, ...] = ()
+    efficiency_metric: str = ""  # the curve metric sample efficiency reads ("": `metric`)
+    efficiency_direction: str = ""
     violation: str | None = None
     violation_unit: str = "episode"
     eval_every: int = 0
@@ -100,9 +104,13 @@ class Task:
     learner: Mapping[str, Any] = field(default_factory=dict)
     train: Mapping[str, Any] = field(default_factory=dict)
 
-    def better(self, a: float, b: float) -> bool:
-        """Whether `a` is at least as good as `b` in this task's direction."""
-        return a >= b if self.direction == "up" else a <= b
+    def __post_init__(self) -> None:
+        if not self.efficiency_metric:
+            object.__setattr__(self, "efficiency_metric", self.metric)
+        if not self.efficiency_direction:
+            same = self.efficiency_metric == self.metric
+            direction = self.direction if same or self.efficiency_metric != "return" else "up"
+            object.__setattr__(self, "efficiency_direction", direction)
 
 
 @dataclass(frozen=True)
@@ -299,6 +307,18 @@ def _task(
     )
     if metric not in metrics:
         metrics = (metric, *metrics)
+    efficiency = ""
+    if "efficiency_metric" in table:
+        efficiency = r.string(
+            table["efficiency_metric"], f"{where}.efficiency_metric", known_metrics
+        )
+    efficiency_direction = ""
+    if "efficiency_direction" in table:
+        efficiency_direction = r.string(
+            table["efficiency_direction"], f"{where}.efficiency_direction", DIRECTIONS
+        )
+    elif efficiency not in ("", metric, "return"):
+        raise r.fail(f"{where}.efficiency_direction", "missing (up or down for that metric)")
     violation = None
     if "violation" in table:
         violation = r.string(table["violation"], f"{where}.violation", known_metrics)
@@ -335,6 +355,8 @@ def _task(
             table.get("train_shift", "none"), f"{where}.train_shift", TRAIN_SHIFTS
         ),
         metrics=metrics,
+        efficiency_metric=efficiency,
+        efficiency_direction=efficiency_direction,
         violation=violation,
         violation_unit=r.string(
             table.get("violation_unit", "episode"), f"{where}.violation_unit", VIOLATION_UNITS

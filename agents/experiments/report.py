@@ -118,20 +118,25 @@ def table(experiment: Experiment, cells: Sequence[Cell]) -> str:
             f"{task.metric}, shift {task.shift}",
             [interval_text(by[(task.name, v)].shifted[task.metric]) for v in variants],
         )
+
+        def versus(v: str, text: str) -> str:
+            return "(reference)" if v == "drl" else text
+
         row(
             "P(better than drl)",
-            [verdict_text(by[(task.name, v)].improvement) for v in variants],
+            [versus(v, verdict_text(by[(task.name, v)].improvement)) for v in variants],
         )
         row(
             "P(better than drl), shift",
-            [verdict_text(by[(task.name, v)].improvement_shifted) for v in variants],
+            [versus(v, verdict_text(by[(task.name, v)].improvement_shifted)) for v in variants],
         )
         row(
-            "sample efficiency vs drl",
-            [efficiency_text(by[(task.name, v)].efficiency) for v in variants],
+            f"sample efficiency vs drl ({task.efficiency_metric})",
+            [versus(v, efficiency_text(by[(task.name, v)].efficiency)) for v in variants],
         )
+        worse = "above 1 is better" if task.direction == "up" else "above 1 is worse"
         row(
-            "robustness (shift / no shift)",
+            f"robustness (shift / no shift; {worse})",
             [robustness_text(by[(task.name, v)]) for v in variants],
         )
         row(
@@ -313,7 +318,7 @@ def _curves(experiment: Experiment, task: Task, records: Sequence[Record], path:
         if not mine:
             continue
         steps = sorted({s for r in mine for s in r.curve_steps})
-        rows = np.array([mean_curve([r], steps) for r in mine])
+        rows = np.array([mean_curve([r], steps, task.metric) for r in mine])
         centre = np.nanmean(rows, axis=0)
         draws = rows[rng.integers(0, len(rows), size=(500, len(rows)))]
         low, high = np.nanpercentile(np.nanmean(draws, axis=1), [2.5, 97.5], axis=0)

@@ -29,7 +29,7 @@ class Record:
     final: dict[str, float]  # metric -> mean over the final episodes, no shift
     shifted: dict[str, float]  # the same with the task's shift
     curve_steps: list[int]
-    curve: list[float]  # the primary metric at each curve step
+    curves: dict[str, list[float]]  # metric -> its value at each curve step
     interventions: float  # share of steps the shield changed (with shift); nan: not counted
     large_share: float  # decisions with a large fuzzy contribution (no shift)
     rules: int
@@ -67,11 +67,13 @@ def read_record(run: Run) -> Record:
     out, task = run.out, run.task
     final = json.loads((out / "evaluation.json").read_text(encoding="utf-8"))
     shifted = json.loads((out / "evaluation_shift.json").read_text(encoding="utf-8"))
-    steps, curve = [], []
+    steps: list[int] = []
+    curves: dict[str, list[float]] = {task.metric: [], task.efficiency_metric: []}
     with (out / "evaluations.csv").open(newline="") as handle:
         for row in csv.DictReader(handle):
             steps.append(int(float(row["step"])))
-            curve.append(_number(row.get(task.metric, "")))
+            for name, values in curves.items():
+                values.append(_number(row.get(name, "")))
     share = shifted.get("intervention_share")
     marker = json.loads((out / "run.json").read_text(encoding="utf-8"))
     rules, terms = _size(out / "rules.fz")
@@ -82,7 +84,7 @@ def read_record(run: Run) -> Record:
         final=_means(final),
         shifted=_means(shifted),
         curve_steps=steps,
-        curve=curve,
+        curves=curves,
         interventions=math.nan if share is None else float(share),
         large_share=float(final.get("fuzzy_large_share") or 0.0),
         rules=rules,
@@ -111,22 +113,22 @@ def _violations(task: Task, record: Record) -> float:
     return 1000.0 * value / length if length and not math.isnan(length) else math.nan
 
 
-def mean_curve(records: Sequence[Record], steps: Sequence[int]) -> np.ndarray:
+def mean_curve(records: Sequence[Record], steps: Sequence[int], metric: str) -> np.ndarray:
     """Each run's curve as a step function on `steps` (its latest point at or before each),
     averaged over the runs; the static rules' flat curve is their value everywhere."""
     rows = []
     for r in records:
         own = np.asarray(r.curve_steps)
-        values = np.asarray(r.curve, dtype=float)
+        values = np.asarray(r.curves[metric], dtype=float)
         at = np.clip(np.searchsorted(own, steps, side="right") - 1, 0, len(own) - 1)
         rows.append(values[at])
     return np.nanmean(np.asarray(rows), axis=0)
 
 
-def first_reaching(task: Task, curve: np.ndarray, steps: Sequence[int], target: float) -> float:
+def first_reaching(up: bool, curve: np.ndarray, steps: Sequence[int], target: float) -> float:
     """The first step at which `curve` is at least as good as `target`; inf if never."""
     for step, value in zip(steps, curve, strict=True):
-        if not math.isnan(value) and task.better(value, target):
+        if not math.isnan(value) and (value >= target if up else value <= target):
             return float(step)
     return math.inf
 
@@ -136,10 +138,11 @@ def efficiency(task: Task, drl: Sequence[Record], other: Sequence[Record]) -> fl
     is faster, inf: already at step 0, 0: never reached; nan where DRL-only's curve is already
     at its final value at step 0 (it learned nothing measurable: no speed to compare with)."""
     steps = sorted({s for r in (*drl, *other) for s in r.curve_steps})
-    drl_curve = mean_curve(drl, steps)
+    metric, up = task.efficiency_metric, task.efficiency_direction == "up"
+    drl_curve = mean_curve(drl, steps, metric)
     target = drl_curve[-1]
-    mine = first_reaching(task, drl_curve, steps, target)
-    theirs = first_reaching(task, mean_curve(other, steps), steps, target)
+    mine = first_reaching(up, drl_curve, steps, target)
+    theirs = first_reaching(up, mean_curve(other, steps, metric), steps, target)
     if mine == 0:
         return math.nan
     if math.isinf(theirs):
@@ -188,13 +191,8 @@ def cell_figures(
     shifted = {m: iqm_of([r.value(m, True) for r in records]) for m in task.metrics}
     before = np.array([r.value(task.metric) for r in records])
     after = np.array([r.value(task.metric, True) for r in records])
-
-    def ratio(index: Sequence[np.ndarray]) -> float:
-        i = index[0].astype(int)
-        below = stats.iqm(before[i])
-        return stats.iqm(after[i]) / below if below else math.nan
-
-    robustness = stats.interval([np.arange(len(records))], ratio, reps, conf, seed)
+    paired = ~(np.isnan(before) | np.isnan(after))
+    robustness = stats.ratio_interval(after[paired], before[paired], reps, conf, seed)
     sample = improvement = improvement_shifted = None
     if drl:
         ours, theirs = list(records), list(drl)

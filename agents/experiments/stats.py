@@ -56,11 +56,53 @@ def interval(
     return point, float(low), float(high)
 
 
+def resampled(size: int, reps: int, seed: int) -> np.ndarray:
+    """(reps, size) indices: each row one bootstrap resample of `size` runs."""
+    return np.random.default_rng(seed).integers(0, size, size=(reps, size))
+
+
+def percentile_interval(values: np.ndarray, confidence: float) -> tuple[float, float]:
+    values = values[~np.isnan(values)]
+    if values.size == 0:
+        return float("nan"), float("nan")
+    tail = (1 - confidence) / 2 * 100
+    low, high = np.percentile(values, [tail, 100 - tail])
+    return float(low), float(high)
+
+
 def iqm_interval(
     values: Sequence[float] | np.ndarray, reps: int = 2000, confidence: float = 0.95, seed: int = 0
 ) -> tuple[float, float, float]:
-    """The IQM over one cell's runs and its bootstrap interval (one stratum)."""
-    return interval([values], lambda g: iqm(g[0]), reps, confidence, seed)
+    """The IQM over one cell's runs and its bootstrap interval (one stratum). All replicates
+    in one trim_mean call: the same draws as `interval`, a few hundred times faster."""
+    data = np.asarray(values, dtype=float)
+    point = iqm(data)
+    if data.size < 2:
+        return point, float("nan"), float("nan")
+    replicates = stats.trim_mean(data[resampled(data.size, reps, seed)], 0.25, axis=1)
+    return (point, *percentile_interval(replicates, confidence))
+
+
+def ratio_interval(
+    numerator: np.ndarray,
+    denominator: np.ndarray,
+    reps: int = 2000,
+    confidence: float = 0.95,
+    seed: int = 0,
+) -> tuple[float, float, float]:
+    """IQM(numerator) / IQM(denominator) over paired runs (resampled together), with its
+    interval; nan where the denominator's IQM is 0."""
+    a, b = np.asarray(numerator, dtype=float), np.asarray(denominator, dtype=float)
+    below = iqm(b)
+    point = iqm(a) / below if below else float("nan")
+    if a.size < 2:
+        return point, float("nan"), float("nan")
+    index = resampled(a.size, reps, seed)
+    tops = stats.trim_mean(a[index], 0.25, axis=1)
+    bottoms = stats.trim_mean(b[index], 0.25, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratios = np.where(bottoms != 0, tops / np.where(bottoms != 0, bottoms, 1), np.nan)
+    return (point, *percentile_interval(ratios, confidence))
 
 
 def pairwise_improvement(x: np.ndarray, y: np.ndarray) -> float:

@@ -63,6 +63,17 @@ def test_mistakes_name_the_file_and_key(tmp_path: Path, text: str, message: str)
     assert message in str(caught.value)
 
 
+def test_sample_efficiency_may_read_another_curve(tmp_path: Path) -> None:
+    path = write(tmp_path, "seeds = 2\n" + TASK + 'efficiency_metric = "return"\n')
+    (task,) = load_experiment(path).tasks
+    assert (task.efficiency_metric, task.efficiency_direction) == ("return", "up")
+    (task,) = load_experiment(write(tmp_path, "seeds = 2\n" + TASK)).tasks
+    assert (task.efficiency_metric, task.efficiency_direction) == ("failure", "down")
+    path = write(tmp_path, "seeds = 2\n" + TASK + 'efficiency_metric = "length"\n')
+    with pytest.raises(FuzzcError, match="tasks.cartpole.efficiency_direction: missing"):
+        load_experiment(path)
+
+
 def test_bad_toml_names_its_line(tmp_path: Path) -> None:
     path = write(tmp_path, "seeds = 2\nname = \n")
     with pytest.raises(FuzzcError, match=r"not valid TOML: .*line 2"):

@@ -52,8 +52,9 @@ def test_the_report_holds_the_table_and_the_plots(tiny: Path) -> None:
     text = (tiny / "RESULTS.md").read_text(encoding="utf-8")
     assert "| task / metric | drl | rules | advisory-additive | supervisory |" in text
     assert re.search(r"\| failure \| [\d.]+ \[[\d.]+, [\d.]+\] \|", text)
-    for row in ("sample efficiency vs drl", "robustness (shift / no shift)", "rules / terms"):
-        assert f"| {row} |" in text
+    for row in ("sample efficiency vs drl (failure)", "robustness (shift / no shift;", "rules /"):
+        assert f"| {row}" in text
+    assert "| P(better than drl) | (reference) |" in text
     assert "- command: `fuzzc experiment" in text and "wall time" in text and "torch" in text
     data = json.loads((tiny / "results.json").read_text(encoding="utf-8"))
     assert {(c["task"], c["variant"]) for c in data["cells"]} == {("cartpole", v) for v in VARIANTS}

@@ -64,3 +64,19 @@ def test_performance_profile_and_verdicts() -> None:
     assert stats.verdict(0.1, 0.4, 0.5) == "worse"
     assert stats.verdict(0.4, 0.6, 0.5) == "undecided"
     assert stats.verdict(math.nan, math.nan, 0.5) == "undecided"
+
+
+def test_the_vectorised_iqm_interval_draws_what_the_general_one_draws() -> None:
+    values = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    general = stats.interval([values], lambda g: stats.iqm(g[0]), reps=400, seed=5)
+    assert stats.iqm_interval(values, reps=400, seed=5) == pytest.approx(general)
+
+
+def test_a_ratio_of_paired_iqms() -> None:
+    assert stats.ratio_interval(np.array([2.0, 4.0, 6.0]), np.array([1.0, 2.0, 3.0])) == (
+        2.0,
+        2.0,
+        2.0,
+    )
+    point, low, high = stats.ratio_interval(np.array([1.0, 1.0]), np.array([0.0, 0.0]))
+    assert math.isnan(point) and math.isnan(low)  # nothing to be relative to

@@ -12,6 +12,9 @@ Without `rules` it is the DRL-only baseline. A run directory holds:
     checkpoint.pt   networks, optimiser and random state (atomic; `resume=True` continues it)
     learned.fz      the rules with the learned parameters, written by the `fuzzc fit` exporter
     evaluation.json the final evaluation (the environment's metrics and the shield's share)
+    verification.json with `verify`: each property the expert rules prove, rerun on the learned
+                    ones; with verify="refuse" a learned file that loses one is written as
+                    learned.unverified.fz instead of learned.fz, and train raises
     evaluations.csv with `eval_every`: deterministic evaluations at step 0 and every N steps
                     (a sample-efficiency curve; resumed runs keep the rows the checkpoint covers)
 
@@ -39,6 +42,7 @@ from fuzzc.errors import FuzzcError
 from fuzzc.files import write_atomic
 
 ALGOS = ("ppo", "sac")
+VERIFY_MODES = ("off", "refuse", "warn")
 CONFIG_VERSION = 1
 
 
@@ -70,6 +74,7 @@ class TrainConfig:
     checkpoint_every: int = 0  # steps; 0: only at the end
     eval_episodes: int = 10
     eval_every: int = 0  # steps between curve evaluations (evaluations.csv); 0: none
+    verify: str = "off"  # off | refuse | warn: hold learned.fz to what the expert rules prove
     curve_episodes: int = 5  # episodes per curve point: few, so the curve stays cheap
     mode: str = "exact"  # how the rules are compiled
     threads: int = 1
@@ -93,6 +98,10 @@ class TrainConfig:
             raise FuzzcError("--threads must be at least 1")
         if self.critic_warmup < 0 or self.critic_warmup >= self.steps:
             raise FuzzcError("--critic-warmup must lie between 0 and --steps")
+        if self.verify not in VERIFY_MODES:
+            raise FuzzcError(f"unknown verify mode {self.verify!r}", hint="off, refuse or warn")
+        if self.verify != "off" and self.rules is None:
+            raise FuzzcError("--verify needs --rules")
         if self.eval_every < 0:
             raise FuzzcError("--eval-every must be 0 (none) or a number of steps")
         if self.curve_episodes < 1:
@@ -278,6 +287,7 @@ class TrainSummary:
     episodes: int
     evaluation: dict[str, Any]
     learned: Path | None
+    broken: list[str] = field(default_factory=list)  # guarantees learning lost (verify="warn")
 
 
 Progress = Callable[[dict[str, Any]], None]
@@ -314,6 +324,8 @@ RUN_FILES = (
     "learned.fz",
     "evaluation.json",
     "evaluations.csv",
+    "verification.json",
+    "learned.unverified.fz",
 )
 
 # Curve points and final evaluations run on episode seeds offset from the training seeds, so no
@@ -439,13 +451,53 @@ def train(
     curve.close()
     log.close()
     learned_path = None
-    if hybrid:
-        learned_path = out / "learned.fz"
-        write_atomic(learned_path, learned_text(agent, source))
+    broken: list[str] = []
     evaluation = evaluate_agent(agent, config, config.eval_episodes, config.seed + EVAL_SEED_OFFSET)
     write_atomic(out / "evaluation.json", json.dumps(evaluation, indent=2) + "\n")
     learner.close()
-    return TrainSummary(out, learner.step, learner.tracker.total, evaluation, learned_path)
+    if hybrid:
+        text = learned_text(agent, source)
+        if config.verify != "off":
+            broken = verify_learned(agent, config)
+        if broken and config.verify == "refuse":
+            # The work is kept (checkpoint, evaluation, the rules themselves), just not as the
+            # run's learned rules: a person decides what to do with them.
+            (out / "learned.fz").unlink(missing_ok=True)
+            write_atomic(out / "learned.unverified.fz", text)
+            raise FuzzcError(
+                f"learning broke {len(broken)} guarantee(s) the expert rules prove: "
+                + "; ".join(broken),
+                hint=f"the learned rules are in {out / 'learned.unverified.fz'}, not learned.fz "
+                "(--verify-warn writes them anyway); details in verification.json",
+            )
+        learned_path = out / "learned.fz"
+        write_atomic(learned_path, text)
+        (out / "learned.unverified.fz").unlink(missing_ok=True)
+    return TrainSummary(out, learner.step, learner.tracker.total, evaluation, learned_path, broken)
+
+
+def verify_learned(agent: Agent, config: TrainConfig) -> list[str]:
+    """Rerun every property the expert rules prove on the learned ones (verification.json);
+    the names of those no longer proved."""
+    from fuzzc.agents.controller import bind
+    from fuzzc.agents.fusion import learned_system
+    from fuzzc.analysis.verify import kept_guarantees
+
+    assert agent.system is not None and agent.layer is not None
+    obs_space, space = _spaces(config.env_id, _env_kwargs(config))
+    binding = bind(agent.system, config.env_id, obs_space, space)
+    discrete = hasattr(space, "n")
+    bounds = {}
+    for output, dim in zip(agent.system.outputs, binding.actions, strict=True):
+        if dim is not None:
+            low, high = (0.0, float(space.n - 1)) if discrete else (space.low[dim], space.high[dim])
+            bounds[output.name] = (float(low), float(high))
+    results = kept_guarantees(
+        agent.system, learned_system(agent.layer), action_bounds=bounds, discrete=discrete
+    )
+    report = {"guarantees": [g.to_data() for g in results]}
+    write_atomic(config.out / "verification.json", json.dumps(report, indent=2) + "\n")
+    return [f"{g.name} ({g.learned.verdict})" for g in results if not g.kept]
 
 
 class Curve:

@@ -116,6 +116,7 @@ EnvKwargs = Annotated[
     list[str] | None,
     typer.Option(
         "--env-kwarg",
+        metavar="KEY=VALUE",
         help="KEY=VALUE for gymnasium.make (VALUE as JSON, else text); repeatable.",
     ),
 ]

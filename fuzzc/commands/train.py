@@ -150,6 +150,16 @@ def train(
     curve_episodes: Annotated[
         int, typer.Option("--curve-episodes", help="Episodes per curve evaluation.")
     ] = 5,
+    verify: Annotated[
+        bool,
+        flag(
+            "--verify",
+            help="Refuse learned rules that lose a property the expert rules prove (fuzzc verify).",
+        ),
+    ] = False,
+    verify_warn: Annotated[
+        bool, flag("--verify-warn", help="As --verify, but only warn and keep learned.fz.")
+    ] = False,
     resume: Annotated[
         bool, flag("--resume", help="Continue the run in --out (with its own settings).")
     ] = False,
@@ -202,6 +212,7 @@ def train(
             eval_every=eval_every,
             curve_episodes=curve_episodes,
             threads=threads,
+            verify="warn" if verify_warn else "refuse" if verify else "off",
         )
         columns = (
             TextColumn("{task.description}"),
@@ -247,6 +258,17 @@ def train(
         )
         if summary.learned is not None:
             console.print(f"learned rules: {summary.learned}")
+        if summary.broken:
+            err_console.print(
+                f"warning: learning broke {len(summary.broken)} guarantee(s) the expert rules "
+                f"prove: {'; '.join(summary.broken)} (see {out / 'verification.json'})",
+                style="yellow",
+                markup=False,
+            )
+        elif config.verify != "off" and summary.learned is not None:
+            console.print(
+                f"verified: the learned rules keep every guarantee ({out}/verification.json)"
+            )
 
 
 def evaluate(

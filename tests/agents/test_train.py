@@ -359,3 +359,32 @@ def test_a_damaged_checkpoint_is_one_line_for_resume_and_evaluate(tmp_path: Path
         result = runner.invoke(app, args)
         assert result.exit_code == 1, result.output
         assert "not a readable checkpoint" in result.output and "Traceback" not in result.output
+
+
+def test_verify_refuses_learned_rules_that_lose_a_guarantee(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # rules/steer.fz proves `monotone decreasing in yaw`; "learning" that flips the tracking
+    # law's yaw gain loses it.
+    source = (RULES / "steer.fz").read_text()
+    lane = {"env_id": "fuzzc/LaneKeep-v0", "rules": RULES / "steer.fz", "steps": 256}
+    kept = train(small(tmp_path / "kept", verify="refuse", **lane))
+    report = json.loads((tmp_path / "kept" / "verification.json").read_text())
+    assert kept.learned is not None and not kept.broken
+    names = {g["property"] for g in report["guarantees"]}
+    assert "steering monotone decreasing in yaw" in names
+    assert all(g["kept"] for g in report["guarantees"])
+
+    broken = parse_text(source.replace("yaw=-0.5", "yaw=0.5"))
+    monkeypatch.setattr("fuzzc.agents.fusion.learned_system", lambda layer: broken)
+    out = tmp_path / "broken"
+    with pytest.raises(FuzzcError, match=r"broke 1 guarantee.*monotone decreasing in yaw"):
+        train(small(out, verify="refuse", **lane))
+    assert not (out / "learned.fz").exists()
+    assert "yaw=0.5" in (out / "learned.unverified.fz").read_text()
+    assert (out / "evaluation.json").exists() and (out / "checkpoint.pt").exists()
+    warned = train(small(out, verify="warn", **lane), force=True)
+    assert warned.broken == ["steering monotone decreasing in yaw (refuted)"]
+    assert warned.learned is not None and not (out / "learned.unverified.fz").exists()
+    with pytest.raises(FuzzcError, match="--verify needs --rules"):
+        small(tmp_path / "x", rules=None, verify="refuse")

@@ -57,6 +57,9 @@ class Checkpoint:
     # SAMPLE_ROWS training inputs (to measure what rounding or simplifying costs, and rule use).
     source: str = ""
     sample: torch.Tensor | None = None
+    # The compiled module's parameter layout: "packed" since 2026-12; files without the field
+    # were written by the named layout, whose optimizer state cannot resume a packed module.
+    layout: str = "packed"
 
     def to_data(self) -> dict[str, Any]:
         return {
@@ -77,6 +80,7 @@ class Checkpoint:
             "finished": self.finished,
             "source": self.source,
             "sample": self.sample,
+            "layout": self.layout,
         }
 
     @classmethod
@@ -105,6 +109,7 @@ class Checkpoint:
                 finished=bool(data["finished"]),
                 source=str(data.get("source", "")),
                 sample=data.get("sample"),
+                layout=str(data.get("layout", "named")),
             )
         except KeyError as err:
             raise FuzzcError(f"{where}: checkpoint lacks the field {err.args[0]!r}") from None

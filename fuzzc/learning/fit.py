@@ -648,6 +648,11 @@ def _resume(
     if not path.exists():
         raise FuzzcError(f"--resume: no checkpoint at {path}", hint="start without --resume")
     checkpoint = load_checkpoint(path)
+    if checkpoint.layout != module.layout:  # an older fuzzc's: its optimizer state cannot fit
+        raise FuzzcError(
+            f"--resume: {path} was written by an older fuzzc ({checkpoint.layout} parameters)",
+            hint="start a new run; `fuzzc export-learned` still reads this checkpoint",
+        )
     if checkpoint.system != system:
         raise FuzzcError(f"--resume: {path} was trained from different rules")
     if checkpoint.data_digest != data.digest:

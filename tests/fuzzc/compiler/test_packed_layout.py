@@ -157,3 +157,25 @@ def test_rules_that_miss_a_combination_are_no_grid() -> None:
     block = system.rule_blocks[0]
     fewer = replace(system, rule_blocks=(replace(block, rules=block.rules[:-1]),))
     assert compile_system(fewer, "smooth").engine.grid is None
+
+
+def test_resuming_a_checkpoint_of_the_named_layout_is_one_clear_error(tmp_path: Path) -> None:
+    from fuzzc.errors import FuzzcError
+    from fuzzc.learning import fit
+    from fuzzc.learning.checkpoint import load_checkpoint
+
+    system = parse(TIP, "tip.fz")
+    named = compile_system(system, "smooth", torch.float64, layout="named")
+    state = named.state_dict()
+    old = Checkpoint(
+        system, {"dtype": "float64"}, state, {}, torch.get_rng_state(), 1, state, 0.5, 1
+    )
+    data = old.to_data()
+    del data["layout"]  # as written before the field existed
+    torch.save(data, tmp_path / "last.pt")
+    assert load_checkpoint(tmp_path).layout == "named"
+    module = compile_system(system, "smooth", torch.float64)
+    with pytest.raises(FuzzcError, match="written by an older fuzzc .named parameters.") as err:
+        fit._resume(tmp_path, system, None, None, module, None, None)  # type: ignore[arg-type]
+    assert "export-learned" in (err.value.hint or "")
+    assert export_checkpoint(tmp_path).system.inputs == named.to_ir().inputs

@@ -11,6 +11,7 @@ from fuzzc.commands import (
     bench,
     experiment,
     explain,
+    export_policy,
     interop,
     language,
     learning,
@@ -38,6 +39,7 @@ for commands in (
     experiment,
     explain,
     verify,
+    export_policy,
     bench,
 ):
     commands.register(app)

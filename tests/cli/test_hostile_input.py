@@ -128,6 +128,7 @@ ROWS: list[Row] = [
     # A run directory is a folder: its hostile cases fail before anything is written.
     Row("record", ("record", IN, "--max-steps", "2", "-o", "run.gif"), "dir"),
     Row("verify", ("verify", IN, "--max-boxes", "20", "--time-limit", "1"), "fz"),
+    Row("export-policy", ("export-policy", IN, "-o", "policy.onnx"), "dir"),
     Row("bench", ("bench", IN, "--points", "64", "--rows", "4", "--seconds", "0.2"), "fz"),
     Row("experiment", ("experiment", IN, "--dry-run"), "toml", expect={"truncated": EITHER}),
 ]

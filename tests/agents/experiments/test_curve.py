@@ -52,19 +52,17 @@ def test_an_interrupted_run_resumes_its_curve_without_duplicates(tmp_path: Path)
 
     with pytest.raises(KeyboardInterrupt):
         train(small(broken), progress=stop)
-    assert [int(r["step"]) for r in rows(broken / "evaluations.csv")] == [0, 256, 512, 768]
+    before = rows(broken / "evaluations.csv")
+    assert [int(r["step"]) for r in before] == [0, 256, 512, 768]
     train(small(broken), resume=True)
     resumed = rows(broken / "evaluations.csv")
+    # The checkpoint (512) covers the first three rows: kept as written; the 768 row of the
+    # killed part is dropped and evaluated again, once. (Whether the resumed training itself
+    # matches the unbroken run is the learners' property, tests/agents/test_train.py.)
     assert [r["step"] for r in resumed] == [r["step"] for r in curve]
-    # Equal up to float summation order (the fuzzy forward may split a batch across threads).
-    for got, want in zip(resumed, curve, strict=True):
-        assert got.keys() == want.keys()
-        for key, value in want.items():
-            assert (
-                (got[key] == value)
-                if value == ""
-                else float(got[key]) == pytest.approx(float(value), rel=1e-6, abs=1e-9)
-            )
+    assert resumed[:3] == before[:3]
+    # Step 0 is the same warm start in both runs (up to float summation order).
+    assert float(resumed[0]["return"]) == pytest.approx(float(curve[0]["return"]), rel=1e-6)
 
 
 def test_eval_every_must_not_be_negative(tmp_path: Path) -> None:

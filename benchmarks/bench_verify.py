@@ -8,7 +8,10 @@ the extremes of `--samples` uniform random inputs and of the box centres the sea
 (exact mode, float64, fixed seed), the gap between the two at each end (proven minus sampled:
 0 is tight; the sampled range can only lie inside the proven one), the boxes explored and the
 seconds. Then every safety constraint's two proofs (the rule file, the supervisory guarantee)
-with their verdicts and time.
+with their verdicts and time; then every `monotone` declaration of the shipped files and of
+examples/monotone.fz, and, for each file, every (output, input, direction) the file could have
+declared, to show how often the slope bounds settle a monotonicity that holds and how fast a
+false one is refuted.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from fuzzc.commands.verify import action_bounds
 from fuzzc.language.parser import parse
 
 RULES = Path(__file__).resolve().parents[1] / "rules"
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "monotone.fz"
 
 
 def sampled_extremes(concrete: Concrete, verifier: Verifier, n: int, seed: int) -> torch.Tensor:
@@ -87,6 +91,34 @@ def main() -> None:
             console.print(f"{path.stem}: action bounds read in {setup:.2f} s", style="dim")
     console.print(ranges)
     console.print(safety)
+    console.print(monotonicity(limits))
+
+
+def monotonicity(limits: Limits) -> Table:
+    table = Table(title="monotonicity: declared (*) and every other candidate")
+    for column in ("file", "property", "verdict", "boxes", "seconds", "detail"):
+        table.add_column(column, justify="right" if column in ("boxes", "seconds") else "left")
+    counts = {"proved": 0, "refuted": 0, "unknown": 0}
+    for path in [*sorted(RULES.glob("*.fz")), EXAMPLE]:
+        system = parse(path.read_text(), str(path))
+        verifier = Verifier(system, limits=limits)
+        declared = {(o.name, m.input, m.direction) for o in system.outputs for m in o.monotone}
+        for out in system.outputs:
+            for v in system.inputs:
+                for direction in ("increasing", "decreasing"):
+                    r = verifier.monotone(out.name, v.name, direction)
+                    counts[r.verdict] += 1
+                    star = "*" if (out.name, v.name, direction) in declared else ""
+                    table.add_row(
+                        path.stem,
+                        star + r.name,
+                        r.verdict,
+                        str(r.boxes),
+                        f"{r.seconds:.3f}",
+                        r.detail[:60],
+                    )
+    table.caption = ", ".join(f"{k} {v}" for k, v in counts.items())
+    return table
 
 
 if __name__ == "__main__":

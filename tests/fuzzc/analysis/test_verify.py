@@ -214,7 +214,13 @@ def test_condition_degrees_are_the_controllers_and_the_shields() -> None:
     first = system.rule_blocks[0]
     ours = concrete.degrees(conditions, (first.conjunction, first.disjunction), x)
     theirs = controller(x)[:, len(system.outputs) :]
-    torch.testing.assert_close(ours, theirs, rtol=0, atol=0)
+    # the controller compiles learnable sets in their stored (reparametrised) form, a few ulps
+    # off the file's numbers, which verify evaluates (verify.fixed)
+    learnable = system.learn is not None or any(
+        v.learn is not None or any(t.learn is not None for t in v.terms) for v in system.inputs
+    )
+    atol = 1e-12 if learnable else 0.0
+    torch.testing.assert_close(ours, theirs, rtol=0, atol=atol)
     bare = with_conditions(
         ir.FuzzySystem(system.name, system.inputs, system.outputs, (), safety=system.safety)
     )

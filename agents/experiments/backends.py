@@ -35,7 +35,8 @@ def attempt(run: Run) -> dict[str, Any]:
     except FuzzcError as err:
         return {"label": run.label, "done": "failed", "error": str(err), "wall_s": 0.0}
     except Exception as err:  # noqa: BLE001  (one run's crash must not lose the others)
-        message = f"{type(err).__name__}: {err}"
+        first = str(err).splitlines()[0] if str(err) else ""
+        message = f"{type(err).__name__}: {first}"  # one line: a tensor's repr can run to pages
         return {"label": run.label, "done": "failed", "error": message, "wall_s": 0.0}
 
 

@@ -54,7 +54,7 @@ def finished(run: Run) -> bool:
         stored = json.loads(marker.read_text(encoding="utf-8"))
     except ValueError:
         return False
-    same = stored.get("fingerprint") == json.loads(json.dumps(fingerprint(run)))
+    same = alike(stored.get("fingerprint", {}), json.loads(json.dumps(fingerprint(run))))
     return same and (run.out / "evaluation.json").exists() and (run.out / SHIFTED).exists()
 
 
@@ -78,7 +78,7 @@ def _trained(run: Run) -> str:
     out = run.out
     stored = _stored_config(out)
     wanted = config.to_data()
-    same = stored is not None and _without_out(stored) == _without_out(wanted)
+    same = stored is not None and alike(_without_out(stored), _without_out(wanted))
     if same and (out / "evaluation.json").exists():
         done = "evaluated"
     elif same and (out / "checkpoint.pt").exists():
@@ -100,6 +100,35 @@ def _trained(run: Run) -> str:
         agent.learner.close()
     write_atomic(out / SHIFTED, json.dumps(shifted, indent=2) + "\n")
     return done
+
+
+def _defaults() -> dict[str, Any]:
+    import dataclasses
+
+    from fuzzc.agents.train import TrainConfig
+
+    found = {}
+    for f in dataclasses.fields(TrainConfig):
+        if f.default is not dataclasses.MISSING:
+            found[f.name] = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            found[f.name] = f.default_factory()
+    return json.loads(json.dumps(found, default=str))
+
+
+def alike(stored: dict[str, Any], wanted: dict[str, Any]) -> bool:
+    """The same settings, where a key only one side has holds its default: a TrainConfig field
+    added later (with a default) does not make every finished run look foreign."""
+    defaults = _defaults()
+    missing = object()
+    for key in stored.keys() | wanted.keys():
+        old, new = stored.get(key, missing), wanted.get(key, missing)
+        if old == new:
+            continue
+        other = new if old is missing else old if new is missing else missing
+        if other is missing or key not in defaults or other != defaults[key]:
+            return False
+    return True
 
 
 def _stored_config(out: Path) -> dict[str, Any] | None:

@@ -288,6 +288,7 @@ class FuzzyLayer(nn.Module):
                 continue  # an output that drives no action advises nothing here
             rules = tuple(rules_of.get(_copy_name(name, role), ()))
             self.columns.append(RoleOutput(role, name, column, action, rules))
+        self._role_outputs = len(layout)  # the module's outputs (some may drive no action)
         self._role_columns = {
             role: [c for c in self.columns if c.role == role] for role in ROLE_ORDER
         }
@@ -378,8 +379,7 @@ class FuzzyLayer(nn.Module):
         """Per role: for each action dimension, the output column that drives it (the last, as
         assignments in file order would leave it), whether one does, its degree column, and
         whether it has one; columns index `outputs`' layout (role columns, then degrees)."""
-        degree_of = {id(c): len(self.columns) + i for i, c in enumerate(self._degree_columns)}
-        position = {id(c): i for i, c in enumerate(self.columns)}
+        degree_of = {id(c): self._role_outputs + i for i, c in enumerate(self._degree_columns)}
         found = {}
         for role in ROLE_ORDER:
             value = [0] * self.action_dim
@@ -387,7 +387,7 @@ class FuzzyLayer(nn.Module):
             driven = [False] * self.action_dim
             graded = [False] * self.action_dim
             for c in self._role_columns[role]:
-                value[c.action] = position[id(c)]
+                value[c.action] = c.column
                 driven[c.action] = True
                 graded[c.action] = id(c) in degree_of
                 degree[c.action] = degree_of.get(id(c), 0)
@@ -407,7 +407,7 @@ class FuzzyLayer(nn.Module):
     @property
     def context_width(self) -> int:
         """Columns of `Advice.outputs`: what a learner may store to pass back as `outputs`."""
-        return len(self.columns) + len(self._degree_columns)
+        return self._role_outputs + len(self._degree_columns)
 
     def outputs(self, x: Tensor) -> Tensor:
         """The rules' numbers for a batch (N, inputs): each role column's value, then each
@@ -466,7 +466,7 @@ class FuzzyLayer(nn.Module):
         override = fire >= self.config.supervisory_threshold
         found = x[:, :0]
         if conditions and self._conditional:
-            start = len(self.columns) + len(self._degree_columns)
+            start = self.context_width
             if y.shape[1] > start:  # computed in the same pass
                 found = y[:, start:]
             else:

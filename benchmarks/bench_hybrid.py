@@ -52,10 +52,17 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--mode", default="exact", help="how the rules are compiled")
     parser.add_argument("--profile", action="store_true", help="where a hybrid run's time goes")
+    parser.add_argument(
+        "--no-learn-fuzzy",
+        dest="learn_fuzzy",
+        action="store_false",
+        help="keep the rules as written (where a file marks `learn`, the hybrid also learns them)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     table = Table(
-        title=f"hybrid overhead (median of {args.repeats} pairs; load at the start "
+        title=f"hybrid overhead (median of {args.repeats} pairs; rules "
+        f"{'learning' if args.learn_fuzzy else 'as written'}; load at the start "
         f"{os.getloadavg()[0]:.1f})"
     )
     columns = ("env", "algo", "steps", "DRL-only steps/s", "hybrid steps/s", "ratio", "≥ 0.9x")
@@ -72,6 +79,7 @@ def main() -> None:
                 n_envs=n_envs,
                 mode=args.mode,
                 learner=learner,
+                learn_fuzzy=args.learn_fuzzy,
             )
             if args.profile:
                 profile(config, RULES / rules)

@@ -10,11 +10,12 @@ import pytest
 import torch
 
 import fuzzc.agents.envs  # noqa: F401  (registers fuzzc/)
+from fuzzc.agents.controller import Binding
 from fuzzc.agents.fusion import FusionConfig, FuzzyLayer, FuzzyRegulariser
 from fuzzc.agents.hybrid import FusedPolicy
 from fuzzc.agents.networks import GaussianPolicy, MLPEncoder
 from fuzzc.agents.ppo import PPO, PPOConfig
-from fuzzc.api import load_system, parse_text
+from fuzzc.api import parse_text
 
 from .test_fusion import BINDING, ROLES, SPACE, random_features, roles_layer
 
@@ -34,8 +35,11 @@ def advice_both_ways(layer: FuzzyLayer, x: torch.Tensor) -> tuple[object, object
 
 
 def nav_layer() -> FuzzyLayer:
+    """rules/nav.fz with nothing marked `learn` (then the safety conditions join the pass)."""
     env = gym.make("fuzzc/DynamicNav-v0")
-    system = load_system(RULES / "nav.fz")
+    text = (RULES / "nav.fz").read_text()
+    system = parse_text("\n".join(line for line in text.splitlines() if line.strip() != "learn"))
+    assert system.learn is None or not system.learn.enabled
     return FuzzyLayer.build(
         system, "fuzzc/DynamicNav-v0", env.action_space, None, env.observation_space
     )
@@ -220,3 +224,28 @@ def test_the_regulariser_runs_only_where_the_rules_learn() -> None:
     learns.warmup(True)  # held by a critic warm-up: no gradient to give either
     learns.regularization()
     assert len(calls) == 1
+
+
+def test_an_output_that_drives_no_action_leaves_the_columns_in_place() -> None:
+    # w comes first and drives nothing: every other column of the module sits one further on.
+    text = ROLES.replace("system roles learn", "system roles").replace(
+        "output u [-2, 2] to action 0",
+        "output w [0, 1]\n    term hi constant(1)\n    defuzzifier weighted_average takagi_sugeno\n"
+        "    default 0\nend\noutput u [-2, 2] to action 0",
+    )
+    text = text.replace("    if b is high then v is right\n", "    if b is high then v is right\n"
+                        "    if a is pos then w is hi\n")  # fmt: skip
+    layer = FuzzyLayer(parse_text(text), Binding(("a", "b"), (None, 0, 1)), SPACE, FusionConfig())
+    assert layer.module.output_names[0] == "w@advisory"
+    x = random_features(layer.system, 200, seed=11)
+    with torch.no_grad():
+        y = layer.module(x)
+    names = list(layer.module.output_names)
+    fast, slow = advice_both_ways(layer, x)
+    for advice in (fast, slow):
+        assert torch.equal(advice.advisory[:, 0], y[:, names.index("u@advisory")])
+        assert torch.equal(advice.advisory[:, 1], y[:, names.index("v@advisory")])
+        assert torch.equal(advice.safe[:, 0], y[:, names.index("u@gating")])
+        assert torch.equal(advice.supervisory[:, 1], y[:, names.index("v@supervisory")])
+    for name in FIELDS:
+        assert torch.equal(getattr(fast, name), getattr(slow, name)), name

@@ -10,10 +10,10 @@ shows the best of `repeats` runs for each stage (time.perf_counter) and seconds 
 rules: a constant last column is linear growth (the 100-rule row carries fixed costs).
 
 `--cli` times the command a user runs, `fuzzc compile FILE -o OUT.pt`, in a fresh process
-(Python start and every import included), median of `repeats`, next to the stages measured in
-one process: Python start with the CLI's imports, `import torch`, parse, check, compile (the
-module), save (the artifact) and the summary table's parameter counts. Target (issue 9): 10,000
-rules in under 2 s end to end.
+(Python start and every import included), median of `repeats`, next to its stages: the CLI's
+imports and `import torch` (each timed inside a fresh interpreter), then, in this process, parse,
+check, compile (the module), save (the artifact) and the summary table's parameter counts.
+Target (issue 9): 10,000 rules in under 2 s end to end.
 """
 
 from __future__ import annotations
@@ -121,7 +121,7 @@ def cli_table(sizes: list[int], repeats: int) -> Table:
     for column in (
         "rules",
         "CLI s",
-        "start+CLI imports s",
+        "CLI imports s",
         "import torch s",
         "parse s",
         "check s",

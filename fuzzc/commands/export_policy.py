@@ -159,6 +159,12 @@ def export_onnx(
 
     import torch
 
+    from fuzzc.agents.train import load_run
+
+    # The run is checked first: a wrong path is the user's error whatever is installed.
+    if not run.is_dir():
+        raise FuzzcError(f"{run}: not a run directory")
+    config, agent = load_run(run)
     try:
         import onnx
         import onnxruntime
@@ -167,11 +173,6 @@ def export_onnx(
             "export-policy --to onnx needs the onnx and onnxruntime packages",
             hint="pip install 'fuzzc-toolkit[onnx]'",
         ) from None
-    from fuzzc.agents.train import load_run
-
-    if not run.is_dir():
-        raise FuzzcError(f"{run}: not a run directory")
-    config, agent = load_run(run)
     graph = policy_graph(config, agent)
     rows = -(-rows // batch) * batch
     obs, features = _samples(config, agent, rows, seed)

@@ -164,6 +164,8 @@ def dropped_metadata(system: ir.FuzzySystem, fmt: str = "fis") -> list[str]:
             note(f"observation binding of {variable.name!r}", variable.span)
         if isinstance(variable, ir.OutputVariable) and variable.action is not None:
             note(f"action binding of {variable.name!r}", variable.span)
+        if isinstance(variable, ir.OutputVariable) and variable.monotone:
+            note(f"monotonicity declarations of {variable.name!r}", variable.span)
     for block in system.rule_blocks:
         if block.description:
             note(f"description of rule block {block.name!r}", block.span)

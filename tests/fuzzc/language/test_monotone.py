@@ -157,3 +157,12 @@ def test_malformed_declarations_are_located_syntax_errors(
 
 def test_the_ir_default_is_no_declaration() -> None:
     assert ir.OutputVariable("y", 0, 1).monotone == ()
+
+
+def test_exports_drop_the_declarations_and_say_so() -> None:
+    from fuzzc.interop.common import dropped_metadata
+
+    system = parse(_file("    monotone decreasing in drift\n"), "m.fz")
+    for fmt in ("fll", "fis", "fcl"):
+        assert "monotonicity declarations of 'speed' (at m.fz:9:1)" in dropped_metadata(system, fmt)
+    assert not any("monotonicity" in n for n in dropped_metadata(parse(_file(""), "m.fz")))

@@ -481,6 +481,9 @@ class _Evaluator:
         if kind == "proportional":
             active = stacked > 0.0
             total = torch.where(active, stacked, 0.0).sum(dim=1, keepdim=True)
+            # A row where nothing is active keeps its degrees; dividing them by its total of 0
+            # would still send NaN backward through the branch torch.where discards.
+            total = torch.where(total > 0, total, 1.0)
             stacked = torch.where(active, stacked / total, stacked)
             masks = active
         elif kind == "threshold":
@@ -1256,10 +1259,17 @@ def _weighted(
             weights = torch.where(has, weights + w, weights)
             any_term = any_term | has
     weighted_sum = torch.where(any_term, weighted_sum, nan)
-    y = weighted_sum / weights
+    # Where no rule fires the weights sum to 0 and fuzzylite's value is 0 / 0 (the default then
+    # applies). Dividing by that 0 would send NaN backward through torch.where even though the
+    # default wins, so those rows divide by 1 and take the undifferentiated 0 / 0 instead.
+    nothing = weights == 0
+    divisor = torch.where(nothing, 1.0, weights)
+    y = weighted_sum / divisor
+    degenerate = weighted_sum.detach() / weights.detach()
     if kind == "weighted_sum":
-        y = y * weights
-    return y
+        y = y * divisor
+        degenerate = degenerate * weights.detach()
+    return torch.where(nothing, degenerate, y)
 
 
 def finalise(out: ir.OutputVariable, raw: Tensor, previous: Tensor) -> tuple[Tensor, Tensor]:

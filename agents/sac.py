@@ -317,6 +317,9 @@ class SAC(Learner):
             parameter.grad = None
         actor_loss.backward()
         self.actor_optimizer.step()
+        # The fused kernel writes the parameters without moving their version counters, on which
+        # the compiled rules key their graph-free plan (next actions, rollouts): move them here.
+        torch.autograd.graph.increment_version(self.actor_parameters)
         for parameter in self._trainable_critic:
             parameter.requires_grad_(True)
 

@@ -17,6 +17,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+from fuzzc.agents import common
 from fuzzc.agents.controller import run_rules
 from fuzzc.agents.train import TrainConfig, build_agent, evaluate_agent, train
 from fuzzc.api import load_system, parse_text
@@ -254,6 +255,87 @@ def test_a_killed_run_resumes_to_the_unbroken_result(tmp_path: Path) -> None:
 
     assert comparable(broken) == comparable(whole)
     assert (broken / "learned.fz").read_text() == (whole / "learned.fz").read_text()
+    assert json.loads((broken / "evaluation.json").read_text()) == json.loads(
+        (whole / "evaluation.json").read_text()
+    )
+
+
+def everything_learns(tmp_path: Path) -> Path:
+    """pendulum.fz with `learn` for the whole system: every set and rule weight learns."""
+    environment = 'environment "fuzzc/DriftPendulum-v0"\n'
+    assert environment in LEARNING
+    path = tmp_path / "pendulum_all_learn.fz"
+    path.write_text(LEARNING.replace(environment, environment + "learn\n"), encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize(
+    ("algo", "learner", "steps"),
+    [
+        ("ppo", {"n_steps": 128}, 512),
+        ("sac", {"learning_starts": 64, "batch_size": 32, "hidden": (32, 32)}, 128),
+    ],
+)
+def test_the_rollout_acts_on_the_learned_sets(
+    tmp_path: Path, algo: str, learner: dict[str, object], steps: int
+) -> None:
+    # Fused Adam writes parameters without moving their version counters, on which the
+    # compiled module keys its graph-free plan (rollouts, evaluation): the learners move them.
+    path = everything_learns(tmp_path)
+    config = small(
+        tmp_path / "run", rules=path, algo=algo, learner=learner, steps=steps, fuzzy_lr=0.05
+    )
+    config = replace(config, n_envs=2 if algo == "ppo" else 1)
+    agent = build_agent(config, load_system(path))
+    module = agent.layer.module
+    x = torch.tensor([[0.1, 0.5, 1.0], [0.3, -1.0, 0.9], [-2.0, 3.0, 0.5]])
+    with torch.no_grad():
+        before = module(x)
+    agent.learner.learn()
+    with torch.no_grad():
+        acted = module(x)  # the graph-free path a rollout takes
+    learned = module(x).detach()  # the graph the update differentiates
+    agent.learner.close()
+    assert not torch.equal(learned, before)
+    assert torch.equal(acted, learned)
+
+
+def test_a_run_whose_rules_learn_resumes_to_the_unbroken_result(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # In process, killed between two checkpoints: the rows past the one at 512 are redone.
+    path = everything_learns(tmp_path)
+
+    def config(out: Path) -> TrainConfig:
+        return small(out, rules=path, steps=1536, checkpoint_every=512, fuzzy_lr=0.05)
+
+    train(config(tmp_path / "whole"))
+    append = common.MetricsLog.append
+
+    def killed_after_768(log: common.MetricsLog, row: dict[str, object]) -> None:
+        append(log, row)
+        if float(row["step"]) >= 768:  # type: ignore[arg-type]
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(common.MetricsLog, "append", killed_after_768)
+    with pytest.raises(KeyboardInterrupt):
+        train(config(tmp_path / "broken"))
+    monkeypatch.setattr(common.MetricsLog, "append", append)
+    assert not (tmp_path / "broken" / "learned.fz").exists()
+    train(config(tmp_path / "broken"), resume=True)
+
+    def comparable(out: Path) -> list[dict[str, str]]:
+        return [
+            {k: v for k, v in r.items() if k != "steps_per_second"}
+            for r in rows(out / "metrics.csv")
+        ]
+
+    whole, broken = tmp_path / "whole", tmp_path / "broken"
+    assert [int(r["step"]) for r in comparable(broken)] == list(range(256, 1537, 256))
+    assert comparable(broken) == comparable(whole)
+    learned = (whole / "learned.fz").read_text()
+    assert load_system(whole / "learned.fz") != load_system(path)  # the sets did learn
+    assert (broken / "learned.fz").read_text() == learned
     assert json.loads((broken / "evaluation.json").read_text()) == json.loads(
         (whole / "evaluation.json").read_text()
     )

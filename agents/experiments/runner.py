@@ -19,7 +19,7 @@ from typing import Any
 from fuzzc.agents.experiments import backends, cells, plan, report, results
 from fuzzc.agents.experiments.config import Experiment
 from fuzzc.errors import FuzzcError
-from fuzzc.files import write_atomic
+from fuzzc.files import check_writable, write_atomic
 
 Started = Callable[[str, int], None]  # (phase, how many runs), before a phase
 Done = Callable[[dict[str, Any]], None]
@@ -80,7 +80,11 @@ def run_experiment(
         raise FuzzcError(f"--out {out}: exists and is not a directory")
     check_builds(experiment)
     workers = workers or experiment.workers or os.cpu_count() or 1
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        check_writable(out / "results.json")
+    except OSError as err:
+        raise FuzzcError(f"--out {out}: cannot write there ({err.strerror})") from None
     if force:  # every run is redone: its marker goes first, so a stopped --force resumes as one
         for marker in (*out.glob("runs/**/run.json"), *out.glob("tuning/**/run.json")):
             marker.unlink()

@@ -124,3 +124,11 @@ def test_ray_gives_the_local_table(tiny: Path, tmp_path: Path) -> None:
     out = tmp_path / "ray"
     run(out, "--backend", "ray", "--workers", "2")
     assert table(out) == table(tiny)
+
+
+def test_an_out_that_cannot_be_made_is_one_line(tmp_path: Path) -> None:
+    (tmp_path / "file").write_text("keep me")
+    result = runner.invoke(app, ["experiment", str(TINY), "--out", str(tmp_path / "file" / "x")])
+    assert result.exit_code == 1, result.output
+    assert "cannot write there" in result.output and "Traceback" not in result.output
+    assert (tmp_path / "file").read_text() == "keep me"

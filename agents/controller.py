@@ -533,3 +533,21 @@ def _run_side_by_side(
         if on_step is not None:
             on_step(step, len(envs) - len(running))
     return results
+
+
+def output_bounds(
+    system: ir.FuzzySystem, env_id: str, observation_space: Any, action_space: Any
+) -> tuple[dict[str, tuple[float, float]], bool]:
+    """Each action-driving output's action bounds (indices 0..n-1 for a Discrete space), and
+    whether the space is discrete: what `fuzzc verify` holds an actor's value to."""
+    binding = bind(system, env_id, observation_space, action_space)
+    discrete = hasattr(action_space, "n")
+    bounds = {}
+    for output, dim in zip(system.outputs, binding.actions, strict=True):
+        if dim is None:
+            continue
+        if discrete:
+            bounds[output.name] = (0.0, float(action_space.n - 1))
+        else:
+            bounds[output.name] = (float(action_space.low[dim]), float(action_space.high[dim]))
+    return bounds, discrete

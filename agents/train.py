@@ -479,19 +479,13 @@ def train(
 def verify_learned(agent: Agent, config: TrainConfig) -> list[str]:
     """Rerun every property the expert rules prove on the learned ones (verification.json);
     the names of those no longer proved."""
-    from fuzzc.agents.controller import bind
+    from fuzzc.agents.controller import output_bounds
     from fuzzc.agents.fusion import learned_system
     from fuzzc.analysis.verify import kept_guarantees
 
     assert agent.system is not None and agent.layer is not None
     obs_space, space = _spaces(config.env_id, _env_kwargs(config))
-    binding = bind(agent.system, config.env_id, obs_space, space)
-    discrete = hasattr(space, "n")
-    bounds = {}
-    for output, dim in zip(agent.system.outputs, binding.actions, strict=True):
-        if dim is not None:
-            low, high = (0.0, float(space.n - 1)) if discrete else (space.low[dim], space.high[dim])
-            bounds[output.name] = (float(low), float(high))
+    bounds, discrete = output_bounds(agent.system, config.env_id, obs_space, space)
     results = kept_guarantees(
         agent.system, learned_system(agent.layer), action_bounds=bounds, discrete=discrete
     )

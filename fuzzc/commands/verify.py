@@ -81,7 +81,7 @@ def action_bounds(system: Any) -> tuple[dict[str, tuple[float, float]] | None, b
     import gymnasium as gym
 
     import fuzzc.agents.envs  # noqa: F401  (registers fuzzc/)
-    from fuzzc.agents.controller import bind
+    from fuzzc.agents.controller import output_bounds
 
     try:
         env = gym.make(system.environment)
@@ -89,16 +89,7 @@ def action_bounds(system: Any) -> tuple[dict[str, tuple[float, float]] | None, b
         return None, False, f"environment {system.environment} unavailable ({err}): no bounds"
     space, observations = env.action_space, env.observation_space
     env.close()
-    binding = bind(system, system.environment, observations, space)
-    discrete = hasattr(space, "n")
-    bounds = {}
-    for out, dim in zip(system.outputs, binding.actions, strict=True):
-        if dim is None:
-            continue
-        if discrete:
-            bounds[out.name] = (0.0, float(space.n - 1))
-        else:
-            bounds[out.name] = (float(space.low[dim]), float(space.high[dim]))
+    bounds, discrete = output_bounds(system, system.environment, observations, space)
     return bounds, discrete, f"action bounds of {system.environment}"
 
 

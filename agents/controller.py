@@ -36,6 +36,7 @@ from fuzzc import ir
 from fuzzc.agents.envs.features import feature_matrix
 from fuzzc.environments import ACTIONS, FEATURES
 from fuzzc.errors import FuzzcError, suggest
+from fuzzc.language.check import safety_operator_problems
 
 SAFETY_THRESHOLD = 0.5
 
@@ -196,7 +197,9 @@ def with_conditions(system: ir.FuzzySystem) -> ir.FuzzySystem:
     if not conditional:
         return system
     inputs = {v.name for v in system.inputs}
-    template = system.rule_blocks[0] if system.rule_blocks else ir.RuleBlock("safety")
+    template = ir.safety_block(system)
+    for message, span, hint in safety_operator_problems(system):
+        raise FuzzcError(message, span, hint=hint)
     outputs, rules = [], []
     for i, constraint in enumerate(conditional):
         for p in ir.propositions(constraint.condition):

@@ -392,6 +392,11 @@ def propositions(expression: Expression) -> Iterator[Proposition]:
         yield from propositions(expression.right)
 
 
+def safety_block(system: FuzzySystem) -> RuleBlock:
+    """The block whose conjunction and disjunction evaluate the safety conditions: the first."""
+    return system.rule_blocks[0] if system.rule_blocks else RuleBlock("safety")
+
+
 def strip_spans(obj):  # type: ignore[no-untyped-def]
     """A copy without source spans (spans never affect equality; this is for printing reprs)."""
     if isinstance(obj, tuple):

@@ -250,7 +250,7 @@ def condition_degrees(system: ir.FuzzySystem, x: torch.Tensor) -> torch.Tensor:
     if not conditional:
         return x.new_zeros((x.shape[0], 0), dtype=torch.float64)
     inputs = {v.name for v in system.inputs}
-    template = system.rule_blocks[0] if system.rule_blocks else ir.RuleBlock("safety")
+    template = ir.safety_block(system)
     outputs, rules = [], []
     for i, constraint in enumerate(conditional):
         assert constraint.condition is not None

@@ -43,6 +43,7 @@ from fuzzc import ir
 from fuzzc.analysis.abstract import MAYBE, NO, YES, AbstractSystem, Bound, Box
 from fuzzc.analysis.intervals import Interval, Unsupported
 from fuzzc.errors import FuzzcError
+from fuzzc.language.check import safety_operator_problems
 
 SAFETY_THRESHOLD = 0.5  # agents.controller.SAFETY_THRESHOLD: a condition applies from here
 THRESHOLD_MARGIN = 1e-6
@@ -318,7 +319,9 @@ class Verifier:
                 raise FuzzcError(f"--box {name}={lo}:{hi}: expected finite lo <= hi")
             root[name] = Interval(lo, hi)
         self.root: Box = tuple(root[n] for n in names)
-        first = system.rule_blocks[0] if system.rule_blocks else ir.RuleBlock("")
+        for message, span, hint in safety_operator_problems(system):
+            raise FuzzcError(message, span, hint=hint)
+        first = ir.safety_block(system)
         self.rule_operators = (first.conjunction, first.disjunction)
         self.shield_operators = ("minimum", "maximum")  # the shield's bare template block
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -771,6 +771,37 @@ def _check_safety(system: ir.FuzzySystem, report: _Report) -> None:
             for node in _walk(c.condition):
                 if isinstance(node, ir.Proposition):
                     _check_proposition(system, node, consequent=False, report=report)
+    for message, span, hint in safety_operator_problems(system):
+        report.error(message, span, hint=hint)
+
+
+def safety_operator_problems(
+    system: ir.FuzzySystem,
+) -> Iterator[tuple[str, ir.Span | None, str]]:
+    """(message, span, hint) for each `and`/`or` of a safety condition its block cannot evaluate.
+
+    Conditions take their operators from the first rule block (`ir.safety_block`), so a file whose
+    first block says `conjunction none` cannot use `and` in a condition: the controller, `fuzzc
+    verify` and `fuzzc train` would all fail on it, so the checker says so first.
+    """
+    block = ir.safety_block(system)
+    for c in system.safety:
+        if c.condition is None:
+            continue
+        for node in _walk(c.condition):
+            for kind, word, operator in (
+                (ir.And, "and", block.conjunction),
+                (ir.Or, "or", block.disjunction),
+            ):
+                if isinstance(node, kind) and operator is None:
+                    setting = "conjunction" if word == "and" else "disjunction"
+                    yield (
+                        f"this safety condition uses '{word}' but rule block {block.name!r}, "
+                        f"whose operators the conditions use, has `{setting} none`",
+                        node.span or c.span,
+                        f"declare a {setting} in rule block {block.name!r}, e.g. "
+                        f"`{setting} {'minimum' if word == 'and' else 'maximum'}`",
+                    )
 
 
 def _check_monotone(system: ir.FuzzySystem, report: _Report) -> None:

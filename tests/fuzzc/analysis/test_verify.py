@@ -16,6 +16,7 @@ from fuzzc.analysis.verify import Concrete, Constraint, Limits, Verifier
 from fuzzc.cli import app
 from fuzzc.commands.verify import action_bounds, parse_property
 from fuzzc.compiler.compile import compile_system
+from fuzzc.errors import FuzzcError
 from fuzzc.language.parser import parse
 
 REPO = Path(__file__).resolve().parents[3]
@@ -312,3 +313,18 @@ def test_cli_bad_flags_fail_with_one_line(tmp_path: Path, argv: list[str], messa
     assert result.exit_code == 1
     assert message in result.stderr
     assert "Traceback" not in result.output
+
+
+def test_a_condition_the_first_block_cannot_evaluate_is_refused_up_front() -> None:
+    """Hypothesis found it: `or` in a condition, `disjunction none` in the first block. The
+    verifier crashed halfway through its search; now it and the controller refuse it at once."""
+    from fuzzc.agents.controller import with_conditions
+
+    text = BROKEN.replace("rules drive\n", "rules drive\n    disjunction none\n").replace(
+        "if gap is close then accel <= -0.5", "if gap is close or gap is far then accel <= -0.5"
+    )
+    system = parse(text, "broken.fz")
+    for build in (Verifier, with_conditions):
+        with pytest.raises(FuzzcError, match="uses 'or' but rule block 'drive'") as caught:
+            build(system)
+        assert caught.value.span is not None and caught.value.span.line == 22

@@ -267,6 +267,20 @@ def test_and_without_a_conjunction_operator() -> None:
     assert message == "this rule uses 'and' but block 'r' has `conjunction none`"
 
 
+def test_a_safety_condition_needs_the_operator_of_the_first_block() -> None:
+    """Conditions are evaluated with the first block's operators: none there is an error."""
+    safety = "safety\n    if distance is close or heading is left then speed <= 0.5\nend\n"
+    text = HEADER + RULES.replace("rules r\n", "rules r\n    disjunction none\n") + safety
+    message, line, column, hint = only(text)
+    assert message == (
+        "this safety condition uses 'or' but rule block 'r', whose operators the conditions "
+        "use, has `disjunction none`"
+    )
+    assert text.splitlines()[line - 1][column - 1 :].startswith("distance is close or")
+    assert hint == "declare a disjunction in rule block 'r', e.g. `disjunction maximum`"
+    assert diagnose(HEADER + RULES + safety) == []
+
+
 def test_diagnostics_come_in_source_order() -> None:
     text = HEADER.replace("gaussian", "") + RULES.replace("clse", "").replace(
         "if distance is close then speed is slow", "if distance is clse then speed is slw"

@@ -245,12 +245,17 @@ def run_sb3(task: Task, seed: int, steps: int, episodes: int, every: int) -> Res
 
 
 # ------------------------------------------------------------------------------- reporting
+def _load() -> str:
+    """The 1, 5 and 15 minute load averages: on a shared machine each figure needs its load."""
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
 def print_row(result: Result, target: float) -> None:
     reached = result.reached(target)
     print(
         f"{result.algo:<5}{result.impl:<6}{result.seed:>5}{result.best:>10.1f}{result.final:>10.1f}"
         f"{reached if reached is not None else '-':>11}{result.train_seconds:>10.1f}"
-        f"{result.steps_per_second:>10.0f}",
+        f"{result.steps_per_second:>10.0f}   load {_load()}",
         flush=True,
     )
 
@@ -315,11 +320,11 @@ def paired_speed(task: Task, rounds: int, steps: int) -> dict[str, Any]:
         ratios.append(speeds["ours"] / speeds["sb3"])
         print(
             f"  round {seed}: ours {speeds['ours']:,.0f} steps/s, sb3 {speeds['sb3']:,.0f}, "
-            f"ratio {ratios[-1]:.2f}",
+            f"ratio {ratios[-1]:.2f} (load {_load()})",
             flush=True,
         )
     median = statistics.median(ratios)
-    print(f"  median ratio ours / sb3: {median:.2f}x (target >= 1.5x)")
+    print(f"  median ratio ours / sb3: {median:.2f}x (target >= 1.5x; load {_load()})")
     return {"algo": task.algo, "steps": steps, "ratios": ratios, "median_ratio": median}
 
 

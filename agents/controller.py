@@ -264,6 +264,9 @@ class RuleController:
     module: torch.nn.Module  # the system with its safety conditions (see `with_conditions`)
     action_space: Any
     limits: list[Limit] = field(default_factory=list)
+    # A file with gating or supervisory blocks acts through its roles, as a hybrid's step 0
+    # does (`fusion.rule_actions`): advisory value, gating blend, supervisory override, safety.
+    layer: Any = None
 
     @classmethod
     def build(
@@ -273,7 +276,9 @@ class RuleController:
         action_space: Any = None,
         mode: str = "exact",
         observation_space: Any = None,
+        roles: bool = True,
     ) -> RuleController:
+        """`roles=False` evaluates every block as one fuzzylite controller, roles ignored."""
         from fuzzc.compiler.compile import compile_system
 
         observed = any(v.observation is not None for v in system.inputs)
@@ -307,7 +312,15 @@ class RuleController:
                 condition, conditional = conditional, conditional + 1
             limits.append(Limit(outputs.index(constraint.output), lo, hi, condition))
         module = compile_system(with_conditions(system), mode=mode)
-        return cls(system, env_id, binding, module, action_space, limits)
+        layer = None
+        if roles and any(block.role in ("gating", "supervisory") for block in system.rule_blocks):
+            from fuzzc.agents.fusion import FusionConfig, FuzzyLayer
+
+            # Additive with lambda 1 whatever the file's fusion: with no actor, the rules'
+            # advisory value is the action (a mixture's prior share would scale it down).
+            config = FusionConfig(fusion="additive", weight=1.0, mode=mode)
+            layer = FuzzyLayer(system, binding, action_space, config)
+        return cls(system, env_id, binding, module, action_space, limits, layer)
 
     # ------------------------------------------------------------------------------- acting
     def features_matrix(
@@ -332,8 +345,21 @@ class RuleController:
         self, features: Sequence[Mapping[str, float]], obs: Sequence[Any] | None = None
     ) -> list[Any]:
         """One action per feature dict (and observation), in the action space's own type."""
-        y = self.outputs(self.features_matrix(features, obs)).numpy().astype(np.float64)
+        x = self.features_matrix(features, obs)
+        if self.layer is not None:
+            return list(self._role_actions(x))
+        y = self.outputs(x).numpy().astype(np.float64)
         return [self._to_action(row) for row in y]
+
+    def _role_actions(self, x: torch.Tensor) -> np.ndarray:
+        """Actions of a file with roles: what a hybrid with a zero actor executes."""
+        from fuzzc.agents.fusion import rule_actions
+
+        executed = self.layer.to_env(rule_actions(self.layer, x))
+        if hasattr(self.action_space, "n"):
+            return executed
+        space = self.action_space
+        return np.clip(executed, space.low, space.high).astype(space.dtype)
 
     def act(self, features: Mapping[str, float], obs: Any = None) -> Any:
         return self.actions([features], None if obs is None else [obs])[0]
@@ -345,6 +371,8 @@ class RuleController:
         named = torch.from_numpy(feature_matrix(features, self.binding.features))
         observed = None if obs is None else torch.as_tensor(obs, dtype=torch.float32)
         x = self.binding.gather(observed, named)
+        if self.layer is not None:
+            return self._role_actions(x)
         y = self.outputs(x).numpy().astype(np.float64)
         return np.stack([np.asarray(self._to_action(row)) for row in y])
 
@@ -436,8 +464,12 @@ def run_rules(
     mode: str = "exact",
     env_kwargs: Mapping[str, Any] | None = None,
     on_step: Callable[[int, int], None] | None = None,
+    roles: bool = True,
 ) -> RunReport:
     """Run `episodes` episodes (seeds seed, seed+1, ...) driven by the rules alone.
+
+    A file with gating or supervisory blocks acts through its roles, as a hybrid agent's
+    step 0 does; `roles=False` blends every block as one controller instead.
 
     `on_step(step, finished)` is called after every time step with how many episodes have
     finished (for a progress display).
@@ -475,7 +507,12 @@ def run_rules(
     except (TypeError, ValueError) as err:
         raise FuzzcError(f"environment settings for {env_id}: {err}") from None
     controller = RuleController.build(
-        system, env_id, envs[0].action_space, mode=mode, observation_space=envs[0].observation_space
+        system,
+        env_id,
+        envs[0].action_space,
+        mode=mode,
+        observation_space=envs[0].observation_space,
+        roles=roles,
     )
     # One batch of a few rows per step: threads only add overhead. Restored afterwards so a
     # caller's own torch work keeps its setting.

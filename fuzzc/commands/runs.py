@@ -55,6 +55,14 @@ def run(
     ] = Shift.none,
     mode: Annotated[Mode, typer.Option("--mode", help="How the rules are compiled.")] = Mode.exact,
     env_kwarg: EnvKwargs = None,
+    blend: Annotated[
+        bool,
+        typer.Option(
+            "--blend",
+            help="Evaluate every rule block as one fuzzylite controller, ignoring roles "
+            "(default: gating and supervisory blocks act as a hybrid agent executes them).",
+        ),
+    ] = False,
     output: Annotated[
         Path | None,
         typer.Option("--output", "-o", help="Also write every episode's metrics as JSON here."),
@@ -91,6 +99,7 @@ def run(
                     mode=mode.value,
                     env_kwargs=parse_env_kwargs(env_kwarg or []),
                     on_step=show,
+                    roles=not blend,
                 )
         except FuzzcError as err:  # a binding error points into the file: show the line
             if err.source is None and err.span is not None and err.span.file == str(rules):
@@ -108,7 +117,12 @@ def run(
             table.add_row(name, _format(mean), _format(std), str(count))
         console.print(table)
         if output is not None:
-            data = {"rules": str(rules), "mode": mode.value, **report.to_data()}
+            data = {
+                "rules": str(rules),
+                "mode": mode.value,
+                "roles": not blend,
+                **report.to_data(),
+            }
             write_atomic(output, json.dumps(data, indent=2) + "\n")
 
 

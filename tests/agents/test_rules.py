@@ -21,8 +21,10 @@ def load(name: str):  # type: ignore[no-untyped-def]
 # Pass marks sit at the measured figure less the spread over seed sets (episodes e from seed S
 # are seeds S..S+e-1), measured with `run_rules` as in these tests:
 # - cart-pole, 4 episodes: 500.0 steps (the limit) for seeds 0, 100, 200;
-# - navigation, 40 episodes: success 0.90 (seed 0, the README's figure), over ten seed sets
-#   (0, 40, 80, 100, 140, 200, ..., 600) 0.775 to 0.925, mean 0.86;
+# - navigation, 40 episodes, the supervisory block acting as a role: success 0.825 (seed 0, the
+#   README's figure), over ten seed sets (0, 40, 80, 100, 140, 200, 300, ..., 600) 0.80 to 0.975,
+#   mean 0.88 (every block blended as one controller, `roles=False`: 0.90 at seed 0, 0.775 to
+#   0.925, mean 0.86);
 # - cluster, 10 episodes: SLA violations 0.69% (seed 0, the README's 0.7%), over nine seed sets
 #   0.38% to 0.90%;
 # - pendulum, 4 episodes: failure 0.0 and upright fraction 0.80 to 0.90 over eight seed sets;
@@ -37,7 +39,7 @@ def test_cartpole_rules_balance_for_the_whole_episode() -> None:
 
 def test_navigation_rules_reach_the_goal_as_often_as_measured() -> None:
     summary = run_rules(load("nav.fz"), episodes=40, seed=100).summary()
-    assert summary["success"][0] >= 0.8  # 0.925 for this seed set
+    assert summary["success"][0] >= 0.8  # 0.90 for this seed set (0.925 blended)
 
 
 def test_cluster_rules_keep_sla_violations_near_the_measured_rate() -> None:

@@ -87,6 +87,31 @@ def test_step_zero_evaluates_like_fuzzc_run(tmp_path: Path) -> None:
     agent.learner.close()
 
 
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_step_zero_with_a_supervisory_block_evaluates_like_fuzzc_run(
+    tmp_path: Path, algo: str
+) -> None:
+    # nav.fz's `avoid` block is supervisory: `fuzzc run` executes the roles as the agent does
+    # (it blended every block as one controller before, and the two disagreed on navigation).
+    config = small(
+        tmp_path / "run",
+        env_id="fuzzc/DynamicNav-v0",
+        rules=RULES / "nav.fz",
+        algo=algo,
+        eval_episodes=6,
+        learner={"n_steps": 128} if algo == "ppo" else {},
+    )
+    system = load_system(RULES / "nav.fz")
+    agent = build_agent(config, system)
+    ours = evaluate_agent(agent, config, episodes=6, seed=0)
+    theirs = run_rules(system, "fuzzc/DynamicNav-v0", episodes=6, seed=0).summary()
+    blended = run_rules(system, "fuzzc/DynamicNav-v0", episodes=6, seed=0, roles=False)
+    for metric in ("return", "success", "length"):
+        assert ours["metrics"][metric]["mean"] == pytest.approx(theirs[metric][0], rel=1e-6)
+    assert blended.summary()["return"][0] != pytest.approx(theirs["return"][0], rel=1e-3)
+    agent.learner.close()
+
+
 LEARNING = (RULES / "pendulum.fz").read_text(encoding="utf-8")
 
 

@@ -2,6 +2,7 @@
 
     python benchmarks/bench_compile.py [--sizes 100 1000 10000] [--repeats 3] [--mode exact]
     python benchmarks/bench_compile.py --cli [--sizes 1000 3000 10000] [--repeats 3]
+        [--baseline DIR]
 
 Each file has 8 inputs with 5 triangle terms each (universe [0, 10], fully covered), 2 outputs
 with 5 terms each, and N distinct rules on 4 of the inputs (`if a is .. and b is .. and c is ..
@@ -13,13 +14,19 @@ rules: a constant last column is linear growth (the 100-rule row carries fixed c
 (Python start and every import included), median of `repeats`, next to its stages: the CLI's
 imports and `import torch` (each timed inside a fresh interpreter), then, in this process, parse,
 check, compile (the module), save (the artifact) and the summary table's parameter counts.
-Target (issue 9): 10,000 rules in under 2 s end to end.
+Each repeat also runs the API on the same file in a fresh process (load_system, compile_system,
+save_artifact, timed inside it after its imports) and, with `--baseline DIR`, the command from
+another source tree, alternately, so all see the same load; the table gives wall and CPU (user +
+system) seconds and the load average before and after. Target (issue 9): 10,000 rules in under
+2 s end to end.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import random
+import resource
 import statistics
 import subprocess
 import sys
@@ -89,6 +96,40 @@ def _seconds(code: str) -> float:
     return float(done.stdout.strip().splitlines()[-1])
 
 
+# The API in a fresh process: the same work as `fuzzc compile` (read, parse, check, compile,
+# save), timed inside the process after its imports; prints wall and CPU seconds.
+_API_CODE = """
+import sys, time
+import torch
+from fuzzc.api import compile_system, load_system, save_artifact
+wall, cpu = time.perf_counter(), time.process_time()
+save_artifact(compile_system(load_system(sys.argv[1])), sys.argv[2])
+print(time.perf_counter() - wall, time.process_time() - cpu)
+"""
+
+
+def _child(argv: list[str], source: Path | None = None) -> tuple[float, float, str]:
+    """(wall s, CPU s as user + system, stdout) of a child process: what /usr/bin/time says.
+
+    `source`: a folder holding another fuzzc/ to run instead of this checkout's (`-m` puts the
+    working folder first on the path, so the child runs there)."""
+    env = None if source is None else {**os.environ, "PYTHONPATH": str(source)}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    done = subprocess.run(argv, capture_output=True, text=True, check=True, env=env, cwd=source)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu, done.stdout
+
+
+def _load() -> str:
+    try:
+        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        return "n/a"
+
+
 def cli_stages(path: Path, target: Path, mode: str = "exact") -> dict[str, float]:
     """Seconds per stage of `fuzzc compile`, measured in one process (imports excluded)."""
     from fuzzc.api import read_source
@@ -115,47 +156,56 @@ def cli_stages(path: Path, target: Path, mode: str = "exact") -> dict[str, float
     return times
 
 
-def cli_table(sizes: list[int], repeats: int) -> Table:
+def cli_table(sizes: list[int], repeats: int, baseline: Path | None = None) -> Table:
+    """`fuzzc compile` in a fresh process against the API doing the same work, alternated.
+
+    Each repeat runs the command (wall and CPU of the whole process, Python's start and every
+    import included), then the API in a fresh process (timed inside it, after its imports),
+    then, with `baseline`, the command from that source tree (e.g. `git archive` of an older
+    commit): on a shared machine the three see the same load. Medians of `repeats`.
+    """
     start_code = "import time; t = time.perf_counter(); import {0}; print(time.perf_counter() - t)"
-    table = Table(title=f"fuzzc compile end to end (fresh process), median of {repeats}")
-    for column in (
-        "rules",
-        "CLI s",
-        "CLI imports s",
-        "import torch s",
-        "parse s",
-        "check s",
-        "compile s",
-        "save s",
-        "summary s",
-    ):
-        table.add_column(column, justify="right")
     median = statistics.median
+    table = Table(title=f"fuzzc compile end to end (fresh process), median of {repeats}")
+    columns = ["rules", "CLI wall s", "CLI CPU s", "API wall s", "API CPU s", "CLI/API wall"]
+    if baseline is not None:
+        columns += ["baseline wall s", "baseline CPU s"]
+    columns += ["CLI imports s", "import torch s", "parse s", "check s", "compile s", "save s"]
+    for column in columns:
+        table.add_column(column, justify="right")
     imports = median(_seconds(start_code.format("fuzzc.cli")) for _ in range(repeats))
     torch_s = median(_seconds(start_code.format("torch")) for _ in range(repeats))
+    baseline = None if baseline is None else baseline.resolve()
     with tempfile.TemporaryDirectory() as folder:
         for size in sizes:
             path = Path(folder) / f"generated_{size}.fz"
             path.write_text(generate(size))
             target = Path(folder) / f"generated_{size}.pt"
-            runs = []
+            command = [sys.executable, "-m", "fuzzc.cli", "compile", str(path), "-o", str(target)]
+            cli, api, old = [], [], []
             for _ in range(repeats):
-                start = time.perf_counter()
-                subprocess.run(
-                    [sys.executable, "-m", "fuzzc.cli", "compile", str(path), "-o", str(target)],
-                    check=True,
-                    capture_output=True,
-                )
-                runs.append(time.perf_counter() - start)
+                cli.append(_child(command)[:2])
+                out = _child([sys.executable, "-c", _API_CODE, str(path), str(target)])[2]
+                api.append(tuple(float(v) for v in out.split()))
+                if baseline is not None:
+                    old.append(_child(command, baseline)[:2])
             stages = [cli_stages(path, target) for _ in range(repeats)]
             split = {k: median(s[k] for s in stages) for k in stages[0]}
-            table.add_row(
+            cli_wall, cli_cpu = median(w for w, _ in cli), median(c for _, c in cli)
+            api_wall, api_cpu = median(w for w, _ in api), median(c for _, c in api)
+            row = [
                 f"{size:,}",
-                f"{median(runs):.2f}",
-                f"{imports:.2f}",
-                f"{torch_s:.2f}",
-                *(f"{split[k]:.3f}" for k in ("parse", "check", "compile", "save", "summary")),
-            )
+                f"{cli_wall:.2f}",
+                f"{cli_cpu:.2f}",
+                f"{api_wall:.2f}",
+                f"{api_cpu:.2f}",
+                f"{cli_wall / api_wall:.2f}",
+            ]
+            if old:
+                row += [f"{median(w for w, _ in old):.2f}", f"{median(c for _, c in old):.2f}"]
+            row += [f"{imports:.2f}", f"{torch_s:.2f}"]
+            row += [f"{split[k]:.3f}" for k in ("parse", "check", "compile", "save")]
+            table.add_row(*row)
     return table
 
 
@@ -165,9 +215,19 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--mode", default="exact", choices=["exact", "smooth"])
     parser.add_argument("--cli", action="store_true", help="time `fuzzc compile` end to end")
+    parser.add_argument(
+        "--baseline",
+        type=Path,
+        default=None,
+        help="with --cli: also time the command from this source tree (holding fuzzc/)",
+    )
     args = parser.parse_args()
     if args.cli:
-        Console(width=140).print(cli_table(args.sizes or [1_000, 3_000, 10_000], args.repeats))
+        console = Console(width=200)
+        console.print(f"load average before: {_load()}")
+        table = cli_table(args.sizes or [1_000, 3_000, 10_000], args.repeats, args.baseline)
+        console.print(table)
+        console.print(f"load average after: {_load()}")
         return
     args.sizes = args.sizes or [100, 1_000, 10_000]
 

@@ -5,6 +5,9 @@ Each group of commands lives in `fuzzc/commands/` and registers itself here.
 
 from __future__ import annotations
 
+import os
+import sys
+
 import typer
 
 from fuzzc.commands import (
@@ -20,6 +23,7 @@ from fuzzc.commands import (
     train,
     verify,
 )
+from fuzzc.commands.common import quick_exit_requested, set_quick_exit
 
 app = typer.Typer(
     name="fuzzc",
@@ -46,7 +50,23 @@ for commands in (
 
 
 def main() -> None:
-    app()
+    set_quick_exit(False)
+    try:
+        app()
+    except SystemExit as done:
+        if not quick_exit_requested() or not isinstance(done.code, int | None):
+            raise
+        code = done.code or 0
+    else:
+        if not quick_exit_requested():
+            return
+        code = 0
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except OSError:  # a closed pipe: let Python's own exit report it as usual
+        sys.exit(code)
+    os._exit(code)  # see fuzzc.commands.common.exit_without_teardown
 
 
 if __name__ == "__main__":

@@ -24,11 +24,14 @@ __all__ = [
     "check_writable",
     "console",
     "err_console",
+    "exit_without_teardown",
     "flag",
     "load_any",
     "notes_from_warnings",
     "parse_env_kwargs",
+    "quick_exit_requested",
     "reporting",
+    "set_quick_exit",
     "stdout_write",
     "system_suffix",
     "write_atomic",
@@ -50,6 +53,29 @@ _WIDTH = None if sys.stdout.isatty() else int(os.environ.get("COLUMNS", "160"))
 console = Console(width=_WIDTH)
 # soft_wrap: a message is one line however long its path; a terminal wraps it, Rich must not.
 err_console = Console(stderr=True, highlight=False, width=_WIDTH, soft_wrap=True)
+
+
+_QUICK_EXIT = [False]
+
+
+def exit_without_teardown() -> None:
+    """Let `fuzzc.cli.main` end the process without Python's teardown after this command.
+
+    Tearing down an interpreter that imported torch costs about 0.3 s of CPU (a sixth of
+    `fuzzc compile` on 10,000 rules) and does nothing a finished command needs: its files are
+    written and closed (atomically), and `main` flushes stdout and stderr first. Only commands
+    that start no threads, processes or temporary files call this; in-process callers (tests,
+    `typer.testing.CliRunner`) never go through `main`, so for them it changes nothing.
+    """
+    set_quick_exit(True)
+
+
+def set_quick_exit(wanted: bool) -> None:
+    _QUICK_EXIT[0] = wanted
+
+
+def quick_exit_requested() -> bool:
+    return _QUICK_EXIT[0]
 
 
 @contextmanager

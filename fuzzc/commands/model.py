@@ -15,6 +15,7 @@ from fuzzc.commands.common import (
     Debug,
     check_writable,
     console,
+    exit_without_teardown,
     load_any,
     notes_from_warnings,
     reporting,
@@ -56,6 +57,7 @@ def compile_command(
 
     from fuzzc.compiler.compile import compile_system, count_parameters, save_artifact
 
+    exit_without_teardown()
     with reporting(debug):
         if dtype not in ("float32", "float64"):
             raise FuzzcError(f"--dtype: expected float32 or float64, got {dtype!r}")

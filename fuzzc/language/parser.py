@@ -13,13 +13,17 @@ semantic problem at once.
 from __future__ import annotations
 
 import math
+import os
 import re
+import stat
+import sys
 import threading
 from dataclasses import dataclass, replace
 from functools import cache
 from pathlib import Path
 from typing import Any
 
+import lark
 from lark import Lark, Token, Transformer
 from lark.exceptions import UnexpectedInput
 
@@ -900,20 +904,47 @@ _LOCK = threading.RLock()
 _COMMENTS: list[Token] = []
 
 
+def grammar_cache() -> str | bool:
+    """Where Lark keeps the analysed grammar between processes, or False for no cache.
+
+    Building the LALR tables takes 0.12 s, a tenth of `fuzzc compile` on 10,000 rules; loading
+    them takes 0.02 s. Lark names the grammar, its options and its own version in the file and
+    rebuilds (and rewrites) it when any differs, or when it cannot read it. The file is a pickle,
+    so it lives in a folder only this user can write (`$XDG_CACHE_HOME/fuzzc`, else
+    `~/.cache/fuzzc`), never in the shared temporary folder Lark would pick; anything else
+    (no home, a folder others can write) means no cache. FUZZC_NO_CACHE=1 turns it off.
+    """
+    if os.environ.get("FUZZC_NO_CACHE"):
+        return False
+    try:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        folder = base / "fuzzc"
+        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+        status = folder.stat()
+    except (OSError, RuntimeError):  # RuntimeError: Path.home() without a home
+        return False
+    owner = os.getuid() if hasattr(os, "getuid") else status.st_uid  # no owners on Windows
+    if status.st_uid != owner or status.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        return False
+    version = "{}{}".format(*sys.version_info[:2])
+    return str(folder / f"grammar-lark{lark.__version__}-py{version}.cache")
+
+
 @cache
 def _parser() -> tuple[Lark, _ToIR]:
     transformer = _ToIR()
-    lark = Lark(
+    lark_parser = Lark(
         GRAMMAR_PATH.read_text(encoding="utf-8"),
         parser="lalr",
         lexer=FzLexer,
         transformer=transformer,
         maybe_placeholders=True,
+        cache=grammar_cache(),
     )
-    lexer = lark.parser.lexer
+    lexer = lark_parser.parser.lexer
     lexer.comments = _COMMENTS
     lexer.max_depth = MAX_EXPRESSION_DEPTH
-    return lark, transformer
+    return lark_parser, transformer
 
 
 def parse_with_comments(text: str, file: str = "<string>") -> tuple[ir.FuzzySystem, list[Comment]]:

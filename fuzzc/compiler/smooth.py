@@ -27,6 +27,7 @@ takes the output's default, as in exact mode.
 
 from __future__ import annotations
 
+import itertools
 import math
 import warnings
 from dataclasses import dataclass
@@ -58,7 +59,7 @@ def _log_membership(kind: str, x: Tensor, params: list[Tensor], height: Tensor) 
     log_h = _safe_log(height)
     if kind == "gaussian":
         mean, sigma = params
-        return log_h - torch.square(x - mean) / (2.0 * sigma**2)
+        return _GaussianLog.apply(x, mean, sigma, log_h)
     if kind == "bell":
         center, width, slope = params
         return log_h - torch.log1p(torch.pow(torch.abs((x - center) / width), 2.0 * slope))
@@ -170,6 +171,7 @@ class SmoothInference(nn.Module):
             self.register_buffer(f"output_rules_{j}", picks, persistent=False)
         self.grid = self._grid(system)
         self.grid_sizes = [len(v.terms) for v in system.inputs]
+        self._build_grid_cells()
         self.grid_outputs = [self._grid_output(j, out) for j, out in enumerate(system.outputs)]
         self.output_index = {out.name: j for j, out in enumerate(system.outputs)}
         self.formulas = {
@@ -221,7 +223,7 @@ class SmoothInference(nn.Module):
         """For a grid partition (ANFIS's: one rule per combination of the inputs' terms, each a
         plain conjunction over every input) the rule of each combination, in row-major order;
         None otherwise. Such a rule base's firing strengths sum to the product over the inputs
-        of their memberships' sums, so they normalise per input (see `_grid_weights`)."""
+        of their memberships' sums, so they normalise per input (see `_GridTakagiSugeno`)."""
         if not self.fast_is_all or self.extras or not self.fast or not system.inputs:
             return None
         sizes = [len(v.terms) for v in system.inputs]
@@ -240,6 +242,25 @@ class SmoothInference(nn.Module):
                 return None
             order[cell] = rule
         return order
+
+    def _build_grid_cells(self) -> None:
+        """For a grid: which base column each cell (row-major combination of the inputs'
+        terms) reads, as a 0/1 (cells, base columns) matrix, and the rule of each cell."""
+        self.grid_identity = self.grid is not None and self.grid == list(range(len(self.grid)))
+        if self.grid is None:
+            return
+        cells = torch.zeros(len(self.grid), self.n_base)
+        for cell, combination in enumerate(itertools.product(*map(range, self.grid_sizes))):
+            for i, t in enumerate(combination):
+                cells[cell, self.base_columns[(i, t)]] = 1.0
+        self.register_buffer("grid_cells", cells, persistent=False)
+        blocks = torch.zeros(self.n_base, len(self.grid_sizes))
+        for (i, _), column in self.base_columns.items():
+            blocks[column, i] = 1.0
+        self.register_buffer("grid_blocks", blocks, persistent=False)
+        self.register_buffer(
+            "grid_rules", torch.tensor(self.grid, dtype=torch.long), persistent=False
+        )
 
     def _grid_output(self, j: int, out: ir.OutputVariable) -> bool:
         """Whether output j can be computed from the grid's factorised firing strengths: a
@@ -299,15 +320,13 @@ class SmoothInference(nn.Module):
             x = torch.maximum(torch.minimum(x, self.upper.to(x.dtype)), self.lower.to(x.dtype))
         base = self._base_log_memberships(x, terms)
         log_weights = module.rules.log_weights()  # type: ignore[attr-defined]
-        factorised = None
-        if self.grid is not None and log_weights is None and not trace:
-            factorised = self._grid_weights(base)
+        grid = self.grid is not None and log_weights is None and not trace
         log_firing: Tensor | None = None
         context = Context(x, {v.name: x[:, i] for i, v in enumerate(system.inputs)})
         ys, fell_back = [], []
         for j, out in enumerate(system.outputs):
-            if factorised is not None and self.grid_outputs[j]:
-                y, none_fired = self._grid_output_value(out, factorised, terms, context)
+            if grid and self.grid_outputs[j]:
+                y, none_fired = self._grid_output_value(out, base, terms, context)
             else:
                 if log_firing is None:
                     literals = self._literal_matrix(base)
@@ -332,39 +351,29 @@ class SmoothInference(nn.Module):
             tuple(o.name for o in system.outputs),
         )
 
-    def _grid_weights(self, base: Tensor) -> tuple[Tensor, Tensor]:
-        """Normalised firing strengths of a grid partition, (N, rules), and the rows where no
-        rule fires. Each input's log-memberships are normalised first (minus their logsumexp);
-        the incidence product then gives log firing strengths that already sum to 1 in linear
-        space, so no row maximum, shift or sum over the rules is needed."""
-        n = base.shape[0]
-        sizes = self.grid_sizes
-        if len(set(sizes)) == 1:
-            logs = base.view(n, len(sizes), sizes[0])
-            totals = torch.logsumexp(logs, dim=2)
-            normalised = (logs - totals[:, :, None]).view(n, -1)
-        else:
-            pieces, sums, start = [], [], 0
-            for size in sizes:
-                logs = base[:, start : start + size]
-                start += size
-                total = torch.logsumexp(logs, dim=1, keepdim=True)
-                pieces.append(logs - total)
-                sums.append(total)
-            normalised, totals = torch.cat(pieces, dim=1), torch.cat(sums, dim=1)
-        weights = torch.exp(normalised @ self.incidence.to(base.dtype))
-        return weights, totals.sum(dim=1) <= _FIRED
-
-    def _grid_output_value(self, out, factorised, terms, context):  # type: ignore[no-untyped-def]
-        weights, none_fired = factorised
+    def _grid_output_value(self, out, base, terms, context):  # type: ignore[no-untyped-def]
+        """A grid partition's Takagi-Sugeno output: each input's memberships normalised, so the
+        firing strengths, their products over the inputs, already sum to 1 and no row maximum,
+        shift or sum over the rules is needed (see `_GridTakagiSugeno`)."""
         term_list = self.term_lists[self.output_index[out.name]]
         if {t.kind for t in term_list} == {"constant"}:
-            y = weights @ self._constant_vector(out, term_list, terms)
+            coefficients = self._constant_vector(out, term_list, terms)[:, None]
+            inputs = None
         else:
             coefficients = self._consequent_matrix(out, term_list, terms, context.inputs)
-            augmented = torch.cat([context.inputs, context.inputs.new_ones(len(weights), 1)], 1)
-            y = ((weights @ coefficients) * augmented).sum(dim=1)
-        y = torch.where(none_fired | torch.isnan(y), out.default, y)
+            inputs = context.inputs
+        if not self.grid_identity:  # rules in another order than the cells: reorder once
+            coefficients = coefficients.index_select(0, self.grid_rules)
+        dtype = base.dtype
+        y, none_fired = _GridTakagiSugeno.apply(
+            base,
+            coefficients,
+            inputs,
+            self.grid_cells.to(dtype),
+            self.grid_blocks.to(dtype),
+            tuple(self.grid_sizes),
+            out.default,
+        )
         if out.lock_range:
             y = torch.clamp(y, out.minimum, out.maximum)
         return y, none_fired
@@ -580,6 +589,133 @@ class SmoothInference(nn.Module):
             stacklevel=8,  # the caller of module(x), past both modules' __call__
         )
         return torch.where(rows[:, None], defaults, y), fell | rows[:, None]
+
+
+class _GaussianLog(torch.autograd.Function):
+    """log of gaussian memberships, log h - (x - mean)^2 / (2 sigma^2), and its gradient by x,
+    mean and sigma in a handful of ops (autograd's graph of the same formula has six nodes, a
+    division's backward among them). The log-height is a constant (heights never learn)."""
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx: torch.autograd.function.FunctionCtx,
+        x: Tensor,
+        mean: Tensor,
+        sigma: Tensor,
+        log_h: Tensor,
+    ) -> Tensor:
+        diff = x - mean
+        ctx.save_for_backward(diff, sigma)
+        ctx.shapes = (x.shape, mean.shape)  # type: ignore[attr-defined]
+        return log_h - torch.square(diff) / (2.0 * sigma**2)
+
+    @staticmethod
+    def backward(  # type: ignore[override]
+        ctx: torch.autograd.function.FunctionCtx, grad: Tensor
+    ) -> tuple[Tensor | None, ...]:
+        diff, sigma = ctx.saved_tensors  # type: ignore[attr-defined]
+        x_shape, mean_shape = ctx.shapes  # type: ignore[attr-defined]
+        need_x, need_mean, need_sigma = ctx.needs_input_grad[:3]  # type: ignore[attr-defined]
+        # d/dx = -(x - mean) / sigma^2 = -d/dmean; d/dsigma = (x - mean)^2 / sigma^3
+        pull = grad * diff / sigma**2
+        d_x = (-pull).sum_to_size(x_shape) if need_x else None
+        d_mean = pull.sum_to_size(mean_shape) if need_mean else None
+        d_sigma = (pull * diff).sum_to_size(sigma.shape) / sigma if need_sigma else None
+        return d_x, d_mean, d_sigma, None
+
+
+class _GridTakagiSugeno(torch.autograd.Function):
+    """A Takagi-Sugeno output of a grid partition, forward and backward in few, large ops.
+
+    Takes the log-memberships `base` (N, base columns, input by input), the consequents in cell
+    order `c` ((cells, inputs + 1) linear, or (cells, 1) constant), the inputs x ((N, inputs),
+    or None for constants), the 0/1 matrices `cells` (cells, base columns: the terms each cell
+    reads) and `blocks` (base columns, inputs: the input of each column), and `sizes`, the
+    number of terms of each input.
+
+    Each input's memberships are normalised to sum to 1 (shifted by their maximum first, so a
+    row far out in every set does not underflow); a cell's normalised firing strength is the
+    product of its terms' normalised memberships, W = exp(shifted @ cells^T - sum of the
+    inputs' log sums) (N, cells); y = sum_cells W * (c . [x, 1]) = ((W @ c) * [x, 1]).sum(1).
+    The backward pass needs no graph: with G = dy * [x, 1] and H = W * (G @ c^T), the gradient
+    by the normalised log-memberships is H @ cells (each column sums H over the cells that read
+    that term), by `base` that minus p * H.sum(1) (the normalisation's share, p the
+    normalised memberships), by c W^T @ G, by x dy * (W @ c) without its last column. Autograd
+    over the same formula builds and walks several (N, cells) tensors more, and reduces over the
+    short rows of each input, which is slow on a CPU; this is the training step's hot path.
+
+    Returns y and the rows where no rule fires (an input with every membership exactly zero);
+    those and rows where y is NaN take `default`.
+    """
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx: torch.autograd.function.FunctionCtx,
+        base: Tensor,
+        coefficients: Tensor,
+        inputs: Tensor | None,
+        cells: Tensor,
+        blocks: Tensor,
+        sizes: tuple[int, ...],
+        default: float,
+    ) -> tuple[Tensor, Tensor]:
+        n, k = base.shape[0], len(sizes)
+        width = sizes[0] if len(set(sizes)) == 1 else 0
+        if width:
+            top = base.view(n, k, width).amax(dim=2)
+            shifted = (base.view(n, k, width) - top[:, :, None]).view(n, -1)
+        else:
+            top = torch.stack([piece.amax(dim=1) for piece in base.split(sizes, dim=1)], dim=1)
+            shifted = base - top.repeat_interleave(torch.tensor(sizes, device=base.device), dim=1)
+        memberships = torch.exp(shifted)
+        sums = memberships @ blocks  # (N, inputs), each at least 1
+        log_sums = torch.log(sums)
+        none_fired = (top + log_sums).sum(dim=1) <= _FIRED
+        # exp of a sum of logs: on CPU one matrix product and one exp beat running outer
+        # products (broadcasting kernels over short rows are slow)
+        log_total = log_sums.sum(dim=1, keepdim=True)
+        weights = torch.exp(torch.addmm(log_total, shifted, cells.T, beta=-1.0))
+        mixed = weights @ coefficients  # (N, inputs + 1), or (N, 1)
+        y = mixed[:, 0] if inputs is None else (mixed[:, :-1] * inputs).sum(dim=1) + mixed[:, -1]
+        fell_back = none_fired | torch.isnan(y)
+        y = y.masked_fill_(fell_back, default)
+        saved = (weights, coefficients, inputs, mixed, cells, memberships, sums, fell_back)
+        ctx.save_for_backward(*saved)
+        ctx.mark_non_differentiable(none_fired)
+        ctx.sizes = sizes  # type: ignore[attr-defined]
+        return y, none_fired
+
+    @staticmethod
+    def backward(  # type: ignore[override]
+        ctx: torch.autograd.function.FunctionCtx, dy: Tensor, _: Tensor | None
+    ) -> tuple[Tensor | None, ...]:
+        saved = ctx.saved_tensors  # type: ignore[attr-defined]
+        weights, coefficients, inputs, mixed, cells, memberships, sums, fell_back = saved
+        dy = dy.masked_fill(fell_back, 0.0)  # the default does not depend on anything
+        if inputs is None:
+            g = dy[:, None]
+        else:
+            g = torch.cat([inputs, inputs.new_ones(inputs.shape[0], 1)], dim=1) * dy[:, None]
+        need_base, need_c, need_x = ctx.needs_input_grad[:3]  # type: ignore[attr-defined]
+        d_base = d_c = d_x = None
+        if need_base:
+            sizes = ctx.sizes  # type: ignore[attr-defined]
+            n = memberships.shape[0]
+            by_term = ((g @ coefficients.T).mul_(weights)) @ cells
+            if len(set(sizes)) == 1:
+                p = (memberships.view(n, len(sizes), -1) / sums[:, :, None]).view(n, -1)
+            else:
+                repeats = torch.tensor(sizes, device=sums.device)
+                p = memberships / sums.repeat_interleave(repeats, dim=1)
+            # what the normalisation takes back: every input's terms share out sum(H) = the
+            # sum over the first input's columns
+            total = by_term[:, : sizes[0]].sum(dim=1, keepdim=True)
+            d_base = by_term.addcmul_(p, total, value=-1.0)
+        if need_c:
+            d_c = weights.T @ g
+        if need_x and inputs is not None:
+            d_x = mixed[:, :-1] * dy[:, None]
+        return d_base, d_c, d_x, None, None, None, None
 
 
 class _Stack:

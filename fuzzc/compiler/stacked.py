@@ -144,9 +144,13 @@ class _WeightedOutput:
     coefficients: Tensor | None
     weighted_sum: bool
     used_inputs: list[int]  # inputs some linear consequent has a nonzero coefficient for
-    # (activation row, the consequent's constant value) per activation, where one matrix
-    # product may compute the weighted sum (see `Prepared.dense`), else None
-    dense: list[tuple[int, float]] | None = None
+    # (activation row, the consequent's coefficients of `used_inputs`, its constant) per
+    # activation, where one matrix product may compute the weighted sum (see `Prepared.dense`),
+    # else None
+    dense: list[tuple[int, list[float], float]] | None = None
+    # For linear consequents of inputs: (terms, max_r |c_ri| per input, max_r |d_r|), what
+    # `_fits` bounds a matrix product's difference from fuzzylite's order by; else None.
+    bound: tuple[int, list[float], float] | None = None
 
 
 @dataclass
@@ -173,8 +177,13 @@ class Prepared:
     # output the rows sum_r w_r c_r and sum_r w_r (from `dense_layout[j]` on), the output their
     # quotient: one pass over the degrees instead of a selection, the grouping sums, the
     # products and two sums.
+    # Linear consequents of inputs join it factored: sum_r w_r (c_r . x + d_r) as
+    # sum_i x_i (sum_r w_r c_ri) + sum_r w_r d_r, rows of the product too; used only where
+    # `_fits` allows (else the grouped path).
     dense: Tensor | None = None
     dense_layout: list[int] = field(default_factory=list)
+    # The outputs' `_WeightedOutput.bound`s (those with linear consequents of inputs).
+    bounds: list[tuple[int, list[float], float]] = field(default_factory=list)
 
 
 class StackedExact:
@@ -399,6 +408,7 @@ class StackedExact:
                 )
 
         dense, dense_layout = _dense(outputs, extra_row, tensor)
+        bounds = [o.bound for o in outputs if isinstance(o, _WeightedOutput) and o.bound]
         clamp = self.engine.clamp
         locks = [v.lock_range if clamp is None else clamp for v in system.inputs]
         lower = upper = None
@@ -420,6 +430,7 @@ class StackedExact:
             _cost(groups, rules, outputs),
             dense,
             dense_layout,
+            bounds,
         )
 
     def _unit_safe(
@@ -516,13 +527,22 @@ class StackedExact:
         dense = None
         plain_sums = not steps or (out.aggregation or "unbounded_sum") == "unbounded_sum"
         values_only = all(kind in ("constant", "linear") for kind, _, _ in parts)
-        if values_only and plain_sums and not used:
-            # Constant values only: the product sums w_r c_r in BLAS's order, which differs
-            # from fuzzylite's by at most about (rules) ulps of max |c| (measured on the reference
-            # set: within 1e-13). Linear terms of inputs stay on the grouped path: factoring
-            # sum_r w_r (c_r . x) as sum_i x_i (sum_r w_r c_ri) moved cancelling outputs of
+        if values_only and plain_sums:
+            # Constant values: the product sums w_r c_r in BLAS's order, which differs from
+            # fuzzylite's by at most about (rules) ulps of max |c| (measured on the reference
+            # set: within 1e-13). Linear terms of inputs factored (see `Prepared.dense`) only
+            # where the bound allows: unconditionally it moved cancelling outputs of
             # `invkine1.fll` (49 rules, large coefficients) by 1e-13 to 5e-13.
-            dense = [(row, values[(out.name, a.term.name)][0][-1]) for row, a in mine]
+            dense = []
+            for row, a in mine:
+                p = values[(out.name, a.term.name)][0]
+                dense.append((row, [p[i] if a.term.kind == "linear" else 0.0 for i in used], p[-1]))
+        bound = None
+        if used:
+            linear = [values[(out.name, t.name)][0] for t in terms if t.kind == "linear"]
+            largest = [max((abs(p[i]) for p in linear if i < len(p) - 1), default=0.0)
+                       for i in range(n_inputs)]  # fmt: skip
+            bound = (len(mine), largest, max(abs(p[-1]) for p in linear))
         d = out.defuzzifier
         return _WeightedOutput(
             tensor(first_rows, torch.long),
@@ -536,6 +556,7 @@ class StackedExact:
             d is not None and d.kind == "weighted_sum",
             used,
             dense,
+            bound,
         )
 
     # -- evaluation ------------------------------------------------------------------------------
@@ -551,15 +572,26 @@ class StackedExact:
         columns = _columns(x)
         if prepared.lower is not None:
             columns = torch.clamp(columns, prepared.lower, prepared.upper)
-        # One sum says whether every input is finite (a NaN or an infinity makes it NaN or
-        # infinite, as does an overflow: then the careful path, which is right either way).
-        finite = n == 0 or math.isfinite(float(columns.sum()))
+        fits = True
+        if n and prepared.bounds:
+            # Each input's extremes say whether every input is finite (NaN and infinities
+            # reach them) and bound the linear consequents' products (`_fits`).
+            low, high = torch.aminmax(columns, dim=1)
+            lows, highs = low.tolist(), high.tolist()
+            finite = all(math.isfinite(v) for v in (*lows, *highs))
+            largest = [max(-a, b) for a, b in zip(lows, highs, strict=True)]
+            fits = finite and _fits(prepared, largest)
+        else:
+            # One sum says whether every input is finite (a NaN or an infinity makes it NaN or
+            # infinite, as does an overflow: then the careful path, which is right either way).
+            finite = n == 0 or math.isfinite(float(columns.sum()))
         if n <= rows:
-            y, state = self._block(columns, prepared, previous, finite)
+            y, state = self._block(columns, prepared, previous, finite, fits)
         else:
             pieces, state = [], previous
             for start in range(0, n, rows):
-                y, state = self._block(columns[:, start : start + rows], prepared, state, finite)
+                block = columns[:, start : start + rows]
+                y, state = self._block(block, prepared, state, finite, fits)
                 pieces.append(y)
             y = torch.cat(pieces)
         locked = [j for j, o in enumerate(outputs) if o.lock_previous]
@@ -574,7 +606,7 @@ class StackedExact:
         return y, state
 
     def _block(
-        self, columns: Tensor, prepared: Prepared, previous: Tensor, finite: bool
+        self, columns: Tensor, prepared: Prepared, previous: Tensor, finite: bool, fits: bool
     ) -> tuple[Tensor, Tensor]:
         system = self.system
         n = columns.shape[1]
@@ -594,28 +626,34 @@ class StackedExact:
             activated.nan_to_num_(nan=0.0, posinf=1.0, neginf=0.0)
         results, states = [], []
         nan = None
-        sums = torch.mm(prepared.dense, activated) if safe and prepared.dense is not None else None
+        dense = safe and prepared.dense is not None and fits
+        sums = torch.mm(prepared.dense, activated) if dense else None
         for j, out in enumerate(system.outputs):
             plan = prepared.outputs[j]
             if sums is not None:
                 assert isinstance(plan, _WeightedOutput)
-                raw = _dense_value(plan, sums, prepared.dense_layout[j])
-                value, last = finalise(out, raw, previous[j])
-                results.append(value)
-                states.append(last)
-                continue
-            if plan is None:
+                raw = _dense_value(plan, sums, prepared.dense_layout[j], columns)
+            elif plan is None:
                 if nan is None:
                     nan = columns.new_full((n,), math.nan)
                 raw = nan
             elif isinstance(plan, PreparedIntegral):
                 raw = plan(activated)
             else:
-                raw = self._weighted_value(plan, activated, columns, finite, safe)  # type: ignore[arg-type]
-            value, last = finalise(out, raw, previous[j])
+                raw = self._weighted_value(plan, activated, columns, finite, safe, fits)  # type: ignore[arg-type]
+            if out.lock_previous:
+                value, last = finalise(out, raw, previous[j])
+            else:  # this call's own quotient: default and range in place, two passes at most
+                own = sums is not None or isinstance(plan, _WeightedOutput)
+                value, last = _default_and_range(out, raw, own), previous[j]
             results.append(value)
             states.append(last)
-        y = torch.stack(results, dim=1) if results else columns.new_zeros((n, 0))
+        if len(results) == 1 and results[0].is_contiguous():  # a view: no copy of the column
+            y = results[0].unsqueeze(1)
+        else:
+            y = torch.stack(results, dim=1) if results else columns.new_zeros((n, 0))
+        if not any(o.lock_previous for o in system.outputs):
+            return y, previous
         return y, torch.stack(states) if states else previous
 
     def _memberships(self, columns: Tensor, prepared: Prepared) -> Tensor | None:
@@ -662,12 +700,19 @@ class StackedExact:
         return pieces[0] if len(pieces) == 1 else torch.cat(pieces)
 
     def _weighted_value(
-        self, plan: _WeightedOutput, activated: Tensor, columns: Tensor, finite: bool, safe: bool
+        self,
+        plan: _WeightedOutput,
+        activated: Tensor,
+        columns: Tensor,
+        finite: bool,
+        safe: bool,
+        fits: bool,
     ) -> Tensor:
         """fuzzylite's WeightedAverage/WeightedSum over the grouped terms. `finite`: every input
         is finite, so the inputs that only zero coefficients multiply add nothing (x * 0 is
         +-0: at most the sign of an exact zero result differs); `safe`: degrees stay finite
-        when combined, so no nan_to_num is needed."""
+        when combined, so no nan_to_num is needed; `fits`: linear terms may be one matrix
+        product (`_fits`)."""
         if plan.contiguous is not None:
             lo, hi = plan.contiguous
             w = activated[lo:hi]
@@ -689,7 +734,7 @@ class StackedExact:
         if plan.all_kind == "constant":
             products = w * plan.constants
         elif plan.all_kind == "linear":
-            products = _linear(plan.coefficients, columns, used)  # type: ignore[arg-type]
+            products = _linear(plan.coefficients, columns, used, fits)  # type: ignore[arg-type]
             products = products.mul_(w) if products.shape == w.shape else products * w
         else:
             z = torch.empty_like(w)
@@ -697,7 +742,7 @@ class StackedExact:
                 if kind == "constant":
                     z.index_copy_(0, groups, data.expand(-1, w.shape[1]))  # type: ignore[attr-defined]
                 elif kind == "linear":
-                    values = _linear(data, columns, used)  # type: ignore[arg-type]
+                    values = _linear(data, columns, used, fits)  # type: ignore[arg-type]
                     z.index_copy_(0, groups, values.expand(-1, w.shape[1]))
                 else:
                     context = _context(self.system, columns)
@@ -719,27 +764,75 @@ class StackedExact:
         return y
 
 
+def _default_and_range(out: ir.OutputVariable, raw: Tensor, own: bool) -> Tensor:
+    """`inference.finalise` for an output without lock-previous, with no gradient to keep: NaN
+    to the default by one nan_to_num (infinities kept), then the range; in place where `raw`
+    is this call's own tensor (`own`)."""
+    value = raw
+    if not math.isnan(out.default):
+        if own:
+            value = value.nan_to_num_(nan=out.default, posinf=math.inf, neginf=-math.inf)
+        else:
+            value = torch.nan_to_num(value, nan=out.default, posinf=math.inf, neginf=-math.inf)
+        own = True
+    if out.lock_range:
+        clamp = value.clamp_ if own else value.clamp
+        value = clamp(out.minimum, out.maximum)
+    return value
+
+
 def _dense(
     outputs: list[object], width: int, tensor: Callable[..., Tensor]
 ) -> tuple[Tensor | None, list[int]]:
-    """`Prepared.dense` and its layout, or (None, []) where some output cannot use it."""
+    """`Prepared.dense` and its layout, or (None, []) where some output cannot use it. Per
+    output the rows: sum_r w_r c_ri for each input it reads, sum_r w_r d_r, sum_r w_r."""
     if not outputs or not all(isinstance(o, _WeightedOutput) and o.dense for o in outputs):
         return None, []
     matrix: list[list[float]] = []
+    layout = []
     for plan in outputs:
         assert isinstance(plan, _WeightedOutput) and plan.dense is not None
-        values, weights = [0.0] * width, [0.0] * width
-        for row, constant in plan.dense:  # a rule's two conclusions on one output add up
-            values[row] += constant
-            weights[row] += 1.0
-        matrix.extend((values, weights))
-    return tensor(matrix), list(range(0, len(matrix), 2))
+        used = plan.used_inputs
+        rows = [[0.0] * width for _ in range(len(used) + 2)]
+        for row, coefficients, constant in plan.dense:  # two conclusions of a rule add up
+            for k, c in enumerate(coefficients):
+                rows[k][row] += c
+            rows[-2][row] += constant
+            rows[-1][row] += 1.0
+        layout.append(len(matrix))
+        matrix.extend(rows)
+    return tensor(matrix), layout
 
 
-def _dense_value(plan: _WeightedOutput, sums: Tensor, first: int) -> Tensor:
-    """An output from its two rows of `Prepared.dense` times the degrees (see there)."""
-    weights = sums[first + 1]
-    y = sums[first] / weights
+# The largest difference from fuzzylite's order of sums that a matrix product of linear
+# consequents may make (see `_fits`): exact mode agrees with fuzzylite to about 1e-14.
+_PRODUCT_ERROR = 1e-14
+
+
+def _fits(prepared: Prepared, largest: list[float]) -> bool:
+    """Whether matrix products may compute the linear consequents for inputs of at most
+    `largest` magnitude (per input): the values c_r . x + d_r (BLAS's order, fused
+    multiply-adds) or, factored, sum_i x_i (sum_r w_r c_ri) + sum_r w_r d_r. Either differs
+    from fuzzylite's left-to-right sums by at most about 2 (k + n + 2) ulps of the largest
+    |c_r| . |x| + |d_r| for k activations of n inputs, fuzzylite's own rounding error; where
+    coefficients cancel at a large scale (1e6 coefficients moved a 0.5 output by 9e-10) that
+    is far above `_PRODUCT_ERROR`, and fuzzylite's order is kept."""
+    n = len(largest)
+    for count, coefficients, constant in prepared.bounds:
+        scale = constant + sum(c * v for c, v in zip(coefficients, largest, strict=True))
+        if 2 * (count + n + 2) * 2.0**-52 * scale > _PRODUCT_ERROR:
+            return False
+    return True
+
+
+def _dense_value(plan: _WeightedOutput, sums: Tensor, first: int, columns: Tensor) -> Tensor:
+    """An output from its rows of `Prepared.dense` times the degrees (see there)."""
+    used = plan.used_inputs
+    weights = sums[first + len(used) + 1]
+    numerator = sums[first + len(used)]
+    for k, i in enumerate(used):
+        numerator = torch.addcmul(numerator, columns[i], sums[first + k])
+    y = numerator / weights
     return y * weights if plan.weighted_sum else y
 
 
@@ -781,7 +874,10 @@ def _fused_parameters(
     if kind == "gaussian":
         # exp(-(x - mean)^2 / (2 sigma^2)), the quotient's sign moved to the divisor:
         # (-a) / b == a / (-b) exactly; sigma ** 2 rounds like torch's sigma * sigma.
-        return "fused", [columns[0], tuple(-(2.0 * v**2) for v in columns[1])]
+        divisors = tuple(-(2.0 * v**2) for v in columns[1])
+        if all(_power_of_two(abs(v)) for v in divisors):  # a / 2^k == a * 2^-k: no division
+            return "fused_reciprocal", [columns[0], tuple(1.0 / v for v in divisors)]
+        return "fused", [columns[0], divisors]
     if kind == "sigmoid":
         return "fused", [columns[0], tuple(-v for v in columns[1])]
     if kind == "bell":
@@ -807,10 +903,19 @@ def _fused_parameters(
     elif form == "fused_right":
         fall = tuple(1.0 for _ in fall)
     if all(_power_of_two(v) for v in (*rise, *fall)):
-        # x / 2^k and x * 2^-k round the same exact value: the cheaper operation
+        # x / 2^k and x * 2^-k round the same exact value: the cheaper operation. Scaling by
+        # 2^-k is exact, so (x - a) 2^-k == x 2^-k - a 2^-k as rounded: each arm is one
+        # multiply-add, x r + (-a r) and x (-r') + last r' (exact products: a fused multiply-add
+        # rounds the same sum).
         rise = tuple(1.0 / v for v in rise)
         fall = tuple(1.0 / v for v in fall)
         form += "_reciprocal"
+        offsets = (
+            tuple(-a * r for a, r in zip(first, rise, strict=True)),
+            tuple(-r for r in fall),
+            tuple(e * r for e, r in zip(last, fall, strict=True)),
+        )
+        return form, [first, rise, last, fall, *offsets]
     return form, [first, rise, last, fall]
 
 
@@ -844,7 +949,7 @@ def _fused_unit(kind: str, form: str, x: Tensor, params: list[Tensor]) -> Tensor
     if kind == "gaussian":
         mean, divisor = params
         y = x - mean
-        return y.mul_(y).div_(divisor).exp_()
+        return (y.mul_(y).mul_ if reciprocal else y.mul_(y).div_)(divisor).exp_()
     if kind == "bell":  # 1 / (1 + |(x - c) / w| ^ 2s)
         center, width, exponent = params
         y = x - center
@@ -873,6 +978,16 @@ def _fused_unit(kind: str, form: str, x: Tensor, params: list[Tensor]) -> Tensor
     # a vertical side, the other arm in [0, 1] and 0 beyond the vertical side (fuzzylite's
     # x < a and x > last branches come first)
     reciprocal = form.endswith("_reciprocal")
+    if reciprocal:
+        a, rise, end, _, offset, negative_fall, fall_offset = params
+        if form.startswith("fused_left"):
+            y = torch.addcmul(fall_offset, x, negative_fall)
+            return y.clamp_(0.0, 1.0).masked_fill_(x < a, 0.0)
+        y = torch.addcmul(offset, x, rise)
+        if form.startswith("fused_right"):
+            return y.clamp_(0.0, 1.0).masked_fill_(x > end, 0.0)
+        torch.minimum(y, torch.addcmul(fall_offset, x, negative_fall), out=y)
+        return y.clamp_(0.0, 1.0)
     a, rise, end, fall = params
     if form.startswith("fused_left"):
         y = end - x
@@ -987,23 +1102,27 @@ def _context(system: ir.FuzzySystem, columns: Tensor) -> Context:
     return Context(columns.t(), values)
 
 
-# Linear consequents from which one matrix product computes them: with many terms the 2n passes
-# over (terms, N) cost 4-5x the product (measured at 16 to 625 terms). The product sums in BLAS's
-# order (with fused multiply-adds): within an ulp or two of fuzzylite's left-to-right sum.
-_PRODUCT_TERMS = 8
+# Linear consequents from which one matrix product computes them: the 2n passes over (terms, N)
+# cost 4-5x the product with many terms (measured at 16 to 625 terms) and 1.8x with 4 terms of
+# 2 inputs (37 against 20 us at 10,000 rows). The product sums in BLAS's order (with fused
+# multiply-adds): within an ulp or two of each value's fuzzylite's left-to-right sum, used where
+# `_fits` bounds that by 1e-14.
+_PRODUCT_TERMS = 1
 
 
-def _linear(coefficients: Tensor, columns: Tensor, used: list[int] | None) -> Tensor:
+def _linear(
+    coefficients: Tensor, columns: Tensor, used: list[int] | None, product: bool = False
+) -> Tensor:
     """(terms, N) values of linear terms, each summed left to right as `membership.linear`
-    (or, for `_PRODUCT_TERMS` terms and more, by one matrix product); `used`: the only inputs to
-    read (the rest have zero coefficients and finite values), and (terms, 1) constants when
-    that is none."""
+    (or, with `product` (`_fits` allows it) for `_PRODUCT_TERMS` terms and more, by one matrix
+    product); `used`: the only inputs to read (the rest have zero coefficients and finite
+    values), and (terms, 1) constants when that is none."""
     n = columns.shape[0]
     inputs = range(n) if used is None else used
     constant = coefficients[:, n : n + 1]
     if not inputs:
         return constant if used is not None else constant.expand(-1, columns.shape[1])
-    if coefficients.shape[0] >= _PRODUCT_TERMS and len(inputs) > 1:
+    if product and coefficients.shape[0] >= _PRODUCT_TERMS:
         return torch.addmm(constant, coefficients[:, :n], columns)
     first, *rest = inputs
     z = columns[first : first + 1] * coefficients[:, first : first + 1]

@@ -50,15 +50,26 @@ def _where(cond: Tensor, a: Tensor | float, b: Tensor | float, like: Tensor) -> 
     )
 
 
+def _width(d: Tensor) -> Tensor:
+    """d, or 1 where d is 0: a zero width (coinciding knots, a shoulder) only divides in a branch
+    the wheres never select there, and dividing by 1 keeps that branch finite, so its gradient
+    is 0 rather than 0 * inf = NaN (learnable shoulders). Selected values are unchanged."""
+    return torch.where(d == 0, torch.ones_like(d), d)
+
+
 def triangle(x: Tensor, a: Tensor, b: Tensor, c: Tensor, h: Tensor) -> Tensor:
-    inner = _where(x < b, (x - a) / (b - a), _where(x > b, (c - x) / (c - b), NAN, x), x)
+    inner = _where(
+        x < b, (x - a) / _width(b - a), _where(x > b, (c - x) / _width(c - b), NAN, x), x
+    )
     top = (x == b) | ((a == -INF) & (x < b)) | ((c == INF) & (x > b))
     y = _where((x < a) | (x > c), 0.0, _where(top, 1.0, inner, x), x)
     return h * _nan_guard(x) * y
 
 
 def trapezoid(x: Tensor, a: Tensor, b: Tensor, c: Tensor, d: Tensor, h: Tensor) -> Tensor:
-    inner = _where(x < b, (x - a) / (b - a), _where(x > c, (d - x) / (d - c), NAN, x), x)
+    inner = _where(
+        x < b, (x - a) / _width(b - a), _where(x > c, (d - x) / _width(d - c), NAN, x), x
+    )
     top = ((b <= x) & (x <= c)) | ((a == -INF) & (x < b)) | ((d == INF) & (x > c))
     y = _where((x < a) | (x > d), 0.0, _where(top, 1.0, inner, x), x)
     return h * _nan_guard(x) * y
@@ -118,8 +129,8 @@ def s_shape(x: Tensor, start: Tensor, end: Tensor, h: Tensor) -> Tensor:
         0.0,
         _where(
             x <= 0.5 * (s + e),
-            2.0 * torch.square((x - s) / (e - s)),
-            _where(x < e, 1.0 - 2.0 * torch.square((x - e) / (e - s)), 1.0, x),
+            2.0 * torch.square((x - s) / _width(e - s)),
+            _where(x < e, 1.0 - 2.0 * torch.square((x - e) / _width(e - s)), 1.0, x),
             x,
         ),
         x,
@@ -134,8 +145,8 @@ def z_shape(x: Tensor, start: Tensor, end: Tensor, h: Tensor) -> Tensor:
         1.0,
         _where(
             x < 0.5 * (s + e),
-            1.0 - 2.0 * torch.square((x - s) / (e - s)),
-            _where(x < e, 2.0 * torch.square((x - e) / (e - s)), 0.0, x),
+            1.0 - 2.0 * torch.square((x - s) / _width(e - s)),
+            _where(x < e, 2.0 * torch.square((x - e) / _width(e - s)), 0.0, x),
             x,
         ),
         x,

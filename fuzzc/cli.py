@@ -23,7 +23,7 @@ from fuzzc.commands import (
     train,
     verify,
 )
-from fuzzc.commands.common import quick_exit_requested, set_quick_exit
+from fuzzc.commands.common import begin_main, quick_exit_requested
 
 app = typer.Typer(
     name="fuzzc",
@@ -50,7 +50,7 @@ for commands in (
 
 
 def main() -> None:
-    set_quick_exit(False)
+    begin_main()
     try:
         app()
     except SystemExit as done:
@@ -66,7 +66,7 @@ def main() -> None:
         sys.stderr.flush()
     except OSError:  # a closed pipe: let Python's own exit report it as usual
         sys.exit(code)
-    os._exit(code)  # see fuzzc.commands.common.exit_without_teardown
+    os._exit(code)  # see fuzzc.commands.common.short_lived
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import sys
 import warnings
@@ -23,15 +24,15 @@ __all__ = [
     "EnvKwargs",
     "check_writable",
     "console",
+    "begin_main",
     "err_console",
-    "exit_without_teardown",
     "flag",
     "load_any",
     "notes_from_warnings",
     "parse_env_kwargs",
     "quick_exit_requested",
     "reporting",
-    "set_quick_exit",
+    "short_lived",
     "stdout_write",
     "system_suffix",
     "write_atomic",
@@ -55,27 +56,44 @@ console = Console(width=_WIDTH)
 err_console = Console(stderr=True, highlight=False, width=_WIDTH, soft_wrap=True)
 
 
-_QUICK_EXIT = [False]
+# What `fuzzc.cli.main` knows of this process: it runs one command and ends ("main"), and that
+# command asked to end without Python's teardown ("quick_exit").
+_PROCESS = {"main": False, "quick_exit": False}
 
 
-def exit_without_teardown() -> None:
-    """Let `fuzzc.cli.main` end the process without Python's teardown after this command.
-
-    Tearing down an interpreter that imported torch costs about 0.3 s of CPU (a sixth of
-    `fuzzc compile` on 10,000 rules) and does nothing a finished command needs: its files are
-    written and closed (atomically), and `main` flushes stdout and stderr first. Only commands
-    that start no threads, processes or temporary files call this; in-process callers (tests,
-    `typer.testing.CliRunner`) never go through `main`, so for them it changes nothing.
-    """
-    set_quick_exit(True)
-
-
-def set_quick_exit(wanted: bool) -> None:
-    _QUICK_EXIT[0] = wanted
+def begin_main() -> None:
+    """Called by `fuzzc.cli.main` (the console script) before it runs the command."""
+    _PROCESS.update(main=True, quick_exit=False)
 
 
 def quick_exit_requested() -> bool:
-    return _QUICK_EXIT[0]
+    return _PROCESS["quick_exit"]
+
+
+@contextmanager
+def short_lived() -> Iterator[None]:
+    """Run a command's body as the whole of a short process: without the cyclic garbage
+    collector, and, under `fuzzc.cli.main`, ending without Python's teardown.
+
+    At 10,000 rules `fuzzc compile` spent 0.3 s of CPU in the collector (importing torch and
+    building 200,000 IR records and the module, none of them cyclic garbage) and 0.3 s more in
+    tearing down an interpreter that imported torch, which nothing a finished command needs:
+    its files are written and closed (atomically), and `main` flushes stdout and stderr before
+    it ends the process. In-process callers (tests, `typer.testing.CliRunner`) never go through
+    `main`: they get the collector back when the body ends, and a normal return.
+    Only for commands that start no threads, processes or temporary files.
+    """
+    enabled = gc.isenabled()
+    gc.disable()
+    if _PROCESS["main"]:
+        _PROCESS["quick_exit"] = True
+    try:
+        yield
+    finally:
+        # Under main the process ends next: turning the collector on would only buy one pass
+        # over everything the command built.
+        if enabled and not _PROCESS["main"]:
+            gc.enable()
 
 
 @contextmanager

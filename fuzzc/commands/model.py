@@ -15,10 +15,10 @@ from fuzzc.commands.common import (
     Debug,
     check_writable,
     console,
-    exit_without_teardown,
     load_any,
     notes_from_warnings,
     reporting,
+    short_lived,
     stdout_write,
     write_atomic,
 )
@@ -53,12 +53,11 @@ def compile_command(
 
     Example: fuzzc compile rules/tipper.fz -o build/tipper.pt
     """
-    import torch
+    with short_lived(), reporting(debug):
+        import torch
 
-    from fuzzc.compiler.compile import compile_system, count_parameters, save_artifact
+        from fuzzc.compiler.compile import compile_system, count_parameters, save_artifact
 
-    exit_without_teardown()
-    with reporting(debug):
         if dtype not in ("float32", "float64"):
             raise FuzzcError(f"--dtype: expected float32 or float64, got {dtype!r}")
         target = output or Path("build") / f"{file.stem}.pt"

@@ -71,35 +71,59 @@ def _propositions(
     """The propositions of `text` (starting at `column`) and the connectives between them."""
     parts = splitter.split(text)
     propositions: list[ir.Proposition] = []
+    pieces = _PIECES
     for index in range(0, len(parts), 2):
         piece = parts[index]
-        parsed = _piece(piece)
+        parsed = pieces[piece] if piece in pieces else _piece(piece)
         if parsed is None:
             return None
-        span = _span(file, line, column, line, column + len(piece))
-        propositions.append(
-            _new(ir.Proposition, variable=parsed[0], term=parsed[1], hedges=parsed[2], span=span)
-        )
-        column += len(piece)
+        end = column + len(piece)
+        # The records are built as _new builds them, inline: this loop runs 60,000 times for
+        # 10,000 rules and a call per record was a third of the parse.
+        span = _NEW(_SPAN)
+        fields = span.__dict__
+        fields["file"] = file
+        fields["line"] = line
+        fields["column"] = column
+        fields["end_line"] = line
+        fields["end_column"] = end
+        proposition = _NEW(_PROPOSITION_CLASS)
+        fields = proposition.__dict__
+        fields["variable"] = parsed[0]
+        fields["term"] = parsed[1]
+        fields["hedges"] = parsed[2]
+        fields["span"] = span
+        propositions.append(proposition)
+        column = end
         if index + 1 < len(parts):
             column += len(parts[index + 1])
     connectives = [parts[i].strip().lower() for i in range(1, len(parts), 2)]
     return propositions, connectives
 
 
+_NEW = object.__new__
+_SPAN = ir.Span
+_PROPOSITION_CLASS = ir.Proposition
+
+
 def _new(cls: type, **fields: object) -> object:
     """Build a frozen IR record without its __init__ (which sets each field through
     object.__setattr__): a 10,000-rule file builds 200,000 of them, and this halves their cost.
     Only for classes without __post_init__ (Span, Proposition, And, Or, Rule)."""
-    record = object.__new__(cls)
+    record = _NEW(cls)
     record.__dict__.update(fields)
     return record
 
 
 def _span(file: str, line: int, column: int, end_line: int | None, end_column: int | None):
-    return _new(
-        ir.Span, file=file, line=line, column=column, end_line=end_line, end_column=end_column
-    )
+    span = _NEW(_SPAN)
+    fields = span.__dict__
+    fields["file"] = file
+    fields["line"] = line
+    fields["column"] = column
+    fields["end_line"] = end_line
+    fields["end_column"] = end_column
+    return span
 
 
 def _join(first: ir.Span | None, last: ir.Span | None) -> ir.Span | None:
@@ -137,25 +161,38 @@ def scan_rule(
     weight = 1.0
     if match.group("weight") is not None:
         weight = float(match.group("weight"))
-        last = ir.Span(
-            file, line, column("weight"), line, column("weight") + len(match.group("weight"))
-        )
+        start = column("weight")
+        last = _span(file, line, start, line, start + len(match.group("weight")))
     learn = None
     if match.group("learn") is not None:
         word = match.group("learn")
         learn = ir.Learn(enabled=word.lower() == "learn")
-        last = ir.Span(file, line, column("learn"), line, column("learn") + len(word))
-    first = ir.Span(file, line, position - line_start + 1)
-    rule = ir.Rule(
-        antecedent=antecedent,
-        consequents=tuple(consequents),
-        weight=weight,
-        name=name,
-        enabled=True,
-        learn_weight=learn,
-        span=_join(first, last),
-    )
+        start = column("learn")
+        last = _span(file, line, start, line, start + len(word))
+    rule = _NEW(_RULE)
+    fields = rule.__dict__
+    fields["antecedent"] = antecedent
+    fields["consequents"] = tuple(consequents)
+    fields["weight"] = weight
+    fields["name"] = name
+    fields["enabled"] = True
+    fields["learn_weight"] = learn
+    fields["span"] = _span(file, line, position - line_start + 1, last.end_line, last.end_column)
     return rule, match.end()
+
+
+_RULE = ir.Rule
+
+
+def _pair(cls: type, left: ir.Expression, right: ir.Expression) -> ir.Expression:
+    """`cls(left, right)` (And or Or) with the span from the start of left to the end of right."""
+    first, last = left.span, right.span
+    node = _NEW(cls)
+    fields = node.__dict__
+    fields["left"] = left
+    fields["right"] = right
+    fields["span"] = _span(first.file, first.line, first.column, last.end_line, last.end_column)
+    return node
 
 
 def _expression(
@@ -167,7 +204,7 @@ def _expression(
     depth = 1
     for word, right in zip(connectives, propositions[1:], strict=True):
         if word == "and":
-            node = _new(ir.And, left=node, right=right, span=_join(node.span, right.span))
+            node = _pair(ir.And, node, right)
             depth += 1
         else:
             terms.append((node, depth))
@@ -175,6 +212,6 @@ def _expression(
     terms.append((node, depth))
     node, depth = terms[0]
     for right, right_depth in terms[1:]:
-        node = _new(ir.Or, left=node, right=right, span=_join(node.span, right.span))
+        node = _pair(ir.Or, node, right)
         depth = max(depth, right_depth) + 1
     return node, depth

@@ -1,12 +1,18 @@
-"""`fuzzc compile` ends its process without Python's teardown (0.3 s of CPU after torch), and
-loses nothing by it: its table is printed whole, its artifact is complete, errors still exit 1."""
+"""`fuzzc compile` runs without the cyclic garbage collector and ends its process without
+Python's teardown (0.3 s of CPU each at 10,000 rules), and loses nothing by it: its table is
+printed whole, its artifact is complete, errors still exit 1; in-process callers get the
+collector back."""
 
 from __future__ import annotations
 
+import gc
 import subprocess
 import sys
 from pathlib import Path
 
+from typer.testing import CliRunner
+
+from fuzzc.cli import app
 from fuzzc.compiler.compile import load_artifact
 
 REPO = Path(__file__).resolve().parents[3]
@@ -51,3 +57,13 @@ def test_other_commands_tear_down_as_usual() -> None:
     done = _fuzzc("check", str(TIPPER))
     assert done.returncode == 0, done.stderr
     assert "teardown ran" in done.stderr
+
+
+def test_in_process_callers_get_the_collector_back(tmp_path: Path) -> None:
+    assert gc.isenabled()
+    result = CliRunner().invoke(app, ["compile", str(TIPPER), "-o", str(tmp_path / "t.pt")])
+    assert result.exit_code == 0, result.output
+    assert gc.isenabled()
+    result = CliRunner().invoke(app, ["compile", str(tmp_path / "missing.fz")])
+    assert result.exit_code == 1
+    assert gc.isenabled()

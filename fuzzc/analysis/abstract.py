@@ -373,12 +373,18 @@ class AbstractSystem:
         for a in terms:
             t = TNORMS[a.implication or ""]
             mu = torch.from_numpy(cache[a.term.name])
-            if a.degree.hi > 1.0 + 2 * DEGREE_SLACK and not (
-                out.aggregation == "maximum" and a.implication in ("minimum", "algebraic_product")
-            ):
+            monotone_above_1 = out.aggregation == "maximum" and a.implication in (
+                "minimum",
+                "algebraic_product",
+            )
+            if a.degree.hi > 1.0 + 2 * DEGREE_SLACK and not monotone_above_1:
                 raise Unsupported(f"activation degrees above 1 on {out.name!r}")
-            dl = torch.tensor(max(a.degree.lo, 0.0), dtype=torch.float64)
-            dh = torch.tensor(max(a.degree.hi, 0.0), dtype=torch.float64)
+            # Within the slack of 1 the true degree is at most 1, as the norms take it: past 1
+            # the drastic product and nilpotent minimum are no longer monotone (drastic(1 + e,
+            # mu) is 0, drastic(1, mu) is mu), so the slack must not carry a degree there.
+            top = math.inf if monotone_above_1 else 1.0
+            dl = torch.tensor(min(max(a.degree.lo, 0.0), top), dtype=torch.float64)
+            dh = torch.tensor(min(max(a.degree.hi, 0.0), top), dtype=torch.float64)
             # An s-norm never lowers what it aggregates (S(y, b) >= y on [0, 1]): a term that
             # may be absent counts in the upper envelope only.
             if a.present == YES:

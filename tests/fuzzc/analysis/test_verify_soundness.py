@@ -86,6 +86,39 @@ def _bounds(system: ir.FuzzySystem, box=None) -> list[Bound] | None:  # type: ig
     return bounds
 
 
+DRASTIC_AT_ONE = """\
+system s
+input a [0, 1]
+    term t triangle(0, 0.3333, 1)
+end
+output b [0, 1]
+    term t triangle(0, 0.3333, 1)
+    aggregation maximum
+    defuzzifier centroid resolution 1000
+    default 1
+end
+rules r
+    implication drastic_product
+    if a is any then b is very t
+end
+"""
+
+
+def test_a_drastic_implication_at_degree_one_keeps_its_set() -> None:
+    """`make fuzz` found it: the degree's rounding slack carried 1 to 1 + 1e-12, where the
+    drastic product is 0, so the bound said no rule fires (the default, 1) while exact mode
+    gives the centroid of the whole set, 0.4444."""
+    from fuzzc.language.parser import parse
+
+    system = parse(DRASTIC_AT_ONE, "drastic.fz")
+    x = torch.linspace(0, 1, 11, dtype=torch.float64)[:, None]
+    y = _exact(system, x)
+    assert float(y[0, 0]) == pytest.approx(0.4444, abs=1e-3)
+    bounds = _bounds(system)
+    assert bounds is not None
+    _assert_contains(bounds, y)
+
+
 @settings(max_examples=120)
 @given(systems(max_inputs=2, max_rules=4), st.integers(0, 2**31 - 1), st.data())
 def test_bounds_contain_every_sampled_output(system: ir.FuzzySystem, seed: int, data) -> None:  # type: ignore[no-untyped-def]

@@ -15,17 +15,21 @@ Parameters are stored unconstrained and mapped so that every set stays valid whi
   scaled to the bounds;
 - discrete y's through a sigmoid into [0, 1]; slopes and linear coefficients are free.
 
-Bounds are `Learn.bounds` where declared, otherwise the variable's universe, widened to take in
-the initial values. Knots that start equal (a shoulder `triangle(0, 0, 4)`) or on a bound start a
-small gap apart (1e-3 of the span) so the offset has a gradient. Fixed terms and weights are
-buffers holding their exact values, so a system with nothing to learn computes exactly what its
-IR says. Per-term names read `inputs.<variable>.<term>.<param>`,
-`outputs.<variable>.<term>.<param>` and `rules.<block>.<index>.weight` (a name that is not a valid
-attribute gets a trailing `_`): the named layout stores one tensor under each; the packed layout
-(the default) stores a few tensors, `inputs.<kind>_terms.weight` with one row per term (under the
-term itself, `inputs.<variable>.<term>.packed.weight`, for a group of one), and
-`rules.<block>.learned` / `rules.<block>.fixed`, and `named_stored()` maps the per-term names to
-views of them.
+Bounds are `Learn.bounds` where declared, otherwise the variable's universe, widened by 1% and
+to take in the initial values. Knots that start equal (a shoulder `triangle(0, 0, 4)`, a knot on a
+declared lower bound) are tied: their gap is exactly zero and stays so while they move together
+(only a last knot on a declared upper bound starts 1e-3 of the span inside it). Fixed terms and
+weights are buffers holding their exact values; a learnable term or weight reads the file's own
+value while its stored values are those compiled from the file (`parameters.exact_until_moved`).
+So a system computes exactly what its IR says until learning moves it, and `to_ir()` of an
+untrained one is the IR it was compiled from.
+
+Per-term names read `inputs.<variable>.<term>.<param>`, `outputs.<variable>.<term>.<param>` and
+`rules.<block>.<index>.weight` (a name that is not a valid attribute gets a trailing `_`): the
+named layout stores one tensor under each; the packed layout (the default) stores a few tensors,
+`inputs.<kind>_terms.weight` with one row per term (under the term itself,
+`inputs.<variable>.<term>.packed.weight`, for a group of one), and `rules.<block>.learned` /
+`rules.<block>.fixed`, and `named_stored()` maps the per-term names to views of them.
 """
 
 from __future__ import annotations
@@ -410,7 +414,7 @@ class FuzzyModule(nn.Module):
 
         def variable(v):  # type: ignore[no-untyped-def]
             terms = tuple(
-                _with_params(t, values[(v.name, i)])
+                _with_params(t, values[(v.name, i)], self.dtype)
                 if t.params and self._positions[(v.name, i)].spec.learnable
                 else t
                 for i, t in enumerate(v.terms)
@@ -424,7 +428,8 @@ class FuzzyModule(nn.Module):
             for rule in block.rules:
                 w, learns = weights[index], bool(self.rules.learn[index])
                 index += 1
-                rules.append(replace(rule, weight=w) if learns and w != rule.weight else rule)
+                moved = learns and not _unchanged(rule.weight, w, self.dtype)
+                rules.append(replace(rule, weight=w) if moved else rule)
             blocks.append(replace(block, rules=tuple(rules)))
         return replace(
             self.system,
@@ -452,11 +457,22 @@ def _cost_per_row(system: ir.FuzzySystem) -> int:
     return cost
 
 
-def _with_params(term: ir.Term, values: list[float]) -> ir.Term:
-    # Keep the IR's own floats where nothing changed, so to_ir() of a fixed system is identical.
-    if all(a == b for a, b in zip(term.params, values, strict=True)):
-        return term
-    return replace(term, params=tuple(values))
+def _as_stored(value: float, dtype: torch.dtype) -> float:
+    """`value` as a module of `dtype` stores it (float32 keeps 0.2 as 0.20000000298...)."""
+    return value if dtype == torch.float64 else float(torch.tensor(value, dtype=dtype))
+
+
+def _unchanged(written: float, value: float, dtype: torch.dtype) -> bool:
+    return written == value or _as_stored(written, dtype) == value
+
+
+def _with_params(term: ir.Term, values: list[float], dtype: torch.dtype) -> ir.Term:
+    # Keep the IR's own floats where nothing changed (the module's dtype cannot tell them from
+    # its stored value), so to_ir() of an untrained system, learnable or not, is identical.
+    kept = tuple(
+        a if _unchanged(a, b, dtype) else b for a, b in zip(term.params, values, strict=True)
+    )
+    return term if kept == term.params else replace(term, params=kept)
 
 
 def with_sampling(system: ir.FuzzySystem, samples: int) -> ir.FuzzySystem:

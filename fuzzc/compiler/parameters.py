@@ -4,6 +4,16 @@ Parameters are stored unconstrained and mapped on every forward pass (softplus f
 chain of positive offsets for ordered knots, a sigmoid inside the learning bounds), so gradient
 steps can never produce an invalid term. Both inference engines (exact and smooth) read terms
 through `TermParameters` and `map_parameters`.
+
+Two rules keep a learnable file's own numbers exact until learning moves them:
+
+- knots that coincide in the file (a shoulder `trapezoid(0, 0, 1, 3)`, a knot on a declared lower
+  bound) are `TIED`: the gap between them is exactly zero and stays zero, so a shoulder stays a
+  shoulder while it moves (the gap has no parameter, hence no gradient, never a NaN);
+- while a term's stored values are bitwise those compiled from the file, it reads the file's
+  values themselves (in the module's dtype), not their round trip through the mapping, with the
+  mapping's gradient (`exact_until_moved`). So an untrained learnable module computes exactly
+  what the fixed one computes, and exports back to the same text.
 """
 
 from __future__ import annotations
@@ -22,6 +32,8 @@ from fuzzc.terms import parameter_names
 
 # Parameter roles (how the unconstrained value maps to the constrained one).
 FREE, POSITIVE, LOCATION, UNIT = "free", "positive", "location", "unit"
+# An ordered knot equal to the one before it (or, the first, to a declared lower bound): no gap.
+TIED = "tied"
 
 _ROLES: dict[str, tuple[str, ...]] = {
     "triangle": (LOCATION,) * 3,
@@ -134,11 +146,17 @@ def term_spec(
         knots = tuple(i for i, r in enumerate(roles) if r == LOCATION)
         if all(values[a] <= values[b] for a, b in zip(knots, knots[1:], strict=False)):
             chain = knots
+    bounded = math.isfinite(lower) and math.isfinite(upper) and upper > lower
     final_roles = []
-    for v, r in zip(values, roles, strict=True):
+    for i, (v, r) in enumerate(zip(values, roles, strict=True)):
         # A value the mapping cannot represent (a negative width, y above 1) stays free.
         if (r == POSITIVE and not v > 0) or (r == UNIT and not 0 <= v <= 1) or not math.isfinite(v):
             r = FREE if r != "fixed" else r
+        if chain and i in chain:
+            position = chain.index(i)
+            previous = values[chain[position - 1]] if position else (lower if bounded else None)
+            if previous is not None and v == previous:
+                r = TIED
         final_roles.append(r)
     return TermSpec(
         group,
@@ -169,17 +187,17 @@ def unconstrained(spec: TermSpec, values: Sequence[float]) -> list[float]:
         if is_bounded(spec):
             gaps = [knots[0] - spec.lower]
             gaps += [b - a for a, b in zip(knots, knots[1:], strict=False)]
-            gaps.append(spec.upper - knots[-1])
-            # Only gaps that are not there (equal knots) open up: any positive gap is kept
-            # exactly, so compiling a learned, exported file reproduces its values.
-            gaps = [g if g > 0 else _GAP * span for g in gaps]
-            for i, g in zip(spec.chain, gaps, strict=False):
-                raw[i] = math.log(g) - math.log(gaps[-1])
+            # The last gap is the softmax's reference (logit 0): a last knot on a declared upper
+            # bound starts that small gap inside it (the only knot that does).
+            last = spec.upper - knots[-1]
+            reference = last if last > 0 else _GAP * span
+            for i, g in zip(spec.chain, gaps, strict=True):
+                # A tied knot's gap is exactly zero and has no parameter: 0 is stored, unread.
+                raw[i] = 0.0 if spec.roles[i] == TIED else math.log(g) - math.log(reference)
         else:
-            scale = max(knots[-1] - knots[0], 1.0)
             raw[spec.chain[0]] = knots[0]
             for i, a, b in zip(spec.chain[1:], knots, knots[1:], strict=False):
-                raw[i] = _softplus_inverse(b - a if b > a else _GAP * scale)
+                raw[i] = 0.0 if spec.roles[i] == TIED else _softplus_inverse(b - a)
     for i, (v, role) in enumerate(zip(values, spec.roles, strict=True)):
         if i in spec.chain:
             continue
@@ -236,6 +254,10 @@ class TermParameters(nn.Module):
         self.register_buffer("height", torch.tensor(height, dtype=dtype), persistent=False)
         self.register_buffer("lower", torch.tensor(spec.lower, dtype=dtype), persistent=False)
         self.register_buffer("upper", torch.tensor(spec.upper, dtype=dtype), persistent=False)
+        if spec.learnable:
+            # What the file says, and what was stored for it (see `exact_until_moved`).
+            self.register_buffer("initial", torch.tensor(raw, dtype=dtype), persistent=False)
+            self.register_buffer("written", torch.tensor(values, dtype=dtype), persistent=False)
 
     def parameters_in_order(self) -> list[Tensor]:
         """The stored tensors (parameters and buffers) in kind order."""
@@ -255,7 +277,11 @@ class TermParameters(nn.Module):
 
     def constrained(self) -> Tensor:
         """The parameter values the membership function sees, in kind order."""
-        return map_parameters(self.spec, self.raw()[None], self.lower[None], self.upper[None])[0]
+        raw = self.raw()
+        mapped = map_parameters(self.spec, raw[None], self.lower[None], self.upper[None])[0]
+        if not self.spec.learnable:
+            return mapped
+        return exact_until_moved(mapped, raw == self.initial, self.written, every=True)
 
     def values(self) -> list[Tensor]:
         """`constrained()` as one 0-d tensor per parameter, as exact mode consumes them.
@@ -274,6 +300,25 @@ class TermParameters(nn.Module):
         return self._values[1]
 
 
+def exact_until_moved(
+    mapped: Tensor, unmoved: Tensor, written: Tensor, every: bool = False
+) -> Tensor:
+    """`written` (the file's values) where the stored values have not moved, with `mapped`'s
+    gradient; `mapped` elsewhere. `every`: one term, whose values all depend on all its stored
+    values (a chain of knots), so it reads `written` only while none has moved.
+
+    The mapping's round trip (log, softmax, cumsum) is a few ulps off the file's numbers: enough
+    to change a float32 rule controller's trajectory, or the text an untrained system exports.
+    `written` is ordered, positive and inside the bounds wherever the mapping is, so every
+    guarantee of the mapping holds in both branches.
+    """
+    if every:
+        unmoved = unmoved.all()
+    # mapped - mapped.detach() is exactly 0 (a finite mapped) and carries mapped's gradient.
+    straight = written + (mapped - mapped.detach())
+    return torch.where(unmoved & torch.isfinite(written), straight, mapped)
+
+
 def map_parameters(spec: TermSpec, raw: Tensor, lower: Tensor, upper: Tensor) -> Tensor:
     """Stored (n, k) values of n terms that share `spec`'s mapping -> constrained (n, k) values.
 
@@ -286,12 +331,21 @@ def map_parameters(spec: TermSpec, raw: Tensor, lower: Tensor, upper: Tensor) ->
     lo, span = lower[:, None], (upper - lower)[:, None]
     if spec.chain:
         knots = raw[:, list(spec.chain)]
+        tied = [spec.roles[i] == TIED for i in spec.chain]
         if bounded:
             logits = torch.cat([knots, knots.new_zeros(knots.shape[0], 1)], dim=1)
+            if any(tied):
+                # exp(-inf) = 0: the tied gaps are exactly zero, and softmax's gradient there
+                # is 0 times a finite number (never a NaN).
+                closed = torch.tensor([*tied, False], device=raw.device)
+                logits = logits.masked_fill(closed, -math.inf)
             fractions = torch.cumsum(torch.softmax(logits, dim=1), dim=1)[:, :-1]
             positions = lo + span * fractions
         else:
-            offsets = torch.cumsum(F.softplus(knots[:, 1:]), dim=1)
+            offsets = F.softplus(knots[:, 1:])
+            if any(tied[1:]):
+                offsets = offsets.masked_fill(torch.tensor(tied[1:], device=raw.device), 0.0)
+            offsets = torch.cumsum(offsets, dim=1)
             positions = torch.cat([knots[:, :1], knots[:, :1] + offsets], dim=1)
         for j, i in enumerate(spec.chain):
             columns[i] = positions[:, j]
@@ -325,7 +379,7 @@ class RuleWeights(nn.Module):
         self.paths: list[tuple[str, str]] = []
         # packed: (block key, "learned" | "fixed", position in that tensor) per rule
         self.slots: list[tuple[str, str, int]] = []
-        learn, lower, upper = [], [], []
+        learn, lower, upper, initial = [], [], [], []
         for b, block in enumerate(system.rule_blocks):
             block_key = safe_key(block.name or str(b))
             if packed:
@@ -343,6 +397,7 @@ class RuleWeights(nn.Module):
                 lo, hi = min(lo, rule.weight), max(hi, rule.weight)
                 learns = setting.enabled and hi > lo
                 value = _logit(_inside((rule.weight - lo) / (hi - lo))) if learns else rule.weight
+                initial.append(value)
                 if packed:
                     part = "learned" if learns else "fixed"
                     self.slots.append((block_key, part, len(stored[part])))
@@ -367,6 +422,10 @@ class RuleWeights(nn.Module):
                 holder.register_buffer("fixed", torch.tensor(stored["fixed"], dtype=dtype))
         self.register_buffer("learn", torch.tensor(learn, dtype=torch.bool), persistent=False)
         self.any_learn = any(learn)
+        # The file's weights and what was stored for them (see `exact_until_moved`).
+        written = [rule.weight for block in system.rule_blocks for rule in block.rules]
+        self.register_buffer("initial", torch.tensor(initial, dtype=dtype), persistent=False)
+        self.register_buffer("written", torch.tensor(written, dtype=dtype), persistent=False)
         self._cache: tuple[Any, Tensor | None] | None = None
         self.register_buffer("lower", torch.tensor(lower, dtype=dtype), persistent=False)
         self.register_buffer("upper", torch.tensor(upper, dtype=dtype), persistent=False)
@@ -432,6 +491,7 @@ class RuleWeights(nn.Module):
         if not self.any_learn:
             return raw
         mapped = self.lower + (self.upper - self.lower) * torch.sigmoid(raw)
+        mapped = exact_until_moved(mapped, raw == self.initial, self.written)
         return torch.where(self.learn, mapped, raw)
 
     def log_weights(self) -> Tensor | None:

@@ -122,7 +122,9 @@ def test_packed_is_the_default_and_named_access_reads_the_packed_tensors(
     module = compile_system(learnable(nav), "smooth", torch.float64)
     assert module.layout == "packed"
     named = compile_system(learnable(nav), "smooth", torch.float64, layout="named")
-    assert (len(list(module.parameters())), len(list(named.parameters()))) == (11, 37)
+    # 12 groups: a shoulder's tied knots map unlike a triangle's three free ones (slow and fast
+    # tie different knots), so they pack apart.
+    assert (len(list(module.parameters())), len(list(named.parameters()))) == (12, 37)
     mean = module.stored("inputs.distance.moderate.mean")
     assert mean.item() == named.stored("inputs.distance.moderate.mean").item()
     # a view: writing through it under no_grad moves the term (and the cached plans follow)
@@ -200,14 +202,15 @@ def test_declared_bounds_are_respected(nav: ir.FuzzySystem) -> None:
 
 
 def test_term_parameters_are_differentiable(nav: ir.FuzzySystem) -> None:
+    # close is triangle(0, 0, 4): a and b are tied (see the next test), c - b is a real gap.
     module = compile_system(learnable(nav), layout="named")
     values = module.term_parameters()
-    (values[("distance", "close")][1] - values[("distance", "close")][0]).backward()
-    raw = dict(module.named_parameters())["inputs.distance.close.b"]
+    (values[("distance", "close")][2] - values[("distance", "close")][1]).backward()
+    raw = dict(module.named_parameters())["inputs.distance.close.c"]
     packed = compile_system(learnable(nav))
     values = packed.term_parameters()
-    (values[("distance", "close")][1] - values[("distance", "close")][0]).backward()
-    assert torch.allclose(packed.named_grads()["inputs.distance.close.b"], raw.grad)
+    (values[("distance", "close")][2] - values[("distance", "close")][1]).backward()
+    assert torch.allclose(packed.named_grads()["inputs.distance.close.c"], raw.grad)
     # The same derivative by central differences of the raw parameter.
     h = 1e-3
     with torch.no_grad():
@@ -216,9 +219,27 @@ def test_term_parameters_are_differentiable(nav: ir.FuzzySystem) -> None:
         raw -= 2 * h
         down = module.term_parameters()[("distance", "close")]
         raw += h
-    difference = float(((up[1] - up[0]) - (down[1] - down[0])) / (2 * h))
+    difference = float(((up[2] - up[1]) - (down[2] - down[1])) / (2 * h))
     assert raw.grad.item() == pytest.approx(difference, rel=1e-3)
-    assert raw.grad.item() > 0.0  # b's raw parameter moves b, and with it the gap b - a
+    assert raw.grad.item() > 0.0  # c's raw parameter moves c, and with it the gap c - b
+
+
+def test_coinciding_knots_stay_tied_and_exact(nav: ir.FuzzySystem) -> None:
+    """A learnable shoulder triangle(0, 0, 4) starts as written (no gap opened at compile), its
+    tied gap has no gradient, finite gradients everywhere, and it stays a shoulder when moved."""
+    module = compile_system(learnable(nav), "exact", torch.float64, layout="named")
+    assert module.term_parameters()[("distance", "close")].tolist() == [0.0, 0.0, 4.0]
+    assert module.term_parameters()[("speed", "fast")].tolist() == [0.5, 1.0, 1.0]
+    module(points(256).double()).sum().backward()
+    grads = dict(module.named_parameters())
+    assert grads["inputs.distance.close.b"].grad.item() == 0.0  # the tied gap: never read
+    assert grads["inputs.distance.close.a"].grad.item() != 0.0
+    assert all(p.grad is None or torch.isfinite(p.grad).all() for p in module.parameters())
+    with torch.no_grad():
+        for p in module.parameters():
+            p.add_(0.3)
+    a, b, c = module.term_parameters()[("distance", "close")].tolist()
+    assert a == b < c and a != 0.0
 
 
 def test_to_ir_carries_learned_values(nav: ir.FuzzySystem) -> None:
@@ -518,9 +539,9 @@ def test_packed_layout_computes_and_learns_like_the_named_one(
     named = compile_system(system, mode, torch.float64, layout="named")
     packed = compile_system(system, mode, torch.float64, layout="packed")
     names = [name for name, _ in packed.named_parameters()]
-    # ten groups of terms that map alike (a group of one under its term), one tensor of
-    # learned weights for the one rule block
-    assert len(names) == 10 + 1, names
+    # eleven groups of terms that map alike (a group of one under its term; slow and fast tie
+    # different knots), one tensor of learned weights for the one rule block
+    assert len(names) == 11 + 1, names
     assert "inputs.distance.close.packed.weight" in names and "rules.cruise.learned" in names
     x = points().double()
     assert torch.allclose(named(x), packed(x), atol=1e-12)

@@ -57,8 +57,10 @@ _STACKABLE = frozenset(
 )  # fmt: skip
 
 # Values per row block: every (rows, points) matrix of a block stays within about 1 MiB in
-# float64, so a block's dozens of temporaries live in a core's L2 cache (2 MiB here).
-_BLOCK_VALUES = 1 << 16
+# float64, so most of a block's temporaries stay in a core's L2 cache (2 MiB here). 1 << 17
+# measured 5-15% faster than 1 << 16 at 10,000 and 16,384 rows of 8 to 25 rules (fewer blocks'
+# fixed costs), about the same at 81.
+_BLOCK_VALUES = 1 << 17
 _MIN_BLOCK_ROWS = 256
 
 # (variable, term) -> (parameter values, height), as Python floats.
@@ -184,6 +186,8 @@ class Prepared:
     dense_layout: list[int] = field(default_factory=list)
     # The outputs' `_WeightedOutput.bound`s (those with linear consequents of inputs).
     bounds: list[tuple[int, list[float], float]] = field(default_factory=list)
+    # max |x_i| per input where every input is locked to a finite range, else None
+    largest: list[float] | None = None
 
 
 class StackedExact:
@@ -417,6 +421,9 @@ class StackedExact:
                             zip(system.inputs, locks, strict=True)]).reshape(-1, 1)  # fmt: skip
             upper = tensor([v.maximum if lock else math.inf for v, lock in
                             zip(system.inputs, locks, strict=True)]).reshape(-1, 1)  # fmt: skip
+        largest = None
+        if all(locks) and all(math.isfinite(v.minimum + v.maximum) for v in system.inputs):
+            largest = [max(abs(v.minimum), abs(v.maximum)) for v in system.inputs]
         return Prepared(
             groups,
             rules,
@@ -431,6 +438,7 @@ class StackedExact:
             dense,
             dense_layout,
             bounds,
+            largest,
         )
 
     def _unit_safe(
@@ -571,20 +579,25 @@ class StackedExact:
             rows = max(rows, 1 << 14)  # integrals block their own grids
         columns = _columns(x)
         if prepared.lower is not None:
-            columns = torch.clamp(columns, prepared.lower, prepared.upper)
-        fits = True
-        if n and prepared.bounds:
+            # clamp(x, lower, upper) as two passes: its (n, 1)-bounds kernel takes 2x as long
+            columns = columns.clamp_min(prepared.lower).clamp_max_(prepared.upper)
+        fits = 2
+        if n and prepared.bounds and prepared.largest is None:
             # Each input's extremes say whether every input is finite (NaN and infinities
-            # reach them) and bound the linear consequents' products (`_fits`).
-            low, high = torch.aminmax(columns, dim=1)
-            lows, highs = low.tolist(), high.tolist()
+            # reach them) and bound the linear consequents' products (`_fits`). (amax and
+            # amin: aminmax takes 4x as long.)
+            lows, highs = columns.amin(dim=1).tolist(), columns.amax(dim=1).tolist()
             finite = all(math.isfinite(v) for v in (*lows, *highs))
             largest = [max(-a, b) for a, b in zip(lows, highs, strict=True)]
-            fits = finite and _fits(prepared, largest)
+            fits = _fits(prepared, largest) if finite else 0
         else:
             # One sum says whether every input is finite (a NaN or an infinity makes it NaN or
             # infinite, as does an overflow: then the careful path, which is right either way).
             finite = n == 0 or math.isfinite(float(columns.sum()))
+            if prepared.bounds and prepared.largest is not None:  # inputs within their ranges
+                fits = _fits(prepared, prepared.largest) if finite else 0
+        if n > rows:  # equal blocks: 10,000 rows as 2 x 5,000, not 8,192 and 1,808
+            rows = -(-n // -(-n // rows))
         if n <= rows:
             y, state = self._block(columns, prepared, previous, finite, fits)
         else:
@@ -606,7 +619,7 @@ class StackedExact:
         return y, state
 
     def _block(
-        self, columns: Tensor, prepared: Prepared, previous: Tensor, finite: bool, fits: bool
+        self, columns: Tensor, prepared: Prepared, previous: Tensor, finite: bool, fits: int
     ) -> tuple[Tensor, Tensor]:
         system = self.system
         n = columns.shape[1]
@@ -626,7 +639,7 @@ class StackedExact:
             activated.nan_to_num_(nan=0.0, posinf=1.0, neginf=0.0)
         results, states = [], []
         nan = None
-        dense = safe and prepared.dense is not None and fits
+        dense = safe and prepared.dense is not None and fits == 2
         sums = torch.mm(prepared.dense, activated) if dense else None
         for j, out in enumerate(system.outputs):
             plan = prepared.outputs[j]
@@ -706,13 +719,13 @@ class StackedExact:
         columns: Tensor,
         finite: bool,
         safe: bool,
-        fits: bool,
+        fits: int,
     ) -> Tensor:
         """fuzzylite's WeightedAverage/WeightedSum over the grouped terms. `finite`: every input
         is finite, so the inputs that only zero coefficients multiply add nothing (x * 0 is
         +-0: at most the sign of an exact zero result differs); `safe`: degrees stay finite
-        when combined, so no nan_to_num is needed; `fits`: linear terms may be one matrix
-        product (`_fits`)."""
+        when combined, so no nan_to_num is needed; `fits` (`_fits`) from 1 on: linear terms'
+        values may be one matrix product."""
         if plan.contiguous is not None:
             lo, hi = plan.contiguous
             w = activated[lo:hi]
@@ -734,7 +747,7 @@ class StackedExact:
         if plan.all_kind == "constant":
             products = w * plan.constants
         elif plan.all_kind == "linear":
-            products = _linear(plan.coefficients, columns, used, fits)  # type: ignore[arg-type]
+            products = _linear(plan.coefficients, columns, used, fits > 0)  # type: ignore[arg-type]
             products = products.mul_(w) if products.shape == w.shape else products * w
         else:
             z = torch.empty_like(w)
@@ -742,7 +755,7 @@ class StackedExact:
                 if kind == "constant":
                     z.index_copy_(0, groups, data.expand(-1, w.shape[1]))  # type: ignore[attr-defined]
                 elif kind == "linear":
-                    values = _linear(data, columns, used, fits)  # type: ignore[arg-type]
+                    values = _linear(data, columns, used, fits > 0)  # type: ignore[arg-type]
                     z.index_copy_(0, groups, values.expand(-1, w.shape[1]))
                 else:
                     context = _context(self.system, columns)
@@ -809,20 +822,25 @@ def _dense(
 _PRODUCT_ERROR = 1e-14
 
 
-def _fits(prepared: Prepared, largest: list[float]) -> bool:
-    """Whether matrix products may compute the linear consequents for inputs of at most
-    `largest` magnitude (per input): the values c_r . x + d_r (BLAS's order, fused
-    multiply-adds) or, factored, sum_i x_i (sum_r w_r c_ri) + sum_r w_r d_r. Either differs
-    from fuzzylite's left-to-right sums by at most about 2 (k + n + 2) ulps of the largest
-    |c_r| . |x| + |d_r| for k activations of n inputs, fuzzylite's own rounding error; where
-    coefficients cancel at a large scale (1e6 coefficients moved a 0.5 output by 9e-10) that
-    is far above `_PRODUCT_ERROR`, and fuzzylite's order is kept."""
+def _fits(prepared: Prepared, largest: list[float]) -> int:
+    """Which matrix products may compute the linear consequents for inputs of at most
+    `largest` magnitude (per input): 2, the weighted sums factored, sum_r w_r (c_r . x + d_r)
+    as sum_i x_i (sum_r w_r c_ri) + sum_r w_r d_r (`Prepared.dense`); 1, the values
+    c_r . x + d_r alone (BLAS's order, fused multiply-adds); 0, neither. With S the largest
+    |c_r| . |x| + |d_r|, the values differ from fuzzylite's left-to-right sums by at most
+    about 2 (n + 1) ulps of S for n inputs, the factored output by 2 (k + n + 2) ulps of S for
+    k activations (either order's own rounding error); each is used where that is at most
+    `_PRODUCT_ERROR`. Coefficients that cancel at a large scale keep fuzzylite's order (1e6
+    coefficients moved a 0.5 output by 9e-10 otherwise)."""
     n = len(largest)
+    fits = 2
     for count, coefficients, constant in prepared.bounds:
         scale = constant + sum(c * v for c, v in zip(coefficients, largest, strict=True))
+        if 2 * (n + 1) * 2.0**-52 * scale > _PRODUCT_ERROR:
+            return 0
         if 2 * (count + n + 2) * 2.0**-52 * scale > _PRODUCT_ERROR:
-            return False
-    return True
+            fits = 1
+    return fits
 
 
 def _dense_value(plan: _WeightedOutput, sums: Tensor, first: int, columns: Tensor) -> Tensor:

@@ -48,9 +48,12 @@ def calls(monkeypatch: pytest.MonkeyPatch) -> list[bool]:
     return answers
 
 
-@pytest.mark.parametrize(("n_inputs", "n_sets"), [(2, 2), (3, 3), (2, 5)])
-def test_factored_linear_consequents_match_fuzzylite(
-    monkeypatch: pytest.MonkeyPatch, n_inputs: int, n_sets: int
+@pytest.mark.parametrize(
+    ("n_inputs", "n_sets", "fits"),
+    [(2, 2, 2), (3, 3, 2), (2, 5, 2), (4, 3, 1)],  # 81 rules: the values' product, not factored
+)
+def test_linear_consequent_products_match_fuzzylite(
+    monkeypatch: pytest.MonkeyPatch, n_inputs: int, n_sets: int, fits: int
 ) -> None:
     system = grid_tsk(n_inputs, n_sets)
     x = np.random.default_rng(n_sets).random((3000, n_inputs))
@@ -58,7 +61,7 @@ def test_factored_linear_consequents_match_fuzzylite(
     answers = calls(monkeypatch)
     with torch.no_grad():
         ours = module(torch.tensor(x)).numpy()
-    assert answers == [True]  # the product path, not the grouped one
+    assert answers == [fits]
     expected = fuzzylite(system, x)
     assert np.abs(ours - expected).max() <= 1e-14
     traced, _ = module(torch.tensor(x), trace=True)  # the term-by-term engine
@@ -80,7 +83,7 @@ def test_large_coefficients_keep_fuzzylites_order(monkeypatch: pytest.MonkeyPatc
     answers = calls(monkeypatch)
     with torch.no_grad():
         ours = module(torch.tensor(x)).numpy()
-    assert answers == [False]
+    assert answers == [0]
     traced, _ = module(torch.tensor(x), trace=True)
     np.testing.assert_array_equal(ours, traced.detach().numpy())
     np.testing.assert_allclose(ours, fuzzylite(system, x), rtol=0, atol=1e-9)

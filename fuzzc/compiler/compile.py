@@ -292,6 +292,44 @@ class FuzzyModule(nn.Module):
         self._snapshot = None
         return nn.modules.module._IncompatibleKeys([], [])
 
+    def _load_from_state_dict(
+        self,
+        state_dict: Any,
+        prefix: str,
+        local_metadata: Any,
+        strict: bool,
+        missing_keys: list[str],
+        unexpected_keys: list[str],
+        error_msgs: list[str],
+    ) -> None:
+        """Where torch's recursive load reaches this module (a policy holding it as a
+        submodule), a state dict of the other layout under `prefix` is converted first, as the
+        top-level `load_state_dict` converts: torch's load never calls that one for a child."""
+        given = {key[len(prefix) :]: key for key in state_dict if key.startswith(prefix)}
+        if given and set(given) != set(self.state_dict(keep_vars=True)):
+            converted = self._converted({name: state_dict[key] for name, key in given.items()})
+            if converted is not None:
+                for key in given.values():
+                    del state_dict[key]
+                for name, value in converted.items():
+                    state_dict[prefix + name] = value
+        super()._load_from_state_dict(
+            state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs
+        )
+
+    def _converted(self, given: dict[str, Any]) -> dict[str, Tensor] | None:
+        """`given` (the other layout's state dict, or `named_stored()`'s names) as this
+        module's own state dict; None where it is neither."""
+        mine = set(self.named_stored())
+        if set(given) != mine:
+            other = "named" if self.layout == "packed" else "packed"
+            twin = FuzzyModule(self.system, self.mode, self.dtype, self.clamp, layout=other)
+            if set(given) != set(twin.state_dict(keep_vars=True)):
+                return None
+        scratch = FuzzyModule(self.system, self.mode, self.dtype, self.clamp, layout=self.layout)
+        scratch.load_state_dict(given)
+        return {name: value.detach() for name, value in scratch.state_dict().items()}
+
     def rule_weights(self) -> Tensor:
         """Constrained rule weights in system order, differentiable."""
         return self.rules()

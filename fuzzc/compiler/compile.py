@@ -35,7 +35,6 @@ named layout stores one tensor under each; the packed layout (the default) store
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import json
 import math
 import warnings
@@ -574,33 +573,10 @@ def compile_system(
 # ------------------------------------------------------------------------------- artifacts
 
 
-_FIELDS: dict[type, tuple[str, ...]] = {}
-
-
-def _record(obj: Any) -> dict[str, Any] | list[Any]:
-    if type(obj) is ir.Span:  # a span in every record: a short list, not a dict of names
-        return [obj.file, obj.line, obj.column, obj.end_line, obj.end_column]
-    names = _FIELDS.get(type(obj))
-    if names is None:
-        if not dataclasses.is_dataclass(obj) or isinstance(obj, type):
-            raise TypeError(f"cannot serialise {type(obj).__name__}")
-        names = _FIELDS[type(obj)] = tuple(f.name for f in dataclasses.fields(obj))
-    record = {"type": type(obj).__name__}
-    for name in names:
-        record[name] = getattr(obj, name)
-    return record
-
-
 def system_json(system: ir.FuzzySystem) -> str:
-    """`serialize.system_to_data(system)` as JSON text, built in one pass of the C encoder
-    (3.5x faster at 10,000 rules than building the dicts first).
-
-    Artifacts hold the IR as this one string rather than nested dicts: torch's weights-only
-    unpickler is pure Python and took 6.6 s to read 10,000 rules as dicts. NaN and infinities are
-    legal in the IR; JSON's NaN/Infinity extension keeps them. A span is the list [file, line,
-    column, end_line, end_column] (a third of the text at 10,000 rules); `serialize` reads both
-    that and the record form, and artifacts holding dicts still load."""
-    return json.dumps(system, default=_record, separators=(",", ":"))
+    """The IR as the JSON text artifacts hold: `serialize.system_json` (why a string, and how
+    it is written fast)."""
+    return serialize.system_json(system)
 
 
 def save_artifact(module: FuzzyModule, path: str | Path) -> None:

@@ -54,9 +54,13 @@ def _safe_log(mu: Tensor) -> Tensor:
     return torch.where(positive, torch.log(torch.where(positive, mu, 1.0)), LOG_ZERO)
 
 
-def _log_membership(kind: str, x: Tensor, params: list[Tensor], height: Tensor) -> Tensor:
-    """log(membership), analytically where fuzzylite's formula allows it, without underflow."""
-    log_h = _safe_log(height)
+def _log_membership(
+    kind: str, x: Tensor, params: list[Tensor], height: Tensor, log_h: Tensor | None = None
+) -> Tensor:
+    """log(membership), analytically where fuzzylite's formula allows it, without underflow.
+    `log_h` is `_safe_log(height)` when the caller has it already."""
+    if log_h is None:
+        log_h = _safe_log(height)
     if kind == "gaussian":
         mean, sigma = params
         return _GaussianLog.apply(x, mean, sigma, log_h)
@@ -107,6 +111,7 @@ class SmoothInference(nn.Module):
         self._build_inputs(system)
         self._stacks: dict[tuple, _Stack] = {}  # type: ignore[type-arg]
         self._picks: dict[str, Tensor] = {}
+        self._consequent_plans: dict[str, _Consequents] = {}
         self.register_buffer(
             "lower", torch.tensor([v.minimum for v in system.inputs]), persistent=False
         )
@@ -209,6 +214,12 @@ class SmoothInference(nn.Module):
                 column += 1
         self.n_base = column
         self.groups = list(groups.values())
+        sizes = {len(v.terms) for v in system.inputs}
+        self.gaussian_block: tuple[int, int] | None = None
+        if len(self.groups) == 1 and self.groups[0].kind == "gaussian" and len(sizes) == 1:
+            w = sizes.pop()
+            if self.groups[0].inputs == [i for i in range(len(system.inputs)) for _ in range(w)]:
+                self.gaussian_block = (len(system.inputs), w)
         order = [c for g in self.groups for c in g.columns]
         inverse = torch.empty(len(order), dtype=torch.long)
         inverse[torch.tensor(order, dtype=torch.long)] = torch.arange(len(order))
@@ -304,11 +315,22 @@ class SmoothInference(nn.Module):
             return left
         return None
 
-    def _stack(self, key: tuple, modules: list) -> _Stack:  # type: ignore[type-arg]
-        stack = self._stacks.get(key)
-        if stack is None or any(a is not b for a, b in zip(stack.modules, modules, strict=True)):
-            stack = self._stacks[key] = _Stack(modules)
-        return stack
+    def _stack(self, key: tuple, terms: dict, keys: list) -> _Stack:  # type: ignore[type-arg]
+        """The stack of the terms `keys` of `terms` (a module's term dict, built once when it
+        is compiled): looked up by that dict's identity, so a forward pass does not walk the
+        terms; a copied module (its own dict) builds its own stacks."""
+        cached = self._stacks.get(key)
+        if cached is not None and cached[0] is terms:
+            return cached[1]
+        modules = [terms[k] for k in keys]
+        if cached is None or any(
+            a is not b for a, b in zip(cached[1].modules, modules, strict=True)
+        ):
+            cached = (terms, _Stack(modules))
+        else:
+            cached = (terms, cached[1])
+        self._stacks[key] = cached
+        return cached[1]
 
     # -- evaluation ----------------------------------------------------------------------------
     def forward(
@@ -317,25 +339,38 @@ class SmoothInference(nn.Module):
         system = self.system
         terms = module._terms  # type: ignore[attr-defined]
         if self.clamp:
-            x = torch.maximum(torch.minimum(x, self.upper.to(x.dtype)), self.lower.to(x.dtype))
+            lower, upper = self._buffers["lower"], self._buffers["upper"]
+            if x.requires_grad:  # min/max: their gradient at a bound is what it always was
+                x = torch.maximum(torch.minimum(x, upper.to(x.dtype)), lower.to(x.dtype))
+            else:
+                x = torch.clamp(x, lower.to(x.dtype), upper.to(x.dtype))
         base = self._base_log_memberships(x, terms)
         log_weights = module.rules.log_weights()  # type: ignore[attr-defined]
         grid = self.grid is not None and log_weights is None and not trace
         log_firing: Tensor | None = None
-        context = Context(x, {v.name: x[:, i] for i, v in enumerate(system.inputs)})
+        context: Context | None = None
         ys, fell_back = [], []
         for j, out in enumerate(system.outputs):
             if grid and self.grid_outputs[j]:
-                y, none_fired = self._grid_output_value(out, base, terms, context)
+                y, none_fired = self._grid_output_value(out, base, terms, x)
             else:
+                if context is None:
+                    context = Context(x, {v.name: x[:, i] for i, v in enumerate(system.inputs)})
                 if log_firing is None:
                     literals = self._literal_matrix(base)
                     log_firing = self._log_firing(x, literals, base, terms, log_weights)
                 y, none_fired = self._output(j, out, x, log_firing, terms, context)
             ys.append(y)
             fell_back.append(none_fired)
-        y = torch.stack(ys, dim=1) if ys else x[:, :0]
-        fell = torch.stack(fell_back, dim=1) if fell_back else torch.zeros_like(y, dtype=torch.bool)
+        if len(ys) == 1:
+            y, fell = ys[0][:, None], fell_back[0][:, None]
+        else:
+            y = torch.stack(ys, dim=1) if ys else x[:, :0]
+            fell = (
+                torch.stack(fell_back, dim=1)
+                if fell_back
+                else torch.zeros_like(y, dtype=torch.bool)
+            )
         y, fell = self._nan_inputs(x, y, fell)
         if not trace:
             return y, None
@@ -351,26 +386,26 @@ class SmoothInference(nn.Module):
             tuple(o.name for o in system.outputs),
         )
 
-    def _grid_output_value(self, out, base, terms, context):  # type: ignore[no-untyped-def]
+    def _grid_output_value(self, out, base, terms, x):  # type: ignore[no-untyped-def]
         """A grid partition's Takagi-Sugeno output: each input's memberships normalised, so the
         firing strengths, their products over the inputs, already sum to 1 and no row maximum,
         shift or sum over the rules is needed (see `_GridTakagiSugeno`)."""
         term_list = self.term_lists[self.output_index[out.name]]
-        if {t.kind for t in term_list} == {"constant"}:
+        if self._consequents(out, term_list).kinds == {"constant"}:
             coefficients = self._constant_vector(out, term_list, terms)[:, None]
             inputs = None
         else:
-            coefficients = self._consequent_matrix(out, term_list, terms, context.inputs)
-            inputs = context.inputs
+            coefficients = self._consequent_matrix(out, term_list, terms, x)
+            inputs = x
         if not self.grid_identity:  # rules in another order than the cells: reorder once
-            coefficients = coefficients.index_select(0, self.grid_rules)
+            coefficients = coefficients.index_select(0, self._buffers["grid_rules"])
         dtype = base.dtype
         y, none_fired = _GridTakagiSugeno.apply(
             base,
             coefficients,
             inputs,
-            self.grid_cells.to(dtype),
-            self.grid_blocks.to(dtype),
+            self._buffers["grid_cells"].to(dtype),
+            self._buffers["grid_blocks"].to(dtype),
             tuple(self.grid_sizes),
             out.default,
         )
@@ -379,12 +414,21 @@ class SmoothInference(nn.Module):
         return y, none_fired
 
     def _base_log_memberships(self, x: Tensor, terms) -> Tensor:  # type: ignore[no-untyped-def]
+        if self.gaussian_block is not None:  # every input: w gaussians, one group, in order
+            k, w = self.gaussian_block
+            stack = self._stack(("in", 0), terms, self.groups[0].keys)
+            values = stack()
+            log_h = stack.log_heights().view(k, w)
+            mean, sigma = values[:, 0].view(k, w), values[:, 1].view(k, w)
+            # x broadcast over each input's terms: no gathered copy of its columns
+            base = _GaussianLog.apply(x.unsqueeze(2), mean, sigma, log_h)
+            return base.view(x.shape[0], -1)
         pieces = []
         for g, group in enumerate(self.groups):
-            stack = self._stack(("in", g), [terms[k] for k in group.keys])
+            stack = self._stack(("in", g), terms, group.keys)
             values = stack()
-            heights = _heights(stack.modules)
-            columns = x.index_select(1, getattr(self, f"group_inputs_{g}"))
+            heights = stack.heights()
+            columns = x.index_select(1, self._buffers[f"group_inputs_{g}"])
             params = list(values.unbind(dim=1))
             if group.kind == "discrete":
                 mu = membership("discrete", columns, list(values[0].unbind()), heights[0])
@@ -402,7 +446,8 @@ class SmoothInference(nn.Module):
                 )
                 pieces.append(_safe_log(mu)[:, None])
             else:
-                pieces.append(_log_membership(group.kind, columns, params, heights))
+                log_h = stack.log_heights()
+                pieces.append(_log_membership(group.kind, columns, params, heights, log_h))
         if not pieces:
             return x.new_zeros(x.shape[0], 0)
         base = torch.cat(pieces, dim=1) if len(pieces) > 1 else pieces[0]
@@ -548,11 +593,19 @@ class SmoothInference(nn.Module):
                 columns.append(membership(term.kind, w, params, module.height, formula, context))
         return (weights * torch.stack(columns, dim=1)).sum(dim=1)
 
+    def _consequents(self, out, term_list) -> _Consequents:  # type: ignore[no-untyped-def]
+        """What the rules' consequent terms are, worked out once per output (not per pass)."""
+        cached = self._consequent_plans.get(out.name)
+        if cached is None or cached.term_list is not term_list:
+            cached = _Consequents(out.name, term_list)
+            self._consequent_plans[out.name] = cached
+        return cached
+
     def _constant_vector(self, out, term_list, terms) -> Tensor:  # type: ignore[no-untyped-def]
         """(rules,): the constant of each rule's consequent."""
-        names = [t.name for t in term_list]
-        unique = list(dict.fromkeys(names))
-        values = self._stack(("const", out.name), [terms[(out.name, n)] for n in unique])()[:, 0]
+        plan = self._consequents(out, term_list)
+        names, unique = plan.names, plan.unique
+        values = self._stack(("const", out.name), terms, plan.unique_keys)()[:, 0]
         if len(unique) == len(names):
             return values
         pick = self._picks.get(out.name)
@@ -563,11 +616,11 @@ class SmoothInference(nn.Module):
 
     def _consequent_matrix(self, out, term_list, terms, inputs) -> Tensor:  # type: ignore[no-untyped-def]
         """(rules, inputs + 1): linear coefficients per rule; a constant is slopes 0."""
-        names = [t.name for t in term_list]
-        unique = list(dict.fromkeys(names))
-        if len(unique) == len(names) and all(t.kind == "linear" for t in term_list):
+        plan = self._consequents(out, term_list)
+        names, unique = plan.names, plan.unique
+        if plan.all_linear_once:
             # one linear term per rule, in rule order: the stacked coefficients are the matrix
-            return self._stack(("out", out.name), [terms[(out.name, n)] for n in names])()
+            return self._stack(("out", out.name), terms, plan.keys)()
         rows = {}
         for name in unique:
             row = terms[(out.name, name)].constrained()
@@ -674,9 +727,12 @@ class _GridTakagiSugeno(torch.autograd.Function):
         # exp of a sum of logs: on CPU one matrix product and one exp beat running outer
         # products (broadcasting kernels over short rows are slow)
         log_total = log_sums.sum(dim=1, keepdim=True)
-        weights = torch.exp(torch.addmm(log_total, shifted, cells.T, beta=-1.0))
+        weights = torch.addmm(log_total, shifted, cells.T, beta=-1.0).exp_()
         mixed = weights @ coefficients  # (N, inputs + 1), or (N, 1)
-        y = mixed[:, 0] if inputs is None else (mixed[:, :-1] * inputs).sum(dim=1) + mixed[:, -1]
+        if inputs is None:
+            y = mixed[:, 0].clone()
+        else:
+            y = torch.linalg.vecdot(mixed[:, :-1], inputs).add_(mixed[:, -1])
         fell_back = none_fired | torch.isnan(y)
         y = y.masked_fill_(fell_back, default)
         saved = (weights, coefficients, inputs, mixed, cells, memberships, sums, fell_back)
@@ -718,6 +774,19 @@ class _GridTakagiSugeno(torch.autograd.Function):
         return d_base, d_c, d_x, None, None, None, None
 
 
+class _Consequents:
+    """The consequent terms of one output's rules, in rule order, as the evaluation reads them."""
+
+    def __init__(self, output: str, term_list: list[ir.Term]) -> None:
+        self.term_list = term_list
+        self.names = [t.name for t in term_list]
+        self.unique = list(dict.fromkeys(self.names))
+        self.keys = [(output, n) for n in self.names]
+        self.unique_keys = [(output, n) for n in self.unique]
+        self.kinds = {t.kind for t in term_list}
+        self.all_linear_once = len(self.unique) == len(self.names) and self.kinds == {"linear"}
+
+
 class _Stack:
     """Constrained (n, k) values of n terms, mapped in one go when they share a mapping.
 
@@ -745,6 +814,29 @@ class _Stack:
         self.identity = not spec.learnable or (
             not spec.chain and all(r == FREE for r in spec.roles)
         )
+        # Constant buffers stacked once; .to() replaces every term's buffers, so the first
+        # term's buffer tells whether they are still the ones stacked.
+        self._bounds: tuple[Tensor, Tensor, Tensor] | None = None
+        self._heights: tuple[Tensor, Tensor, Tensor] | None = None
+
+    def bounds(self) -> tuple[Tensor, Tensor]:
+        first = self.modules[0]._buffers["lower"]
+        if self._bounds is None or self._bounds[0] is not first:
+            lower, upper = _bounds(self.modules)
+            self._bounds = (first, lower, upper)
+        return self._bounds[1], self._bounds[2]
+
+    def heights(self) -> Tensor:
+        first = self.modules[0]._buffers["height"]
+        if self._heights is None or self._heights[0] is not first:
+            heights = _heights(self.modules)
+            self._heights = (first, heights, _safe_log(heights))
+        return self._heights[1]
+
+    def log_heights(self) -> Tensor:
+        self.heights()
+        assert self._heights is not None
+        return self._heights[2]
 
     def __call__(self) -> Tensor:
         modules = self.modules
@@ -759,7 +851,7 @@ class _Stack:
             raw = raw.view(len(modules), -1)
         if self.identity:
             return raw
-        lower, upper = _bounds(modules)
+        lower, upper = self.bounds()
         return map_parameters(modules[0].spec, raw, lower, upper)
 
 

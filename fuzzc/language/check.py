@@ -538,12 +538,25 @@ def _check_block(
         if v.defuzzifier is not None and v.defuzzifier.kind in ir.INTEGRAL_DEFUZZIFIERS
     }
     seen: dict[ir.Expression, ir.Rule] = {}
+    # Propositions already found sound: a big rule set repeats a few of them many times, and a
+    # sound one reports nothing (problems are reported every time, each at its own place).
+    sound: set[tuple[str, str | None, tuple[str, ...], bool]] = set()
+
+    def proposition_ok(p: ir.Proposition, consequent: bool) -> bool:
+        key = (p.variable, p.term, p.hedges, consequent)
+        if type(p.hedges) is tuple and key in sound:
+            return True
+        ok = _check_proposition(system, p, consequent=consequent, report=report)
+        if ok and type(p.hedges) is tuple:
+            sound.add(key)
+        return ok
+
     for rule in block.rules:
         nodes = list(_walk(rule.antecedent))
         ok = True
         for node in nodes:
             if isinstance(node, ir.Proposition):
-                ok &= _check_proposition(system, node, consequent=False, report=report)
+                ok &= proposition_ok(node, False)
             elif isinstance(node, ir.And) and block.conjunction is None:
                 report.error(
                     f"this rule uses 'and' but block {block.name!r} has `conjunction none`",
@@ -556,7 +569,7 @@ def _check_block(
                 )
         concluded: set[str] = set()
         for consequent in rule.consequents:
-            ok &= _check_proposition(system, consequent, consequent=True, report=report)
+            ok &= proposition_ok(consequent, True)
             if consequent.variable in concluded:
                 report.warning(
                     f"this rule concludes on {consequent.variable!r} twice", consequent.span
@@ -697,6 +710,8 @@ def _check_firing(
     if any(isinstance(n, (ir.Or, ir.Not)) for n in nodes):
         return
     propositions = [n for n in nodes if isinstance(n, ir.Proposition)]
+    if not never and len({p.variable for p in propositions}) == len(propositions):
+        return  # no dead term, and no variable read twice that could contradict itself
     for p in propositions:
         if p.term is not None and not _NOT_FIRING_HEDGES & set(p.hedges):
             why = never.get((p.variable, p.term))
@@ -917,10 +932,10 @@ def _formula_variables(text: str) -> set[str]:
 
 
 def _check_coverage(system: ir.FuzzySystem, report: _Report) -> None:
+    rules = [r for _, r in system.rules()]
     for v in system.inputs:
         if not _valid_universe(v) or not v.terms:
             continue
-        rules = [r for _, r in system.rules()]
         if rules and not any(_needs(r.antecedent, v.name) for r in rules):
             # Every rule that reads this input offers another way to fire (`or`), so values
             # no term covers only mean "this input does not matter there" (the tipper's food).

@@ -188,6 +188,7 @@ class Prepared:
     bounds: list[tuple[int, list[float], float]] = field(default_factory=list)
     # max |x_i| per input where every input is locked to a finite range, else None
     largest: list[float] | None = None
+    static_fits: int | None = None  # `_fits` of `largest`, once computed
 
 
 class StackedExact:
@@ -248,6 +249,7 @@ class StackedExact:
         for a in self.activations:
             a.rule = plan_of_order[a.rule]
         self.rule_count = len(position)
+        self.locked = [j for j, o in enumerate(system.outputs) if o.lock_previous]
         self.read_terms = sorted(
             {(leaf.input, leaf.term) for g in self.rule_groups for ls in g.leaves for leaf in ls}
         )
@@ -570,9 +572,7 @@ class StackedExact:
     # -- evaluation ------------------------------------------------------------------------------
     def __call__(self, x: Tensor, prepared: Prepared, previous: Tensor) -> tuple[Tensor, Tensor]:
         """Outputs (N, n_outputs) and the lock-previous state, as ExactInference computes them."""
-        system = self.system
         n = x.shape[0]
-        outputs = system.outputs
         width = max(prepared.n_terms, self.rule_count + len(prepared.extra), 1)
         rows = max(_MIN_BLOCK_ROWS, _BLOCK_VALUES // width)
         if any(isinstance(o, PreparedIntegral) for o in prepared.outputs):
@@ -595,7 +595,9 @@ class StackedExact:
             # infinite, as does an overflow: then the careful path, which is right either way).
             finite = n == 0 or math.isfinite(float(columns.sum()))
             if prepared.bounds and prepared.largest is not None:  # inputs within their ranges
-                fits = _fits(prepared, prepared.largest) if finite else 0
+                if prepared.static_fits is None:
+                    prepared.static_fits = _fits(prepared, prepared.largest)
+                fits = prepared.static_fits if finite else 0
         if n > rows:  # equal blocks: 10,000 rows as 2 x 5,000, not 8,192 and 1,808
             rows = -(-n // -(-n // rows))
         if n <= rows:
@@ -607,7 +609,7 @@ class StackedExact:
                 y, state = self._block(block, prepared, state, finite, fits)
                 pieces.append(y)
             y = torch.cat(pieces)
-        locked = [j for j, o in enumerate(outputs) if o.lock_previous]
+        locked = self.locked
         if n and locked:
             # Between calls fuzzylite carries the last value as stored (after default and range).
             state = previous.clone()
@@ -656,18 +658,20 @@ class StackedExact:
                 raw = self._weighted_value(plan, activated, columns, finite, safe, fits)  # type: ignore[arg-type]
             if out.lock_previous:
                 value, last = finalise(out, raw, previous[j])
+                states.append(last)
             else:  # this call's own quotient: default and range in place, two passes at most
                 own = sums is not None or isinstance(plan, _WeightedOutput)
-                value, last = _default_and_range(out, raw, own), previous[j]
+                value = _default_and_range(out, raw, own)
+                states.append(None)
             results.append(value)
-            states.append(last)
         if len(results) == 1 and results[0].is_contiguous():  # a view: no copy of the column
             y = results[0].unsqueeze(1)
         else:
             y = torch.stack(results, dim=1) if results else columns.new_zeros((n, 0))
-        if not any(o.lock_previous for o in system.outputs):
+        if not self.locked:
             return y, previous
-        return y, torch.stack(states) if states else previous
+        states = [previous[j] if s is None else s for j, s in enumerate(states)]
+        return y, torch.stack(states)
 
     def _memberships(self, columns: Tensor, prepared: Prepared) -> Tensor | None:
         pieces = []

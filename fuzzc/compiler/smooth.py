@@ -214,12 +214,6 @@ class SmoothInference(nn.Module):
                 column += 1
         self.n_base = column
         self.groups = list(groups.values())
-        sizes = {len(v.terms) for v in system.inputs}
-        self.gaussian_block: tuple[int, int] | None = None
-        if len(self.groups) == 1 and self.groups[0].kind == "gaussian" and len(sizes) == 1:
-            w = sizes.pop()
-            if self.groups[0].inputs == [i for i in range(len(system.inputs)) for _ in range(w)]:
-                self.gaussian_block = (len(system.inputs), w)
         order = [c for g in self.groups for c in g.columns]
         inverse = torch.empty(len(order), dtype=torch.long)
         inverse[torch.tensor(order, dtype=torch.long)] = torch.arange(len(order))
@@ -414,15 +408,6 @@ class SmoothInference(nn.Module):
         return y, none_fired
 
     def _base_log_memberships(self, x: Tensor, terms) -> Tensor:  # type: ignore[no-untyped-def]
-        if self.gaussian_block is not None:  # every input: w gaussians, one group, in order
-            k, w = self.gaussian_block
-            stack = self._stack(("in", 0), terms, self.groups[0].keys)
-            values = stack()
-            log_h = stack.log_heights().view(k, w)
-            mean, sigma = values[:, 0].view(k, w), values[:, 1].view(k, w)
-            # x broadcast over each input's terms: no gathered copy of its columns
-            base = _GaussianLog.apply(x.unsqueeze(2), mean, sigma, log_h)
-            return base.view(x.shape[0], -1)
         pieces = []
         for g, group in enumerate(self.groups):
             stack = self._stack(("in", g), terms, group.keys)
@@ -660,7 +645,8 @@ class _GaussianLog(torch.autograd.Function):
         diff = x - mean
         ctx.save_for_backward(diff, sigma)
         ctx.shapes = (x.shape, mean.shape)  # type: ignore[attr-defined]
-        return log_h - torch.square(diff) / (2.0 * sigma**2)
+        # log_h - diff^2 / (2 sigma^2), in place on one fresh tensor
+        return torch.square(diff).div_(2.0 * sigma**2).neg_().add_(log_h)
 
     @staticmethod
     def backward(  # type: ignore[override]
@@ -670,7 +656,7 @@ class _GaussianLog(torch.autograd.Function):
         x_shape, mean_shape = ctx.shapes  # type: ignore[attr-defined]
         need_x, need_mean, need_sigma = ctx.needs_input_grad[:3]  # type: ignore[attr-defined]
         # d/dx = -(x - mean) / sigma^2 = -d/dmean; d/dsigma = (x - mean)^2 / sigma^3
-        pull = grad * diff / sigma**2
+        pull = (grad * diff).div_(sigma**2)
         d_x = (-pull).sum_to_size(x_shape) if need_x else None
         d_mean = pull.sum_to_size(mean_shape) if need_mean else None
         d_sigma = (pull * diff).sum_to_size(sigma.shape) / sigma if need_sigma else None

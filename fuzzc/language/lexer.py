@@ -42,6 +42,9 @@ _MASTER = re.compile(
     """,
     re.VERBOSE,
 )
+# Between two rule lines: the end of one line, then blank lines and indentation (SPACE's
+# characters, with at least one line break).
+_LINE_GAP = re.compile(r"[ \t\f\r\ufeff]*\n[ \t\f\r\n\ufeff]*")
 _FIXED_TYPES = {"QUOTED_NAME": "QUOTED_NAME", "STRING": "STRING", "NUMBER": "NUMBER"}
 
 
@@ -201,7 +204,26 @@ class FzLexer(Lexer):
                 if scanned is not None:
                     rule, position = scanned
                     token = Token("FAST_RULE", value, start, line, column, line, column, position)
-                    token.value = rule  # the parser hands it to the `fast_rule` callback
+                    # The plain rule lines that follow join the token: one parser step for a
+                    # run of rules, not one each (a quarter of the parse at 10,000 rules).
+                    rules = [rule]
+                    while True:
+                        gap = _LINE_GAP.match(text, position)
+                        if gap is None:  # a comment or more text after the rule: not plain
+                            break
+                        after = gap.end()
+                        breaks = gap.group().count("\n")
+                        after_start = gap.start() + gap.group().rindex("\n") + 1
+                        scanned = scan_rule(
+                            text, after, self.file, line + breaks, after_start, self.max_depth
+                        )
+                        if scanned is None:
+                            break
+                        rules.append(scanned[0])
+                        position = scanned[1]
+                        line, line_start = line + breaks, after_start
+                    token.end_pos = position
+                    token.value = rules  # the parser hands them to the `fast_rule` callback
                     yield token
                     continue
             if kind is None:

@@ -96,6 +96,13 @@ class _Expr:
 
 
 @dataclass(frozen=True)
+class _RuleRun:
+    """Consecutive plain rule lines, scanned by the lexer as one token (`rule_scanner`)."""
+
+    rules: list[ir.Rule]
+
+
+@dataclass(frozen=True)
 class _Setting:
     """One `keyword value` line inside a block, before the block assembles them."""
 
@@ -487,6 +494,8 @@ class _ToIR(Transformer):  # type: ignore[type-arg]
         for item in items:
             if isinstance(item, ir.Rule):
                 rules.append(item)
+            elif isinstance(item, _RuleRun):
+                rules.extend(item.rules)
             else:
                 _set_once(settings, item, owner)
         value = _values(settings)
@@ -573,8 +582,8 @@ class _ToIR(Transformer):  # type: ignore[type-arg]
             span=join_spans(self._span(first), last),
         )
 
-    def fast_rule(self, children: list[Token]) -> ir.Rule:
-        return children[0].value  # type: ignore[return-value]
+    def fast_rule(self, children: list[Token]) -> _RuleRun:
+        return _RuleRun(children[0].value)  # type: ignore[arg-type]
 
     def weight(self, children: list[_Number]) -> _Number:
         return children[0]

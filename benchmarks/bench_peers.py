@@ -623,8 +623,13 @@ def latency_section(args, console: Console, targets: list[Target]) -> None:  # t
 
 
 def spinner() -> subprocess.Popen[bytes]:
-    """A process that keeps one core busy until terminated."""
-    return subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    """A process that keeps one core busy until terminated, in a session of its own, as
+    another program's would be. (With the kernel's autogroup scheduling,
+    /proc/sys/kernel/sched_autogroup_enabled = 1 here, a busy machine's CPU time is shared
+    between sessions first: a spinner in the benchmark's own session halved the benchmark's
+    share whatever fuzzc did, 43-61% of the quiet speed at 85-98% of its speed per CPU second,
+    while one in its own session takes only its share of the machine.)"""
+    return subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True)
 
 
 def robustness(args, console: Console) -> Target:  # type: ignore[no-untyped-def]
@@ -633,7 +638,9 @@ def robustness(args, console: Console) -> Target:  # type: ignore[no-untyped-def
     Runs in the child process `--busy` starts, with torch's default OpenMP settings (no
     OMP_WAIT_POLICY: what a user's program has). The spinner is stopped (SIGSTOP) for each
     quiet measurement and resumed (SIGCONT) for the busy one, three times, so both see the same
-    background load of the rest of the machine; the medians are compared.
+    background load of the rest of the machine; the medians are compared. A third measurement
+    per round, quiet on one thread (FUZZC_THREADS=1), says what one core alone gives: where
+    the quiet speed used both cores, the busy one can only approach this.
     """
     import signal
 
@@ -641,6 +648,7 @@ def robustness(args, console: Console) -> Target:  # type: ignore[no-untyped-def
     # (evals per wall second, evals per CPU second of this process) per measurement
     quiet_runs: dict[tuple[str, int], list[tuple[float, float]]] = {}
     busy_runs: dict[tuple[str, int], list[tuple[float, float]]] = {}
+    single_runs: dict[tuple[str, int], list[tuple[float, float]]] = {}
     try:
         for case in cases():
             system = case.system(args.resolution)
@@ -648,14 +656,20 @@ def robustness(args, console: Console) -> Target:  # type: ignore[no-untyped-def
             for size in args.sizes:
                 x = points(system, size)
                 for _ in range(3):
-                    for runs, signal_ in (
-                        (quiet_runs, signal.SIGSTOP),
-                        (busy_runs, signal.SIGCONT),
+                    for runs, signal_, one_thread in (
+                        (quiet_runs, signal.SIGSTOP, False),
+                        (busy_runs, signal.SIGCONT, False),
+                        (single_runs, signal.SIGSTOP, True),
                     ):
                         busy.send_signal(signal_)
+                        if one_thread:  # threads.py reads it per call
+                            os.environ["FUZZC_THREADS"] = "1"
                         time.sleep(0.05)
                         cpu = time.process_time()
-                        m = timed(evaluate, x, args.batch, args.budget)
+                        try:  # repeated passes: a 10,000-point call alone is a millisecond
+                            m = timed(evaluate, x, args.batch, args.budget, args.min_seconds)
+                        finally:
+                            os.environ.pop("FUZZC_THREADS", None)
                         cpu_rate = m.measured / max(time.process_time() - cpu, 1e-9)
                         runs.setdefault((case.name, size), []).append((m.rate, cpu_rate))
     finally:
@@ -666,20 +680,26 @@ def robustness(args, console: Console) -> Target:  # type: ignore[no-untyped-def
                   f"defaults: OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}; medians of 3 "
                   "alternations)")  # fmt: skip
     for column in ("system", "points", "quiet evals/s", "busy evals/s", "busy / quiet",
-                   "busy / quiet per CPU second"):  # fmt: skip
+                   "busy / quiet per CPU second", "quiet, one thread",
+                   "busy / one thread"):  # fmt: skip
         table.add_column(column, justify="left" if column == "system" else "right")
-    lowest = math.inf
+    lowest = lowest_single = math.inf
     for key, runs in quiet_runs.items():
         quiet = statistics.median(r for r, _ in runs)
         loaded = statistics.median(r for r, _ in busy_runs[key])
+        single = statistics.median(r for r, _ in single_runs[key])
         cpu = statistics.median(c for _, c in busy_runs[key]) / statistics.median(
             c for _, c in runs
         )
         lowest = min(lowest, loaded / quiet)
+        lowest_single = min(lowest_single, loaded / single)
         table.add_row(key[0], f"{key[1]:,}", fmt_rate(quiet), fmt_rate(loaded),
-                      f"{loaded / quiet:.0%}", f"{cpu:.0%}")  # fmt: skip
+                      f"{loaded / quiet:.0%}", f"{cpu:.0%}", fmt_rate(single),
+                      f"{loaded / single:.0%}")  # fmt: skip
     console.print(table)
-    return Target("busy machine: >= 80% of the quiet speed", f"lowest {lowest:.0%}",
+    console.print(f"{load_text()} after the busy measurements")
+    return Target("busy machine: >= 80% of the quiet speed",
+                  f"lowest {lowest:.0%} (of one quiet thread's: {lowest_single:.0%})",
                   lowest >= 0.8)  # fmt: skip
 
 
@@ -689,6 +709,7 @@ def robustness_in_child(args) -> str:  # type: ignore[no-untyped-def]
     env["BENCH_PEERS_USER_DEFAULTS"] = "1"
     command = [sys.executable, __file__, "--robustness", "--budget", str(args.budget),
                "--batch", str(args.batch), "--resolution", str(args.resolution),
+               "--min-seconds", str(args.min_seconds),
                "--sizes", *map(str, args.sizes)]  # fmt: skip
     return subprocess.run(command, env=env, capture_output=True, text=True, check=True).stdout
 

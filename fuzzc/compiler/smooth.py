@@ -40,7 +40,7 @@ from fuzzc.compiler import expression
 from fuzzc.compiler.inference import Trace, rule_labels, sample_points, term_of
 from fuzzc.compiler.membership import MONOTONIC, Context, membership, tsukamoto
 from fuzzc.compiler.norms import HEDGES
-from fuzzc.compiler.parameters import FREE, is_bounded, map_parameters
+from fuzzc.compiler.parameters import FREE, TermParameters, is_bounded, map_parameters
 from fuzzc.errors import FuzzcError
 
 # Log-membership of an exact zero. Finite so that 0 * floor stays 0 in the incidence product.
@@ -782,10 +782,7 @@ class _Stack:
 
     def __init__(self, modules: list) -> None:  # type: ignore[type-arg]
         self.modules = modules
-        specs = {
-            (m.spec.kind, m.spec.roles, m.spec.chain, m.spec.learnable, is_bounded(m.spec))
-            for m in modules
-        }
+        specs = {stack_signature(m) for m in modules}
         self.shared = len(specs) == 1 and len(modules) > 1
         spec = modules[0].spec
         holders = [m._packed[0] if m._packed else None for m in modules]
@@ -843,6 +840,16 @@ class _Stack:
 
 def _stack_constrained(modules: list) -> Tensor:  # type: ignore[type-arg]
     return _Stack(modules)()
+
+
+# For other stages (the fit's set geometry): terms that map alike, constrained in one call.
+TermStack = _Stack
+
+
+def stack_signature(module: TermParameters) -> tuple[object, ...]:
+    """Terms with the same signature map alike: a `TermStack` of them maps them in one call."""
+    spec = module.spec
+    return (spec.kind, spec.roles, spec.chain, spec.learnable, is_bounded(spec))
 
 
 # Stacked bounds of a group of terms: constant buffers, stacked once per device and dtype.

@@ -38,6 +38,7 @@ import torch
 from torch import Tensor
 
 from fuzzc.compiler.compile import compile_system
+from fuzzc.compiler.smooth import TermStack, stack_signature
 from fuzzc.errors import FuzzcError
 from fuzzc.ir import FuzzySystem
 from fuzzc.learning import shapes
@@ -300,15 +301,40 @@ class SetGeometry:
         self.width_at_0 = torch.tensor(width_at_0)
         self.minimum, self.maximum = torch.tensor(lo), torch.tensor(hi)
         self.learnable = torch.tensor(learnable, dtype=torch.bool)
+        self._grouped(module, starts, {key: values[key].numel() for key in self.keys})
+
+    def _grouped(self, module: Any, starts: dict[Any, int], sizes: dict[Any, int]) -> None:
+        """The placed sets' terms in groups that map alike (smooth mode's stacks), so a step
+        maps each group in one call instead of every term on its own; the matrices' columns are
+        put in the groups' order. Terms no row reads are left out of the vector."""
+        terms = getattr(module, "_terms", None)
+        self._terms, self._stacks = terms, []
+        if terms is None:
+            return
+        groups: dict[tuple[Any, ...], list[Any]] = {}
+        placed = set(self.names)
+        for key in self.keys:
+            if key in placed:
+                groups.setdefault(stack_signature(terms[key]), []).append(key)
+        columns = [starts[k] + i for keys in groups.values() for k in keys for i in range(sizes[k])]
+        index = torch.tensor(columns, dtype=torch.long)
+        self.grouped_centre = self.centre_matrix.index_select(1, index)
+        self.grouped_width = self.width_matrix.index_select(1, index)
+        self._stacks = [TermStack([terms[k] for k in keys]) for keys in groups.values()]
 
     def table(self, module: Any) -> SetTable:
-        values = module.term_parameters()
-        flat = torch.cat([values[key].reshape(-1) for key in self.keys])
+        if self._stacks and getattr(module, "_terms", None) is self._terms:
+            flat = torch.cat([stack().reshape(-1) for stack in self._stacks])
+            centre_matrix, width_matrix = self.grouped_centre, self.grouped_width
+        else:  # another module than the one measured: every term on its own
+            values = module.term_parameters()
+            flat = torch.cat([values[key].reshape(-1) for key in self.keys])
+            centre_matrix, width_matrix = self.centre_matrix, self.width_matrix
         dtype = flat.dtype
         return SetTable(
             names=self.names,
-            centre=self.centre_matrix.to(dtype) @ flat + self.centre_at_0.to(dtype),
-            width=self.width_matrix.to(dtype) @ flat + self.width_at_0.to(dtype),
+            centre=centre_matrix.to(dtype) @ flat + self.centre_at_0.to(dtype),
+            width=width_matrix.to(dtype) @ flat + self.width_at_0.to(dtype),
             minimum=self.minimum.to(dtype),
             maximum=self.maximum.to(dtype),
             learnable=self.learnable,

@@ -10,12 +10,14 @@ for a 4-rule Takagi-Sugeno system at 16,384 rows with a test suite running besid
 
 So a call runs on one thread unless it holds at least `PARALLEL_WORK` element operations (then
 each operation is long enough for a fork and join to pay) and cores are idle right now: the
-runnable count of /proc/loadavg, read only for such calls, says how many. `torch.set_num_threads`
-is process-wide: the setting is changed for the call and restored after it, which costs well
-under a microsecond; a program that calls modules from several Python threads at once may see
-one of them run on one thread where it would have had two, nothing worse. `FUZZC_THREADS=N`
-fixes the count instead (N = 0: leave torch's setting alone). Only evaluation is governed: a call
-that builds a graph keeps torch's setting, since its backward pass runs under it anyway.
+runnable count of /proc/loadavg, read only for such calls, says how many, and never more than
+the process's CPU affinity allows (a process pinned to one core of two runs on one thread).
+`torch.set_num_threads` is process-wide: the setting is changed for the call and restored after
+it, which costs well under a microsecond; a program that calls modules from several Python
+threads at once may see one of them run on one thread where it would have had two, nothing
+worse. `FUZZC_THREADS=N` fixes the count instead (N = 0: leave torch's setting alone). Only
+evaluation is governed: a call that builds a graph keeps torch's setting, since its backward
+pass runs under it anyway.
 """
 
 from __future__ import annotations
@@ -41,9 +43,21 @@ def _fixed() -> int | None:
         return None
 
 
+def usable_cores() -> int:
+    """The cores this process may run on: its CPU affinity (taskset, a container's cpuset),
+    not the machine's count, which torch's default thread count follows."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # no affinity call (macOS, Windows)
+        return os.cpu_count() or 1
+
+
 def idle_cores() -> int:
-    """Cores with nothing to run right now (at least 1: the caller's own)."""
-    cores = os.cpu_count() or 1
+    """Cores this process may use with nothing to run right now (at least 1: the caller's
+    own)."""
+    cores = usable_cores()
+    if cores == 1:
+        return 1
     try:
         with open("/proc/loadavg", encoding="ascii") as f:
             running = int(f.read().split()[3].split("/")[0])

@@ -71,3 +71,14 @@ def test_the_setting_is_restored_after_each_call(
 def test_idle_cores_reads_the_run_queue() -> None:
     cores = os.cpu_count() or 1
     assert 1 <= threads.idle_cores() <= cores
+
+
+def test_a_process_pinned_to_one_core_runs_on_one_thread(
+    two_threads: None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0}, raising=False)
+    assert threads.usable_cores() == 1
+    assert threads.idle_cores() == 1
+    assert threads.threads_for(10 * threads.PARALLEL_WORK) == 1
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    assert threads.usable_cores() == 2

@@ -394,6 +394,14 @@ class FuzzyModule(nn.Module):
             return False
         return x.requires_grad or any(p.requires_grad for p in self._parameters_list)
 
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        # Over the tracked parameters: nn.Module's walks every term's submodule (100 and more),
+        # which costs more than a small batch's whole training step.
+        if not set_to_none:
+            return super().zero_grad(set_to_none)
+        for p in self._parameters_list:
+            p.grad = None
+
     def _track(self) -> None:
         """What the cached plan depends on: every stored parameter and buffer of the terms and
         rules (their version counters tell when an optimiser or load_state_dict changes them)."""

@@ -1,0 +1,118 @@
+"""Smooth mode's hand-written autograd Functions (the training step's hot path) give the
+gradients autograd gives over the same formulas, and a module's zero_grad clears every one."""
+
+from __future__ import annotations
+
+import itertools
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from fuzzc.compiler.compile import compile_system
+from fuzzc.compiler.smooth import _GaussianLog, _GridTakagiSugeno
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[3] / "benchmarks"))
+from bench_eval import grid_tsk  # noqa: E402
+
+
+def _grid(sizes: list[int]) -> tuple[torch.Tensor, torch.Tensor]:
+    starts = [sum(sizes[:i]) for i in range(len(sizes))]
+    n_cells, n_base = 1, sum(sizes)
+    for size in sizes:
+        n_cells *= size
+    cells = torch.zeros(n_cells, n_base, dtype=torch.float64)
+    for cell, combination in enumerate(itertools.product(*map(range, sizes))):
+        for i, t in enumerate(combination):
+            cells[cell, starts[i] + t] = 1.0
+    blocks = torch.zeros(n_base, len(sizes), dtype=torch.float64)
+    for i, (start, size) in enumerate(zip(starts, sizes, strict=True)):
+        blocks[start : start + size, i] = 1.0
+    return cells, blocks
+
+
+def _reference(base, coefficients, inputs, sizes):  # type: ignore[no-untyped-def]
+    """The same output by plain autograd: per-input log-softmax, products over the cells."""
+    pieces = [torch.log_softmax(p, dim=1) for p in base.split(sizes, dim=1)]
+    log_w = pieces[0]
+    for piece in pieces[1:]:
+        log_w = (log_w[:, :, None] + piece[:, None, :]).reshape(len(base), -1)
+    w = torch.exp(log_w)
+    if inputs is None:
+        return w @ coefficients[:, 0]
+    augmented = torch.cat([inputs, torch.ones(len(inputs), 1, dtype=inputs.dtype)], dim=1)
+    return ((w @ coefficients) * augmented).sum(dim=1)
+
+
+@pytest.mark.parametrize("sizes", [[2, 3, 2], [3, 3, 3]])
+@pytest.mark.parametrize("order", [0, 1])
+def test_the_grid_function_matches_autograd(sizes: list[int], order: int) -> None:
+    generator = torch.Generator().manual_seed(0)
+    cells, blocks = _grid(sizes)
+    n = 6
+    base = (
+        3 * torch.randn(n, sum(sizes), dtype=torch.float64, generator=generator)
+    ).requires_grad_()
+    width = len(sizes) + 1 if order == 1 else 1
+    coefficients = torch.randn(len(cells), width, dtype=torch.float64, generator=generator)
+    coefficients.requires_grad_()
+    inputs = None
+    if order == 1:
+        inputs = torch.randn(n, len(sizes), dtype=torch.float64, generator=generator)
+        inputs.requires_grad_()
+    args = (cells, blocks, tuple(sizes), 0.0)
+    y, none_fired = _GridTakagiSugeno.apply(base, coefficients, inputs, *args)
+    expected = _reference(base, coefficients, inputs, sizes)
+    assert torch.allclose(y, expected, atol=1e-12) and not none_fired.any()
+    leaves = [t for t in (base, coefficients, inputs) if t is not None]
+    ours = torch.autograd.grad((y * torch.arange(n)).sum(), leaves)
+    theirs = torch.autograd.grad((expected * torch.arange(n)).sum(), leaves)
+    for a, b in zip(ours, theirs, strict=True):
+        assert torch.allclose(a, b, atol=1e-10)
+
+    def f(*xs):  # type: ignore[no-untyped-def]
+        return _GridTakagiSugeno.apply(*xs, *([None] if order == 0 else []), *args)[0]
+
+    assert torch.autograd.gradcheck(f, tuple(leaves))
+
+
+def test_a_grid_row_with_an_input_out_of_every_set_takes_the_default() -> None:
+    cells, blocks = _grid([2, 2])
+    base = torch.tensor([[0.0, -1.0, -0.5, -2.0], [-1e30, -1e30, -0.5, -2.0]], dtype=torch.float64)
+    base.requires_grad_()
+    coefficients = torch.ones(4, 1, dtype=torch.float64, requires_grad=True)
+    y, none_fired = _GridTakagiSugeno.apply(base, coefficients, None, cells, blocks, (2, 2), 7.0)
+    assert none_fired.tolist() == [False, True]
+    assert y.tolist() == pytest.approx([1.0, 7.0])
+    y.sum().backward()
+    assert base.grad is not None and torch.equal(base.grad[1], torch.zeros(4, dtype=torch.float64))
+
+
+def test_the_gaussian_function_matches_autograd() -> None:
+    generator = torch.Generator().manual_seed(1)
+    x = torch.randn(9, 5, dtype=torch.float64, generator=generator, requires_grad=True)
+    mean = torch.randn(5, dtype=torch.float64, generator=generator, requires_grad=True)
+    sigma = (torch.rand(5, dtype=torch.float64, generator=generator) + 0.5).requires_grad_()
+    log_h = torch.log(torch.full((5,), 0.8, dtype=torch.float64))
+    ours = _GaussianLog.apply(x, mean, sigma, log_h)
+    theirs = log_h - (x - mean) ** 2 / (2 * sigma**2)
+    assert torch.allclose(ours, theirs, atol=1e-14)
+    weights = torch.randn(9, 5, dtype=torch.float64, generator=generator)
+    a = torch.autograd.grad((ours * weights).sum(), (x, mean, sigma))
+    b = torch.autograd.grad((theirs * weights).sum(), (x, mean, sigma))
+    for u, v in zip(a, b, strict=True):
+        assert torch.allclose(u, v, atol=1e-12)
+    assert torch.autograd.gradcheck(lambda *t: _GaussianLog.apply(*t, log_h), (x, mean, sigma))
+
+
+def test_zero_grad_clears_every_parameter() -> None:
+    module = compile_system(grid_tsk(n_inputs=2, n_terms=2), "smooth", torch.float64)
+    x = torch.rand(5, 2, dtype=torch.float64)
+    module(x).sum().backward()
+    assert all(p.grad is not None for p in module.parameters())
+    module.zero_grad()
+    assert all(p.grad is None for p in module.parameters())
+    module(x).sum().backward()
+    module.zero_grad(set_to_none=False)
+    assert all(p.grad is not None and not p.grad.any() for p in module.parameters())

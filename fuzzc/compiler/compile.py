@@ -396,7 +396,7 @@ class FuzzyModule(nn.Module):
 
     def zero_grad(self, set_to_none: bool = True) -> None:
         # Over the tracked parameters: nn.Module's walks every term's submodule (100 and more),
-        # which costs more than a small batch's whole training step.
+        # about 0.1 ms a call, several percent of a 4096-row training step.
         if not set_to_none:
             return super().zero_grad(set_to_none)
         for p in self._parameters_list:

@@ -34,6 +34,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -189,6 +190,7 @@ class Prepared:
     # max |x_i| per input where every input is locked to a finite range, else None
     largest: list[float] | None = None
     static_fits: int | None = None  # `_fits` of `largest`, once computed
+    block_rows: int = 0  # rows per block, once computed
 
 
 class StackedExact:
@@ -573,10 +575,13 @@ class StackedExact:
     def __call__(self, x: Tensor, prepared: Prepared, previous: Tensor) -> tuple[Tensor, Tensor]:
         """Outputs (N, n_outputs) and the lock-previous state, as ExactInference computes them."""
         n = x.shape[0]
-        width = max(prepared.n_terms, self.rule_count + len(prepared.extra), 1)
-        rows = max(_MIN_BLOCK_ROWS, _BLOCK_VALUES // width)
-        if any(isinstance(o, PreparedIntegral) for o in prepared.outputs):
-            rows = max(rows, 1 << 14)  # integrals block their own grids
+        rows = prepared.block_rows
+        if rows == 0:
+            width = max(prepared.n_terms, self.rule_count + len(prepared.extra), 1)
+            rows = max(_MIN_BLOCK_ROWS, _BLOCK_VALUES // width)
+            if any(isinstance(o, PreparedIntegral) for o in prepared.outputs):
+                rows = max(rows, 1 << 14)  # integrals block their own grids
+            prepared.block_rows = rows
         columns = _columns(x)
         if prepared.lower is not None:
             # clamp(x, lower, upper) as two passes: its (n, 1)-bounds kernel takes 2x as long
@@ -1110,9 +1115,8 @@ def _columns(x: Tensor) -> Tensor:
     """(N, n) -> (n, N), contiguous. numpy transposes small inner dimensions several times
     faster than torch's strided copy on the CPU."""
     if x.device.type == "cpu" and x.dtype in (torch.float64, torch.float32):
-        import numpy as np
-
-        return torch.from_numpy(np.ascontiguousarray(x.detach().numpy().T))
+        array = (x.detach() if x.requires_grad else x).numpy().T
+        return torch.from_numpy(np.ascontiguousarray(array))
     return x.t().contiguous()
 
 

@@ -132,6 +132,8 @@ class _RuleStep:
     leaves: list[_LeafRows]  # per leaf position
     weights: Tensor | None  # (rules, 1), None when every weight is 1
     count: int
+    # (memberships, columns) -> degrees: `_evaluate` of shape and leaves, resolved once
+    evaluate: Callable[[Tensor | None, Tensor], Tensor] | None = None
 
 
 @dataclass
@@ -378,6 +380,7 @@ class StackedExact:
                     leaves,
                     None if all(v == 1.0 for v in w) else tensor(w).reshape(-1, 1),
                     len(group.rules),
+                    _compiled(group.shape, group.block, iter(leaves)),
                 )
             )
 
@@ -709,7 +712,10 @@ class StackedExact:
     ) -> Tensor:
         pieces = []
         for step in prepared.rules:
-            d = _evaluate(step.shape, step.block, iter(step.leaves), memberships, columns)
+            if step.evaluate is not None:
+                d = step.evaluate(memberships, columns)
+            else:
+                d = _evaluate(step.shape, step.block, iter(step.leaves), memberships, columns)
             if d.dim() > 2:  # a grid: (rows of position 1, ..., rows of position L, N)
                 d = d.reshape(step.count, n)
             if step.weights is not None:
@@ -1156,6 +1162,37 @@ def _linear(
         z.add_(columns[i : i + 1] * coefficients[:, i : i + 1])
     z.add_(constant)
     return z
+
+
+def _compiled(
+    shape: Shape, block: ir.RuleBlock, leaves
+) -> Callable[[Tensor | None, Tensor], Tensor]:  # type: ignore[no-untyped-def]
+    """`_evaluate` of one shape as closures, its branches chosen once instead of every call."""
+    kind = shape[0]
+    if kind == "term":
+        leaf = next(leaves)
+        hedges = shape[1]
+        view = None if leaf.view is None else (*leaf.view, -1)
+        lo, hi, index = leaf.lo, leaf.hi, leaf.index
+
+        def term(memberships, columns):  # type: ignore[no-untyped-def]
+            d = memberships[lo:hi] if index is None else memberships.index_select(0, index)
+            if view is not None:
+                d = d.view(view)
+            return apply_hedges(hedges, d) if hedges else d
+
+        return term
+    if kind in ("any", "zero"):
+        return lambda memberships, columns: _evaluate(shape, block, iter(()), None, columns)
+    if kind == "not":
+        operand = _compiled(shape[1], block, leaves)
+        return lambda memberships, columns: 1 - operand(memberships, columns)
+    left = _compiled(shape[1], block, leaves)
+    right = _compiled(shape[2], block, leaves)
+    norm = TNORMS[block.conjunction or ""] if kind == "and" else SNORMS[block.disjunction or ""]
+    return lambda memberships, columns: norm(
+        left(memberships, columns), right(memberships, columns)
+    )
 
 
 def _evaluate(shape: Shape, block: ir.RuleBlock, leaves, memberships, columns) -> Tensor:  # type: ignore[no-untyped-def]

@@ -13,7 +13,8 @@
    the table shows the medians (time.perf_counter) and their ratio. The default layout (packed)
    stores one tensor per group of terms, `layout=named` one per term parameter; the general path
    (log firing strengths, a row maximum and a softmax over the rules) is what a grid partition
-   such as this one skips by normalising per input. The CPU time of the timing
+   such as this one skips by normalising per input, its output one autograd Function with a
+   hand-written backward (`fuzzc.compiler.smooth._GridTakagiSugeno`). The CPU time of the timing
    thread (time.thread_time) is shown too: on a machine shared with other work it is the
    steadier of the two.
 """

@@ -615,9 +615,10 @@ class SmoothInference(nn.Module):
         return torch.stack([rows[n] for n in names])
 
     def _nan_inputs(self, x: Tensor, y: Tensor, fell: Tensor) -> tuple[Tensor, Tensor]:
-        rows = torch.isnan(x).any(dim=1)
-        if not bool(rows.any()):
+        nan = torch.isnan(x)
+        if not bool(nan.any()):  # the common case: one reduction, not two
             return y, fell
+        rows = nan.any(dim=1)
         defaults = torch.tensor(
             [o.default for o in self.system.outputs], dtype=y.dtype, device=y.device
         )

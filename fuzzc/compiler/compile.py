@@ -47,7 +47,7 @@ from torch import Tensor, nn
 
 from fuzzc import ir
 from fuzzc.allocation import no_gc
-from fuzzc.compiler import serialize
+from fuzzc.compiler import serialize, versions
 from fuzzc.compiler.inference import ExactInference, Trace
 from fuzzc.compiler.membership import MONOTONIC
 from fuzzc.compiler.onerow import build_exact, build_smooth
@@ -96,6 +96,7 @@ class FuzzyModule(nn.Module):
         layout: str = "packed",
     ) -> None:
         super().__init__()
+        versions.install()  # fused optimiser steps must invalidate the cached plans too
         if mode not in MODES:
             raise FuzzcError(f"unknown mode {mode!r}", hint="use exact or smooth")
         if layout not in LAYOUTS:

@@ -71,7 +71,14 @@ def build_app(groups: tuple[str, ...] = GROUPS) -> typer.Typer:
     )
     for group in groups:
         importlib.import_module(f"fuzzc.commands.{group}").register(built)
+    # A callback keeps it a group even with one command (Typer runs a lone command as the app
+    # itself, and `fuzzc experiment CONFIG` would read `experiment` as the CONFIG argument).
+    built.callback()(_group)
     return built
+
+
+def _group() -> None:
+    """Fuzzy rules as a language: check, compile to PyTorch, learn, export, explain."""
 
 
 def __getattr__(name: str) -> Any:

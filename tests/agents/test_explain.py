@@ -28,8 +28,8 @@ def guarded_rules() -> str:
          "    term tipping  s_shape(-0.01, 0)\n"),
         ("    term right   s_shape(0, 1)\nend\n\noutput",
          "    term right   s_shape(0, 1)\n    term runaway s_shape(1.95, 2)\nend\n\noutput"),
-        ("    if position is left then push is left with 0.1\nend\n",
-         "    if position is left then push is left with 0.1\n"
+        ("    if position is left then push is left with 0.1 learn\nend\n",
+         "    if position is left then push is left with 0.1 learn\n"
          "    rule dead: if drift is runaway then push is left\nend\n\n"
          "rules guard role supervisory\n"
          "    rule catch: if angle is right and spin is right then push is right\nend\n"),

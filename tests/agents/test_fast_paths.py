@@ -37,8 +37,9 @@ def advice_both_ways(layer: FuzzyLayer, x: torch.Tensor) -> tuple[object, object
 def nav_layer() -> FuzzyLayer:
     """rules/nav.fz with nothing marked `learn` (then the safety conditions join the pass)."""
     env = gym.make("fuzzc/DynamicNav-v0")
-    text = (RULES / "nav.fz").read_text()
-    system = parse_text("\n".join(line for line in text.splitlines() if line.strip() != "learn"))
+    from fuzzc.analysis.verify import fixed
+
+    system = fixed(parse_text((RULES / "nav.fz").read_text()))  # every `learn` mark dropped
     assert system.learn is None or not system.learn.enabled
     return FuzzyLayer.build(
         system, "fuzzc/DynamicNav-v0", env.action_space, None, env.observation_space

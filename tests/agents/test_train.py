@@ -6,6 +6,7 @@ import csv
 import importlib.util
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -67,8 +68,9 @@ def test_a_run_directory_holds_what_it_promises(tmp_path: Path) -> None:
     assert [int(r["step"]) for r in metrics] == [256, 512, 768, 1024]  # 2 envs x 128 steps
     assert all(float(r["lambda"]) == 1.0 for r in metrics)
     assert summary.steps == 1024
-    # The learned rules are a valid file (pendulum.fz marks nothing `learn`: they are as read).
-    assert load_system(out / "learned.fz") == load_system(RULES / "pendulum.fz")
+    # The learned rules are a valid file: pendulum.fz marks its sets and consequents `learn`,
+    # so their numbers may move, and nothing else does.
+    assert _shape(load_system(out / "learned.fz")) == _shape(load_system(RULES / "pendulum.fz"))
     evaluation = json.loads((out / "evaluation.json").read_text())
     assert evaluation["metrics"]["length"]["mean"] == 200.0
     assert 0.0 <= evaluation["intervention_share"] <= 1.0
@@ -112,7 +114,25 @@ def test_step_zero_with_a_supervisory_block_evaluates_like_fuzzc_run(
     agent.learner.close()
 
 
-LEARNING = (RULES / "pendulum.fz").read_text(encoding="utf-8")
+# pendulum.fz with its own `learn` marks taken off: only the one a test adds learns.
+LEARNING = re.sub(r" learn$", "", (RULES / "pendulum.fz").read_text(encoding="utf-8"), flags=re.M)
+
+
+def _shape(system):  # type: ignore[no-untyped-def]
+    """The system with every number a trainer may move blanked out."""
+
+    def variable(v):  # type: ignore[no-untyped-def]
+        return replace(v, terms=tuple(replace(t, params=()) for t in v.terms))
+
+    blocks = tuple(
+        replace(b, rules=tuple(replace(r, weight=0.0) for r in b.rules)) for b in system.rule_blocks
+    )
+    return replace(
+        system,
+        inputs=tuple(variable(v) for v in system.inputs),
+        outputs=tuple(variable(v) for v in system.outputs),
+        rule_blocks=blocks,
+    )
 
 
 def learning_file(tmp_path: Path) -> tuple[Path, str, str]:

@@ -54,6 +54,15 @@ end
 """
 
 
+# The line of the rule in rules/nav.fz (1-based), read from the file so that a comment added
+# above it does not break the test while a wrong line still does.
+SWERVE_RIGHT_LINE = next(
+    n
+    for n, line in enumerate(NAV.read_text(encoding="utf-8").splitlines(), 1)
+    if line.strip().startswith("rule swerve_right:")
+)
+
+
 def test_nav_panel_names_the_rules_that_decided() -> None:
     decision = explain(load_system(NAV), NAV_POINT)
     clearance = next(i for i in decision.inputs if i.name == "clearance")
@@ -63,7 +72,7 @@ def test_nav_panel_names_the_rules_that_decided() -> None:
     fired = decision.fired
     assert [r.label for r in fired] == ["swerve_right", "avoid.2", "seek.8", "seek.4"]
     top = fired[0]
-    assert top.line == 82 and top.block == "avoid" and top.role == "supervisory"
+    assert top.line == SWERVE_RIGHT_LINE and top.block == "avoid" and top.role == "supervisory"
     assert top.text.startswith("rule swerve_right: if clearance is near and bearing is ahead_left")
     assert top.strength == pytest.approx(0.98)
     # turn: swerve_right (0.98) and `heading is ahead` (1/3 x weight 0.5) share the activation.
@@ -122,7 +131,7 @@ def test_cli_panel_and_json() -> None:
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout)
     assert data["rules_fired"][0]["label"] == "swerve_right"
-    assert data["rules_fired"][0]["line"] == 82
+    assert data["rules_fired"][0]["line"] == SWERVE_RIGHT_LINE
     assert data["outputs"]["acceleration"] == pytest.approx(-0.7165991902834008)
     assert data["inputs"][2]["memberships"]["near"] == pytest.approx(0.98)
 

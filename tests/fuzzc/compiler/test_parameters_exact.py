@@ -45,6 +45,17 @@ def test_the_shipped_files_are_all_here() -> None:
     assert {p.name for p in RULES} >= {"nav.fz", "cluster.fz", "control.fz", "pendulum.fz"}
 
 
+@pytest.mark.parametrize("name", ["nav", "cluster", "control", "pendulum", "steer"])
+def test_the_experiments_rule_files_mark_what_may_learn(name: str) -> None:
+    """The files the experiments train (issue 14): some consequents learn, so the hybrids'
+    fuzzy parameters are real and the no-mf-learning ablation differs from them."""
+    system = load_system(RULES[0].parent / f"{name}.fz")
+    module = compile_system(system)
+    learns = module.learnable_names()
+    assert any(n.startswith("outputs.") for n in learns), learns
+    assert any(n.startswith("inputs.") for n in learns), learns
+
+
 @pytest.mark.parametrize("layout", ["packed", "named"])
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("path", RULES, ids=lambda p: p.name)
@@ -69,13 +80,19 @@ def test_an_untrained_learnable_file_exports_back_to_its_own_text(
 def test_an_untrained_learnable_file_computes_the_fixed_file_exactly(
     path: Path, dtype: torch.dtype
 ) -> None:
-    system = everything_learns(load_system(path))
+    for system in (load_system(path), everything_learns(load_system(path))):
+        _computes_the_fixed_file_exactly(system, dtype)
+
+
+def _computes_the_fixed_file_exactly(system: ir.FuzzySystem, dtype: torch.dtype) -> None:
     learnable = compile_system(system, "exact", dtype)
     rules = compile_system(fixed(system), "exact", dtype)
     assert not list(rules.parameters())
     x = uniform_sample(system, 400, seed=3).to(dtype)
     with torch.no_grad():  # the graph-free plan: rollouts, evaluation, `fuzzc run`
         assert torch.equal(learnable(x).nan_to_num(7.0), rules(x).nan_to_num(7.0))
+    if not list(learnable.parameters()):  # nothing learns: no graph to build
+        return
     # With a graph (training's forward pass) too, and every gradient finite.
     y = learnable(x)
     assert torch.equal(

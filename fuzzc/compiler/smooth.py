@@ -40,7 +40,14 @@ from fuzzc.compiler import expression
 from fuzzc.compiler.inference import Trace, rule_labels, sample_points, term_of
 from fuzzc.compiler.membership import MONOTONIC, Context, membership, tsukamoto
 from fuzzc.compiler.norms import HEDGES
-from fuzzc.compiler.parameters import FREE, TermParameters, is_bounded, map_parameters
+from fuzzc.compiler.parameters import (
+    FREE,
+    LOCATION,
+    POSITIVE,
+    TermParameters,
+    is_bounded,
+    map_parameters,
+)
 from fuzzc.errors import FuzzcError
 
 # Log-membership of an exact zero. Finite so that 0 * floor stays 0 in the incidence product.
@@ -411,9 +418,14 @@ class SmoothInference(nn.Module):
         pieces = []
         for g, group in enumerate(self.groups):
             stack = self._stack(("in", g), terms, group.keys)
+            columns = x.index_select(1, self._buffers[f"group_inputs_{g}"])
+            if stack.mapped_gaussians:  # mapped inside the Function: no mapping ops here
+                lower, upper = stack.bounds()
+                args = (columns, stack.raw(), lower, upper, stack.log_heights())
+                pieces.append(_MappedGaussianLog.apply(*args))
+                continue
             values = stack()
             heights = stack.heights()
-            columns = x.index_select(1, self._buffers[f"group_inputs_{g}"])
             params = list(values.unbind(dim=1))
             if group.kind == "discrete":
                 mu = membership("discrete", columns, list(values[0].unbind()), heights[0])
@@ -664,6 +676,50 @@ class _GaussianLog(torch.autograd.Function):
         return d_x, d_mean, d_sigma, None
 
 
+class _MappedGaussianLog(torch.autograd.Function):
+    """`_GaussianLog` of learnable gaussians straight from their stored values, raw (n, 2):
+    mean = lower + (upper - lower) * sigmoid(raw[:, 0]), sigma = softplus(raw[:, 1]), as
+    `map_parameters` maps a bounded (location, positive) term; the gradient goes back to raw
+    the way autograd takes it through those ops (sigmoid's grad * (1 - s) * s, softplus's
+    threshold of 20), without a graph node per op (the mapping's nodes took a tenth of a grid's
+    training step). tests/fuzzc/compiler/test_smooth_functions.py holds it to map_parameters."""
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx: torch.autograd.function.FunctionCtx,
+        x: Tensor,
+        raw: Tensor,
+        lower: Tensor,
+        upper: Tensor,
+        log_h: Tensor,
+    ) -> Tensor:
+        span = upper - lower
+        unit = torch.sigmoid(raw[:, 0])
+        mean = lower + span * unit
+        sigma = nn.functional.softplus(raw[:, 1])
+        diff = x - mean
+        ctx.save_for_backward(diff, sigma, raw, span, unit)
+        return torch.square(diff).div_(2.0 * sigma**2).neg_().add_(log_h)
+
+    @staticmethod
+    def backward(  # type: ignore[override]
+        ctx: torch.autograd.function.FunctionCtx, grad: Tensor
+    ) -> tuple[Tensor | None, ...]:
+        diff, sigma, raw, span, unit = ctx.saved_tensors  # type: ignore[attr-defined]
+        need_x, need_raw = ctx.needs_input_grad[:2]  # type: ignore[attr-defined]
+        pull = (grad * diff).div_(sigma**2)
+        d_x = -pull if need_x else None
+        d_raw = None
+        if need_raw:
+            d_mean = pull.sum(dim=0)
+            d_sigma = (pull * diff).sum(dim=0) / sigma
+            d_unit = (d_mean * span) * (1 - unit) * unit
+            z = torch.exp(raw[:, 1])
+            d_width = torch.where(raw[:, 1] > 20.0, d_sigma, d_sigma * z / (z + 1))
+            d_raw = torch.stack([d_unit, d_width], dim=1)
+        return d_x, d_raw, None, None, None
+
+
 class _GridTakagiSugeno(torch.autograd.Function):
     """A Takagi-Sugeno output of a grid partition, forward and backward in few, large ops.
 
@@ -798,6 +854,16 @@ class _Stack:
         self.identity = not spec.learnable or (
             not spec.chain and all(r == FREE for r in spec.roles)
         )
+        # learnable gaussians stored as a logit of the mean within the bounds and a softplus
+        # argument of the width: `_MappedGaussianLog` maps and evaluates them in one Function
+        self.mapped_gaussians = (
+            self.shared
+            and spec.kind == "gaussian"
+            and spec.learnable
+            and not spec.chain
+            and spec.roles == (LOCATION, POSITIVE)
+            and is_bounded(spec)
+        )
         # Constant buffers stacked once; .to() replaces every term's buffers, so the first
         # term's buffer tells whether they are still the ones stacked.
         self._bounds: tuple[Tensor, Tensor, Tensor] | None = None
@@ -822,17 +888,20 @@ class _Stack:
         assert self._heights is not None
         return self._heights[2]
 
+    def raw(self) -> Tensor:
+        """The stored (n, k) values of a shared stack."""
+        if self.packed is not None:  # the rows of one packed parameter, in order: no stacking
+            return self.packed.weight
+        raw = torch.stack([p for m in self.modules for p in m.parameters_in_order()])
+        return raw.view(len(self.modules), -1)
+
     def __call__(self) -> Tensor:
         modules = self.modules
         if len(modules) == 1:
             return modules[0].constrained()[None]
         if not self.shared:
             return torch.stack([m.constrained() for m in modules])
-        if self.packed is not None:  # the rows of one packed parameter, in order: no stacking
-            raw = self.packed.weight
-        else:
-            raw = torch.stack([p for m in modules for p in m.parameters_in_order()])
-            raw = raw.view(len(modules), -1)
+        raw = self.raw()
         if self.identity:
             return raw
         lower, upper = self.bounds()

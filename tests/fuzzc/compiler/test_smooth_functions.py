@@ -116,3 +116,33 @@ def test_zero_grad_clears_every_parameter() -> None:
     module(x).sum().backward()
     module.zero_grad(set_to_none=False)
     assert all(p.grad is not None and not p.grad.any() for p in module.parameters())
+
+
+@pytest.mark.parametrize("layout", ["packed", "named"])
+def test_mapped_gaussians_learn_as_map_parameters_maps_them(layout: str) -> None:
+    """Gaussians mapped inside their Function: the values and gradients of the same module
+    through map_parameters and autograd (the stack's fast path switched off)."""
+    module = compile_system(grid_tsk(n_inputs=3, n_terms=3), "smooth", torch.float64, layout=layout)
+    with torch.no_grad():
+        for k, p in enumerate(module.parameters()):
+            p.add_(0.1 * torch.randn(p.shape, generator=torch.Generator().manual_seed(k)))
+    x = torch.rand(64, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
+    x.requires_grad_()
+    engine = module.engine
+    stack = engine._stack(("in", 0), module._terms, engine.groups[0].keys)
+    assert stack.mapped_gaussians
+    results = []
+    for mapped in (True, False):
+        stack.mapped_gaussians = mapped
+        module.zero_grad()
+        x.grad = None
+        y = module(x)
+        (y * torch.linspace(-1, 1, 64, dtype=torch.float64)[:, None]).sum().backward()
+        grads = [p.grad.clone() for p in module.parameters() if p.grad is not None]
+        results.append((y.detach(), grads, x.grad.clone()))
+    (y1, g1, x1), (y2, g2, x2) = results
+    assert torch.allclose(y1, y2, atol=1e-13)
+    assert len(g1) == len(g2) > 0
+    for a, b in zip(g1, g2, strict=True):
+        assert torch.allclose(a, b, atol=1e-11)
+    assert torch.allclose(x1, x2, atol=1e-11)

@@ -2,7 +2,8 @@
 
     controller = RuleController.build(system, "fuzzc/DriftCartPole-v0")
     action = controller.act(info["features"])
-    report = run_rules(system, "fuzzc/DriftCartPole-v0", episodes=20, seed=0, shift="none")
+
+(`fuzzc.agents.episodes.run_rules` runs whole episodes with it.)
 
 Bindings: an input reads the environment feature named by `from <feature>` (or, without it, the
 feature with the input's own name); an output drives the action dimension named by
@@ -25,7 +26,7 @@ clipped into bounds); a Discrete action is the driving output rounded to the nea
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, NamedTuple
 
@@ -197,11 +198,9 @@ def with_conditions(system: ir.FuzzySystem) -> ir.FuzzySystem:
     if not conditional:
         return system
     inputs = {v.name for v in system.inputs}
-    template = ir.safety_block(system)
     for message, span, hint in safety_operator_problems(system):
         raise FuzzcError(message, span, hint=hint)
-    outputs, rules = [], []
-    for i, constraint in enumerate(conditional):
+    for constraint in conditional:
         for p in ir.propositions(constraint.condition):
             if p.variable not in inputs:
                 raise FuzzcError(
@@ -209,27 +208,7 @@ def with_conditions(system: ir.FuzzySystem) -> ir.FuzzySystem:
                     p.span or constraint.span,
                     hint="conditions are evaluated on the inputs, before any output exists",
                 )
-        # Not a valid .fz identifier, so it cannot clash with a variable of the file.
-        name = f"safety condition {i}"
-        outputs.append(
-            ir.OutputVariable(
-                name,
-                0.0,
-                1.0,
-                terms=(ir.Term("holds", "constant", (1.0,)),),
-                aggregation=None,
-                defuzzifier=ir.Defuzzifier("weighted_sum", ts_type="takagi_sugeno"),
-                default=0.0,
-            )
-        )
-        rules.append(ir.Rule(constraint.condition, (ir.Proposition(name, "holds"),)))
-    block = ir.RuleBlock(
-        "safety conditions",
-        tuple(rules),
-        conjunction=template.conjunction,
-        disjunction=template.disjunction,
-        implication=template.implication,
-    )
+    outputs, block = ir.condition_block(system, [c.condition for c in conditional])
     return replace(
         system,
         outputs=(*system.outputs, *outputs),
@@ -264,9 +243,6 @@ class RuleController:
     module: torch.nn.Module  # the system with its safety conditions (see `with_conditions`)
     action_space: Any
     limits: list[Limit] = field(default_factory=list)
-    # A file with gating or supervisory blocks acts through its roles, as a hybrid's step 0
-    # does (`fusion.rule_actions`): advisory value, gating blend, supervisory override, safety.
-    layer: Any = None
 
     @classmethod
     def build(
@@ -276,9 +252,9 @@ class RuleController:
         action_space: Any = None,
         mode: str = "exact",
         observation_space: Any = None,
-        roles: bool = True,
     ) -> RuleController:
-        """`roles=False` evaluates every block as one fuzzylite controller, roles ignored."""
+        """Every block evaluated as one fuzzylite controller (`episodes.RoleController`
+        executes gating and supervisory blocks as roles)."""
         from fuzzc.compiler.compile import compile_system
 
         observed = any(v.observation is not None for v in system.inputs)
@@ -312,15 +288,7 @@ class RuleController:
                 condition, conditional = conditional, conditional + 1
             limits.append(Limit(outputs.index(constraint.output), lo, hi, condition))
         module = compile_system(with_conditions(system), mode=mode)
-        layer = None
-        if roles and any(block.role in ("gating", "supervisory") for block in system.rule_blocks):
-            from fuzzc.agents.fusion import FusionConfig, FuzzyLayer
-
-            # Additive with lambda 1 whatever the file's fusion: with no actor, the rules'
-            # advisory value is the action (a mixture's prior share would scale it down).
-            config = FusionConfig(fusion="additive", weight=1.0, mode=mode)
-            layer = FuzzyLayer(system, binding, action_space, config)
-        return cls(system, env_id, binding, module, action_space, limits, layer)
+        return cls(system, env_id, binding, module, action_space, limits)
 
     # ------------------------------------------------------------------------------- acting
     def features_matrix(
@@ -345,21 +313,8 @@ class RuleController:
         self, features: Sequence[Mapping[str, float]], obs: Sequence[Any] | None = None
     ) -> list[Any]:
         """One action per feature dict (and observation), in the action space's own type."""
-        x = self.features_matrix(features, obs)
-        if self.layer is not None:
-            return list(self._role_actions(x))
-        y = self.outputs(x).numpy().astype(np.float64)
+        y = self.outputs(self.features_matrix(features, obs)).numpy().astype(np.float64)
         return [self._to_action(row) for row in y]
-
-    def _role_actions(self, x: torch.Tensor) -> np.ndarray:
-        """Actions of a file with roles: what a hybrid with a zero actor executes."""
-        from fuzzc.agents.fusion import rule_actions
-
-        executed = self.layer.to_env(rule_actions(self.layer, x))
-        if hasattr(self.action_space, "n"):
-            return executed
-        space = self.action_space
-        return np.clip(executed, space.low, space.high).astype(space.dtype)
 
     def act(self, features: Mapping[str, float], obs: Any = None) -> Any:
         return self.actions([features], None if obs is None else [obs])[0]
@@ -371,8 +326,6 @@ class RuleController:
         named = torch.from_numpy(feature_matrix(features, self.binding.features))
         observed = None if obs is None else torch.as_tensor(obs, dtype=torch.float32)
         x = self.binding.gather(observed, named)
-        if self.layer is not None:
-            return self._role_actions(x)
         y = self.outputs(x).numpy().astype(np.float64)
         return np.stack([np.asarray(self._to_action(row)) for row in y])
 
@@ -389,190 +342,6 @@ class RuleController:
             if index is not None and not math.isnan(row[i]):
                 action[index] = row[i]
         return np.clip(action, space.low, space.high).astype(space.dtype)
-
-
-# --------------------------------------------------------------------------------- episodes
-
-
-@dataclass
-class RunReport:
-    """The metrics of every episode of a rules-only run, and their summary."""
-
-    env_id: str
-    shift: str
-    seed: int
-    episodes: list[dict[str, float]]
-
-    def to_data(self) -> dict[str, Any]:
-        """Plain data for JSON: NaN (a metric an episode does not have) becomes None."""
-
-        def plain(value: float) -> float | None:
-            return None if math.isnan(value) else value
-
-        return {
-            "env_id": self.env_id,
-            "shift": self.shift,
-            "seed": self.seed,
-            "episodes": [{k: plain(v) for k, v in e.items()} for e in self.episodes],
-            "summary": {
-                name: {"mean": plain(mean), "std": plain(std), "episodes": count}
-                for name, (mean, std, count) in self.summary().items()
-            },
-        }
-
-    def summary(self) -> dict[str, tuple[float, float, int]]:
-        """metric -> (mean, standard deviation, episodes with a value); NaNs are left out."""
-        result = {}
-        for name in self.episodes[0]:
-            values = [e[name] for e in self.episodes if not math.isnan(e[name])]
-            if values:
-                mean = sum(values) / len(values)
-                std = math.sqrt(sum((v - mean) ** 2 for v in values) / len(values))
-            else:
-                mean, std = math.nan, math.nan
-            result[name] = (mean, std, len(values))
-        return result
-
-
-@dataclass
-class ShiftSplit:
-    """Reward per step before an episode's shift began and from then on."""
-
-    shifted: bool = False
-    before: list[float] = field(default_factory=lambda: [0.0, 0])
-    after: list[float] = field(default_factory=lambda: [0.0, 0])
-
-    def add(self, reward: float, info: Mapping[str, Any]) -> None:
-        self.shifted = self.shifted or info["drift_level"] > 0.0 or info["shift_event"] != ""
-        side = self.after if self.shifted else self.before
-        side[0] += reward
-        side[1] += 1
-
-    def metrics(self) -> dict[str, float]:
-        def mean(side: list[float]) -> float:
-            return side[0] / side[1] if side[1] else math.nan
-
-        return {"reward_before_shift": mean(self.before), "reward_after_shift": mean(self.after)}
-
-
-def run_rules(
-    system: ir.FuzzySystem,
-    env_id: str | None = None,
-    episodes: int = 10,
-    seed: int = 0,
-    shift: str = "none",
-    mode: str = "exact",
-    env_kwargs: Mapping[str, Any] | None = None,
-    on_step: Callable[[int, int], None] | None = None,
-    roles: bool = True,
-) -> RunReport:
-    """Run `episodes` episodes (seeds seed, seed+1, ...) driven by the rules alone.
-
-    A file with gating or supervisory blocks acts through its roles, as a hybrid agent's
-    step 0 does; `roles=False` blends every block as one controller instead.
-
-    `on_step(step, finished)` is called after every time step with how many episodes have
-    finished (for a progress display).
-
-    The episodes run side by side, so the fuzzy module evaluates one batch per time step.
-    With a shift, each episode also reports its mean reward per step before the shift began
-    (the first step with a drift level above 0 or an abrupt event) and from then on.
-    """
-    import gymnasium as gym
-
-    import fuzzc.agents.envs  # noqa: F401  (registers fuzzc/)
-    from fuzzc.agents.envs.shifts import SHIFT_KINDS, with_shift
-
-    if shift not in SHIFT_KINDS:
-        raise FuzzcError(f"unknown --shift {shift!r}", hint=f"use one of {', '.join(SHIFT_KINDS)}")
-
-    env_id = env_id or system.environment
-    if env_id is None:
-        raise FuzzcError(
-            f"no environment to run {system.name!r} on: pass --env ID",
-            hint='or add an `environment "fuzzc/..."` line to the file',
-        )
-    if episodes < 1:
-        raise FuzzcError("--episodes must be at least 1")
-    if env_id not in FEATURES:  # its episodes report the fuzzc environments' metrics
-        raise FuzzcError(
-            f"unknown environment {env_id!r}",
-            hint=suggest(env_id, FEATURES) or f"known: {', '.join(FEATURES)}",
-        )
-    # Fail on bindings before making any environment.
-    bind(system, env_id, action_space=_catalogued_space(env_id))
-    try:
-        kwargs = with_shift(env_kwargs, shift)
-        envs = [gym.make(env_id, **kwargs) for _ in range(episodes)]
-    except (TypeError, ValueError) as err:
-        raise FuzzcError(f"environment settings for {env_id}: {err}") from None
-    controller = RuleController.build(
-        system,
-        env_id,
-        envs[0].action_space,
-        mode=mode,
-        observation_space=envs[0].observation_space,
-        roles=roles,
-    )
-    # One batch of a few rows per step: threads only add overhead. Restored afterwards so a
-    # caller's own torch work keeps its setting.
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        results = _run_side_by_side(
-            controller, envs, seed, track_shift=shift != "none", on_step=on_step
-        )
-    finally:
-        torch.set_num_threads(threads)
-        for env in envs:
-            env.close()
-    return RunReport(env_id, shift, seed, results)
-
-
-def _catalogued_space(env_id: str) -> Any:
-    """A stand-in action space with the catalogue's number of dimensions (for early checks)."""
-
-    class _Dims:
-        shape = (len(ACTIONS[env_id]),)
-
-    return _Dims()
-
-
-def _run_side_by_side(
-    controller: RuleController,
-    envs: list[Any],
-    seed: int,
-    track_shift: bool,
-    on_step: Callable[[int, int], None] | None = None,
-) -> list[dict[str, float]]:
-    """Every env from reset (seed + i) to the end of its episode; their final metrics."""
-    starts = [env.reset(seed=seed + i) for i, env in enumerate(envs)]
-    obs = [o for o, _ in starts]
-    features = [info["features"] for _, info in starts]
-    results: list[dict[str, float]] = [{} for _ in envs]
-    splits = [ShiftSplit() for _ in envs]
-    running = list(range(len(envs)))
-    observed = controller.binding.reads_observation
-    step = 0
-    while running:
-        batch_obs = [obs[i] for i in running] if observed else None
-        actions = controller.actions([features[i] for i in running], batch_obs)
-        still = []
-        for i, action in zip(running, actions, strict=True):
-            obs[i], reward, terminated, truncated, info = envs[i].step(action)
-            features[i] = info["features"]
-            splits[i].add(float(reward), info)
-            if terminated or truncated:
-                results[i] = {k: float(v) for k, v in info["metrics"].items()}
-                if track_shift:
-                    results[i].update(splits[i].metrics())
-            else:
-                still.append(i)
-        running = still
-        step += 1
-        if on_step is not None:
-            on_step(step, len(envs) - len(running))
-    return results
 
 
 def output_bounds(

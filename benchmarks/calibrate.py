@@ -54,7 +54,7 @@ def rules_alone(
     task: dict[str, Any], kind: str, episodes: int, seed: int
 ) -> tuple[dict[str, float], float]:
     """Mean of each metric over `episodes` rules-only episodes, and the steps per second."""
-    from fuzzc.agents.controller import run_rules
+    from fuzzc.agents.episodes import run_rules
     from fuzzc.language.source import load_system
 
     system = load_system(task["rules"])

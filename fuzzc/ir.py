@@ -15,7 +15,7 @@ Conventions (every producer and consumer relies on them):
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field, replace
 
 # One NaN object: tuple/dataclass equality checks identity first, so systems whose default is NaN
@@ -395,6 +395,44 @@ def propositions(expression: Expression) -> Iterator[Proposition]:
 def safety_block(system: FuzzySystem) -> RuleBlock:
     """The block whose conjunction and disjunction evaluate the safety conditions: the first."""
     return system.rule_blocks[0] if system.rule_blocks else RuleBlock("safety")
+
+
+def condition_block(
+    system: FuzzySystem,
+    conditions: Sequence[Expression],
+    operators: tuple[str | None, str | None] | None = None,
+) -> tuple[tuple[OutputVariable, ...], RuleBlock]:
+    """One output per condition whose value is the condition's firing degree (a rule concluding
+    the constant 1 into a weighted sum, default 0), and the block of those rules.
+
+    The operators are `operators` (conjunction, disjunction) or those of `safety_block`. The
+    outputs' names are not .fz identifiers, so they cannot clash with a file's own.
+    """
+    template = safety_block(system)
+    conjunction, disjunction = operators or (template.conjunction, template.disjunction)
+    outputs, rules = [], []
+    for i, condition in enumerate(conditions):
+        name = f"safety condition {i}"
+        outputs.append(
+            OutputVariable(
+                name,
+                0.0,
+                1.0,
+                terms=(Term("holds", "constant", (1.0,)),),
+                aggregation=None,
+                defuzzifier=Defuzzifier("weighted_sum", ts_type="takagi_sugeno"),
+                default=0.0,
+            )
+        )
+        rules.append(Rule(condition, (Proposition(name, "holds"),)))
+    block = RuleBlock(
+        "safety conditions",
+        tuple(rules),
+        conjunction=conjunction,
+        disjunction=disjunction,
+        implication=template.implication,
+    )
+    return tuple(outputs), block
 
 
 def strip_spans(obj):  # type: ignore[no-untyped-def]

@@ -145,7 +145,7 @@ def _without_out(data: dict[str, Any]) -> dict[str, Any]:
 def _rules(run: Run) -> str:
     """The static rules: final evaluations without and with the shift, and a flat curve (the
     rules do not learn, so every point of their curve is their final value)."""
-    from fuzzc.agents.controller import run_rules
+    from fuzzc.agents.episodes import run_rules
     from fuzzc.agents.train import EVAL_SEED_OFFSET, summarise_metrics
     from fuzzc.language.source import load_system
 

@@ -244,15 +244,14 @@ def explain_rows(system: ir.FuzzySystem, module: Any, x: torch.Tensor) -> list[D
 
 def condition_degrees(system: ir.FuzzySystem, x: torch.Tensor) -> torch.Tensor:
     """(N, conditional constraints): each safety condition's degree, on the sets as declared."""
+    from fuzzc.analysis.verify import condition_system
     from fuzzc.compiler.compile import compile_system
 
     conditional = [c for c in system.safety if c.condition is not None]
     if not conditional:
         return x.new_zeros((x.shape[0], 0), dtype=torch.float64)
     inputs = {v.name for v in system.inputs}
-    template = ir.safety_block(system)
-    outputs, rules = [], []
-    for i, constraint in enumerate(conditional):
+    for constraint in conditional:
         assert constraint.condition is not None
         for p in ir.propositions(constraint.condition):
             if p.variable not in inputs:
@@ -260,26 +259,7 @@ def condition_degrees(system: ir.FuzzySystem, x: torch.Tensor) -> torch.Tensor:
                     f"safety condition reads {p.variable!r}, which is not an input",
                     p.span or constraint.span,
                 )
-        name = f"condition {i}"  # not a .fz identifier: cannot clash with the file's names
-        outputs.append(
-            ir.OutputVariable(
-                name,
-                0.0,
-                1.0,
-                terms=(ir.Term("holds", "constant", (1.0,)),),
-                defuzzifier=ir.Defuzzifier("weighted_sum", ts_type="takagi_sugeno"),
-                default=0.0,
-            )
-        )
-        rules.append(ir.Rule(constraint.condition, (ir.Proposition(name, "holds"),)))
-    block = ir.RuleBlock(
-        "safety conditions",
-        tuple(rules),
-        conjunction=template.conjunction,
-        disjunction=template.disjunction,
-        implication=template.implication,
-    )
-    bare = replace(system, outputs=tuple(outputs), rule_blocks=(block,), safety=())
+    bare = condition_system(system, [c.condition for c in conditional])
     module = compile_system(bare, "exact", torch.float64)
     with torch.no_grad():
         _, trace = module(x.to(torch.float64), trace=True)

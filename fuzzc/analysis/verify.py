@@ -124,32 +124,15 @@ class Result:
 
 
 def condition_system(
-    system: ir.FuzzySystem, conditions: Sequence[ir.Expression], operators: tuple
+    system: ir.FuzzySystem,
+    conditions: Sequence[ir.Expression],
+    operators: tuple[str | None, str | None] | None = None,
 ) -> ir.FuzzySystem:
-    """The system's inputs with one weighted-sum output per condition: its firing degree.
-
-    The construction of `agents.controller.with_conditions` (a one-rule block, a constant
-    consequent of 1, default 0), without the system's own blocks, which conditions never read.
-    """
-    outputs, rules = [], []
-    for i, condition in enumerate(conditions):
-        name = f"condition {i}"
-        outputs.append(
-            ir.OutputVariable(
-                name,
-                0.0,
-                1.0,
-                terms=(ir.Term("holds", "constant", (1.0,)),),
-                aggregation=None,
-                defuzzifier=ir.Defuzzifier("weighted_sum", ts_type="takagi_sugeno"),
-                default=0.0,
-            )
-        )
-        rules.append(ir.Rule(condition, (ir.Proposition(name, "holds"),)))
-    block = ir.RuleBlock(
-        "conditions", tuple(rules), conjunction=operators[0], disjunction=operators[1]
-    )
-    return replace(system, outputs=tuple(outputs), rule_blocks=(block,), safety=())
+    """The system's inputs with one output per condition, its firing degree (`ir.condition_block`,
+    as `agents.controller.with_conditions` adds them), without the system's own blocks, which
+    conditions never read."""
+    outputs, block = ir.condition_block(system, conditions, operators)
+    return replace(system, outputs=outputs, rule_blocks=(block,), safety=())
 
 
 def fixed(system: ir.FuzzySystem) -> ir.FuzzySystem:

@@ -74,7 +74,7 @@ def run(
     Example: fuzzc run rules/control.fz --env fuzzc/DriftCartPole-v0 --episodes 20 --shift drift
     """
     with reporting(debug):
-        from fuzzc.agents.controller import run_rules
+        from fuzzc.agents.episodes import run_rules
         from fuzzc.api import load_system, read_source
         from fuzzc.errors import FuzzcError
 

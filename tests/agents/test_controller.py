@@ -9,7 +9,8 @@ import pytest
 import torch
 from gymnasium import spaces
 
-from fuzzc.agents.controller import RuleController, ShiftSplit, bind, run_rules, with_conditions
+from fuzzc.agents.controller import RuleController, bind, with_conditions
+from fuzzc.agents.episodes import ShiftSplit, run_rules
 from fuzzc.api import parse_text
 from fuzzc.errors import FuzzcError
 

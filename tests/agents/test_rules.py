@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from fuzzc.agents.controller import run_rules
+from fuzzc.agents.episodes import run_rules
 from fuzzc.api import parse_text
 
 RULES = Path(__file__).resolve().parents[2] / "rules"

@@ -19,7 +19,7 @@ import torch
 from typer.testing import CliRunner
 
 from fuzzc.agents import common
-from fuzzc.agents.controller import run_rules
+from fuzzc.agents.episodes import run_rules
 from fuzzc.agents.train import TrainConfig, build_agent, evaluate_agent, train
 from fuzzc.api import load_system, parse_text
 from fuzzc.cli import app

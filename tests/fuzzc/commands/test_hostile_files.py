@@ -110,7 +110,7 @@ def test_fit_refuses_an_unwritable_destination_before_training(
 def test_run_refuses_an_unwritable_output_before_the_episodes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr("fuzzc.agents.controller.run_rules", _never)
+    monkeypatch.setattr("fuzzc.agents.episodes.run_rules", _never)
     (tmp_path / "metrics.json").mkdir()
     line = one_error(invoke("run", REPO / "rules" / "control.fz", "-o", tmp_path / "metrics.json"))
     assert "metrics.json: cannot write: it is a directory" in line

@@ -77,6 +77,7 @@ TASK_KEYS = (
     "env_kwargs",
     "learner",
     "train",
+    "variants",
 )
 
 
@@ -103,6 +104,9 @@ class Task:
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     learner: Mapping[str, Any] = field(default_factory=dict)
     train: Mapping[str, Any] = field(default_factory=dict)
+    # The experiment's variants that run on this task, in the experiment's order; () for all
+    # (an expensive task may leave the ablations out).
+    variants: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.efficiency_metric:
@@ -138,6 +142,13 @@ class Experiment:
     statistics: Statistics
     workers: int | None = None
     text: str = ""  # the configuration as read (RESULTS.md quotes it)
+
+    def runs_on(self, task: Task) -> tuple[str, ...]:
+        """The variants that run on `task` (its own `variants`, else every one)."""
+        return task.variants or self.variants
+
+    def tasks_of(self, variant: str) -> tuple[Task, ...]:
+        return tuple(t for t in self.tasks if variant in self.runs_on(t))
 
 
 class _Reader:
@@ -333,7 +344,14 @@ def _task(
             load_system(rules)
         except FuzzcError as err:
             raise r.fail(f"{where}.rules", str(err)) from None
-    elif any(v != "drl" for v in variants):
+    own: tuple[str, ...] = ()
+    if "variants" in table:
+        listed = table["variants"]
+        if not isinstance(listed, list) or not listed:
+            raise r.fail(f"{where}.variants", "expected a non-empty list of variant names")
+        names = {r.string(v, f"{where}.variants[{i}]", variants) for i, v in enumerate(listed)}
+        own = tuple(v for v in variants if v in names)
+    if rules is None and any(v != "drl" for v in own or variants):
         raise r.fail(f"{where}.rules", "missing (every variant but drl needs the rules)")
     steps = r.integer(table["steps"], f"{where}.steps", 1)
     eval_every = r.integer(table.get("eval_every", max(1, steps // 10)), f"{where}.eval_every", 1)
@@ -364,6 +382,7 @@ def _task(
         eval_every=eval_every,
         eval_episodes=r.integer(table.get("eval_episodes", 5), f"{where}.eval_episodes", 1),
         final_episodes=r.integer(table.get("final_episodes", 20), f"{where}.final_episodes", 1),
+        variants=own,
         **mappings,
     )
 

@@ -87,7 +87,7 @@ def tuning_runs(experiment: Experiment, root: Path) -> list[Run]:
     largest = max(len(points(experiment, v)) for v in experiment.variants)
     runs = []
     for task in experiment.tasks:
-        for variant in experiment.variants:
+        for variant in experiment.runs_on(task):
             if variant == "rules":
                 continue
             grid = points(experiment, variant)
@@ -114,7 +114,7 @@ def main_runs(
             chosen.get((task.name, variant), {}),
         )
         for task in experiment.tasks
-        for variant in experiment.variants
+        for variant in experiment.runs_on(task)
         for seed in experiment.seeds
     ]
 

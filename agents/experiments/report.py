@@ -9,7 +9,7 @@ import json
 import math
 import os
 import platform
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -95,7 +95,8 @@ def machine() -> str:
 
 def table(experiment: Experiment, cells: Sequence[Cell]) -> str:
     """The comparison table: a row per task (its metrics, then with shift), then rows for sample
-    efficiency, robustness, safety and interpretability; a column per variant."""
+    efficiency, robustness, safety and interpretability; a column per variant ('not run' where
+    a task's own `variants` leave that one out)."""
     by = {(c.task, c.variant): c for c in cells}
     variants = experiment.variants
     lines = [
@@ -112,56 +113,47 @@ def table(experiment: Experiment, cells: Sequence[Cell]) -> str:
             f"| **{task.name}** ({task.env}, {task.algo}; {task.metric}: {arrow}) |"
             + " |" * len(variants)
         )
+
+        def each(text: Callable[[str, Cell], str], name: str = task.name) -> list[str]:
+            return [text(v, by[(name, v)]) if (name, v) in by else "not run" for v in variants]
+
         for metric in task.metrics:
-            row(metric, [interval_text(by[(task.name, v)].metrics[metric]) for v in variants])
+            row(metric, each(lambda v, c, m=metric: interval_text(c.metrics[m])))
         row(
             f"{task.metric}, shift {task.shift}",
-            [interval_text(by[(task.name, v)].shifted[task.metric]) for v in variants],
+            each(lambda v, c, m=task.metric: interval_text(c.shifted[m])),
         )
 
         def versus(v: str, text: str) -> str:
             return "(reference)" if v == "drl" else text
 
-        row(
-            "P(better than drl)",
-            [versus(v, verdict_text(by[(task.name, v)].improvement)) for v in variants],
-        )
+        row("P(better than drl)", each(lambda v, c: versus(v, verdict_text(c.improvement))))
         row(
             "P(better than drl), shift",
-            [versus(v, verdict_text(by[(task.name, v)].improvement_shifted)) for v in variants],
+            each(lambda v, c: versus(v, verdict_text(c.improvement_shifted))),
         )
         row(
             f"sample efficiency vs drl ({task.efficiency_metric})",
-            [versus(v, efficiency_text(by[(task.name, v)].efficiency)) for v in variants],
+            each(lambda v, c: versus(v, efficiency_text(c.efficiency))),
         )
         worse = "above 1 is better" if task.direction == "up" else "above 1 is worse"
-        row(
-            f"robustness (shift / no shift; {worse})",
-            [robustness_text(by[(task.name, v)]) for v in variants],
-        )
+        row(f"robustness (shift / no shift; {worse})", each(lambda v, c: robustness_text(c)))
         row(
             "interventions / 1k steps, shift",
-            [interval_text(by[(task.name, v)].interventions, 3) for v in variants],
+            each(lambda v, c: interval_text(c.interventions, 3)),
         )
         if task.violation is not None:
             row(
                 f"violations ({task.violation}) / 1k steps, shift",
-                [interval_text(by[(task.name, v)].violations, 3) for v in variants],
+                each(lambda v, c: interval_text(c.violations, 3)),
             )
         row(
             "rules / terms",
-            [
-                (
-                    f"{by[(task.name, v)].rules} / {by[(task.name, v)].terms}"
-                    if v != "drl"
-                    else "0 / 0"
-                )
-                for v in variants
-            ],
+            each(lambda v, c: f"{c.rules} / {c.terms}" if v != "drl" else "0 / 0"),
         )
         row(
             "decisions with a large fuzzy contribution",
-            [interval_text(by[(task.name, v)].large_share, 2) for v in variants],
+            each(lambda v, c: interval_text(c.large_share, 2)),
         )
     return "\n".join(lines)
 
@@ -212,8 +204,12 @@ def write_results(
         "|---|---|---|",
     ]
     for variant, figures in overall.items():
+        on = experiment.tasks_of(variant)
+        label = variant
+        if len(on) < len(experiment.tasks):
+            label += f" ({', '.join(t.name for t in on)} only)"
         parts.append(
-            f"| {variant} | {verdict_text(figures.get('none'))} | "
+            f"| {label} | {verdict_text(figures.get('none'))} | "
             f"{verdict_text(figures.get('shift'))} |"
         )
     if chosen:

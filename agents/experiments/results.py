@@ -242,9 +242,10 @@ def cell_figures(
 def overall_improvement(
     experiment: Experiment, records: Sequence[Record], variant: str, shifted: bool
 ) -> Interval | None:
-    """P(variant > DRL-only) on the primary metrics, averaged over tasks (stratified)."""
+    """P(variant > DRL-only) on the primary metrics, averaged over the tasks the variant runs on
+    (stratified)."""
     xs, ys = [], []
-    for task in experiment.tasks:
+    for task in experiment.tasks_of(variant):
         mine = [r for r in records if r.task == task.name and r.variant == variant]
         base = [r for r in records if r.task == task.name and r.variant == "drl"]
         if not mine or not base:
@@ -253,6 +254,8 @@ def overall_improvement(
         y = _oriented(task, np.array([r.value(task.metric, shifted) for r in base]))
         xs.append(x[~np.isnan(x)])
         ys.append(y[~np.isnan(y)])
+    if not xs:
+        return None
     s = experiment.statistics
     return stats.probability_of_improvement(xs, ys, s.bootstrap, s.confidence, s.seed)
 
@@ -262,7 +265,7 @@ def all_cells(experiment: Experiment, runs: Sequence[Run]) -> tuple[list[Record]
     cells = []
     for task in experiment.tasks:
         drl = [r for r in records if r.task == task.name and r.variant == "drl"] or None
-        for variant in experiment.variants:
+        for variant in experiment.runs_on(task):
             mine = [r for r in records if r.task == task.name and r.variant == variant]
             cells.append(cell_figures(task, variant, mine, drl, experiment.statistics))
     return records, cells

@@ -44,7 +44,7 @@ def check_builds(experiment: Experiment) -> None:
 
     for task in experiment.tasks:
         system = load_system(task.rules) if task.rules is not None else None
-        for variant in experiment.variants:
+        for variant in experiment.runs_on(task):
             if variant == "rules":  # the hybrids' builds check the same bindings
                 continue
             run = plan.Run(task, variant, 0, Path("unused"), task.steps)

@@ -66,16 +66,19 @@ def experiment(
             tuning = plan.tuning_runs(settings, out)
             main = plan.main_runs(settings, out, {})
             left = len(pending(tuning)) + len(pending(main))
+            fewer = " (fewer on some tasks)" if any(t.variants for t in settings.tasks) else ""
             console.print(
-                f"{config}: {len(settings.tasks)} tasks x {len(settings.variants)} variants x "
-                f"{len(settings.seeds)} seeds = {len(main)} runs, {len(tuning)} tuning runs; "
+                f"{config}: {len(settings.tasks)} tasks x {len(settings.variants)} variants"
+                f"{fewer} x {len(settings.seeds)} seeds = {len(main)} runs, {len(tuning)} "
+                "tuning runs; "
                 f"{left} to do in {out}",
                 markup=False,
             )
             for task in settings.tasks:
                 console.print(
                     f"  {task.name}: {task.env} {task.algo}, {task.steps:,} steps, "
-                    f"{task.metric} {task.direction}, shift {task.shift}",
+                    f"{task.metric} {task.direction}, shift {task.shift}, "
+                    f"{len(settings.runs_on(task))} variants",
                     markup=False,
                 )
             return

@@ -4,7 +4,8 @@ Files with thousands of rules spend nearly all their parse time feeding LALR one
 time (about 26 tokens per rule). The lexer offers each line that starts a rule to `scan_rule`
 first; when the whole line is such a plain rule (plain names, hedges, `any`, `and`/`or`, a
 weight, `learn`/`fixed`), it comes back as one ready-made `ir.Rule` with the same spans Lark's
-path gives, and the parser takes it as a single `FAST_RULE` token. Anything else (parentheses,
+path gives, and the parser takes it, with the plain rule lines right after it, as a single
+`FAST_RULE` token (one parser step for the run). Anything else (parentheses,
 `not`, keywords used as names, a rule over several lines, an error) returns None and goes through
 the grammar as usual, so errors and unusual rules are always handled by the one grammar.
 `tests/fuzzc/language/test_parser.py` checks that both paths give identical rules and spans.
@@ -78,8 +79,9 @@ def _propositions(
         if parsed is None:
             return None
         end = column + len(piece)
-        # The records are built as _new builds them, inline: this loop runs 60,000 times for
-        # 10,000 rules and a call per record was a third of the parse.
+        # Frozen records are built without their __init__ (which sets each field through
+        # object.__setattr__), inline: this loop runs 60,000 times for 10,000 rules, and a
+        # call per record was a third of the parse. Only for classes without __post_init__.
         span = _NEW(_SPAN)
         fields = span.__dict__
         fields["file"] = file
@@ -106,15 +108,6 @@ _SPAN = ir.Span
 _PROPOSITION_CLASS = ir.Proposition
 
 
-def _new(cls: type, **fields: object) -> object:
-    """Build a frozen IR record without its __init__ (which sets each field through
-    object.__setattr__): a 10,000-rule file builds 200,000 of them, and this halves their cost.
-    Only for classes without __post_init__ (Span, Proposition, And, Or, Rule)."""
-    record = _NEW(cls)
-    record.__dict__.update(fields)
-    return record
-
-
 def _span(file: str, line: int, column: int, end_line: int | None, end_column: int | None):
     span = _NEW(_SPAN)
     fields = span.__dict__
@@ -124,12 +117,6 @@ def _span(file: str, line: int, column: int, end_line: int | None, end_column: i
     fields["end_line"] = end_line
     fields["end_column"] = end_column
     return span
-
-
-def _join(first: ir.Span | None, last: ir.Span | None) -> ir.Span | None:
-    if first is None or last is None:
-        return first or last
-    return _span(first.file, first.line, first.column, last.end_line, last.end_column)
 
 
 def scan_rule(

@@ -33,12 +33,16 @@ def test_the_whole_app_has_every_command_in_the_table_order() -> None:
     assert _names(cli.app) == list(cli.COMMANDS)
 
 
-def test_a_command_alone_reads_as_in_the_whole_app() -> None:
+@pytest.mark.parametrize("command", list(cli.COMMANDS))
+def test_a_command_alone_reads_as_in_the_whole_app(command: str) -> None:
     runner = CliRunner()
-    alone = cli.build_app(("model",))
-    for args in (["compile", "--help"], ["compile"], ["compile", "--nope", "x.fz"]):
+    alone = cli.build_app((cli.COMMANDS[command],))
+    for args in ([command, "--help"], [command], [command, "--nope", "x.fz"]):
         whole, single = runner.invoke(cli.app, args), runner.invoke(alone, args)
         assert (single.exit_code, single.output) == (whole.exit_code, whole.output)
+
+
+def test_the_app_for_a_command_line() -> None:
     assert _app_names(["fuzzc", "compile", "x.fz"]) == ["compile", "eval", "plot", "conform"]
     assert _app_names(["fuzzc", "--help"]) == list(cli.COMMANDS)
     assert _app_names(["fuzzc", "compil"]) == list(cli.COMMANDS)  # a typo: suggestions from all

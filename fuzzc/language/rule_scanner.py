@@ -126,18 +126,19 @@ def scan_rule(
     match = _RULE_LINE.match(text, position)
     if match is None:
         return None
-    name = match.group("name")
+    name, condition_text, conclusion_text, weight_text, learn_word = match.groups()
     if name is not None and name.lower() in KEYWORDS:
         return None
-
-    def column(group: str) -> int:
-        return match.start(group) - line_start + 1
-
+    offset = 1 - line_start  # a position in `text` plus this is its column
     conditions = _propositions(
-        match.group("conditions"), _CONNECTIVES, file, line, column("conditions")
+        condition_text, _CONNECTIVES, file, line, match.start("conditions") + offset
     )
-    conclusions = _propositions(match.group("conclusions"), _AND, file, line, column("conclusions"))
-    if conditions is None or conclusions is None:
+    if conditions is None:
+        return None
+    conclusions = _propositions(
+        conclusion_text, _AND, file, line, match.start("conclusions") + offset
+    )
+    if conclusions is None:
         return None
     antecedent, depth = _expression(*conditions)
     if depth > max_depth:
@@ -146,16 +147,15 @@ def scan_rule(
 
     last = consequents[-1].span
     weight = 1.0
-    if match.group("weight") is not None:
-        weight = float(match.group("weight"))
-        start = column("weight")
-        last = _span(file, line, start, line, start + len(match.group("weight")))
+    if weight_text is not None:
+        weight = float(weight_text)
+        start = match.start("weight") + offset
+        last = _span(file, line, start, line, start + len(weight_text))
     learn = None
-    if match.group("learn") is not None:
-        word = match.group("learn")
-        learn = ir.Learn(enabled=word.lower() == "learn")
-        start = column("learn")
-        last = _span(file, line, start, line, start + len(word))
+    if learn_word is not None:
+        learn = ir.Learn(enabled=learn_word.lower() == "learn")
+        start = match.start("learn") + offset
+        last = _span(file, line, start, line, start + len(learn_word))
     rule = _NEW(_RULE)
     fields = rule.__dict__
     fields["antecedent"] = antecedent

@@ -117,6 +117,7 @@ class Transitions(NamedTuple):
     features: Tensor | None
     next_features: Tensor | None
     context: Tensor | None = None  # the policy's `context` for obs (see sac.py), if stored
+    next_context: Tensor | None = None  # and for next_obs, if stored
 
 
 class ReplayBuffer:
@@ -126,8 +127,9 @@ class ReplayBuffer:
     uniformly from what has been written, with the global torch generator (seeded by the
     learner) so a run is reproducible. `state_dict` holds only the filled part, for checkpoints.
     With `context_dim`, each transition also keeps what the policy's `context` hook gave for
-    its observation (a checkpoint without them, from before they were kept, leaves `sample`
-    returning none, so the learner recomputes what they would have saved).
+    its observation, and with `next_context` for its next observation too (a checkpoint
+    without them, from before they were kept, leaves `sample` returning none, so the learner
+    recomputes what they would have saved).
     """
 
     def __init__(
@@ -138,6 +140,7 @@ class ReplayBuffer:
         obs_dtype: torch.dtype = torch.float32,
         feature_dim: int = 0,
         context_dim: int = 0,
+        next_context: bool = False,
     ) -> None:
         if capacity < 1:
             raise ValueError("replay buffer capacity must be at least 1")
@@ -151,6 +154,10 @@ class ReplayBuffer:
         self.next_features = torch.zeros(capacity, feature_dim) if feature_dim else None
         self.context = torch.zeros(capacity, context_dim) if context_dim else None
         self.context_kept = self.context is not None
+        self.next_context = (
+            torch.zeros(capacity, context_dim) if context_dim and next_context else None
+        )
+        self.next_context_kept = self.next_context is not None
         self.position = 0
         self.size = 0
 
@@ -164,6 +171,7 @@ class ReplayBuffer:
         features: Tensor | None = None,
         next_features: Tensor | None = None,
         context: Tensor | None = None,
+        next_context: Tensor | None = None,
     ) -> None:
         rows = obs.shape[0]
         start = self.position
@@ -181,6 +189,8 @@ class ReplayBuffer:
             self.next_features[where] = next_features
         if self.context is not None:
             self.context[where] = context
+        if self.next_context is not None:
+            self.next_context[where] = next_context
         self.position = (start + rows) % self.capacity
         self.size = min(self.size + rows, self.capacity)
 
@@ -195,6 +205,9 @@ class ReplayBuffer:
             self.features[index] if self.features is not None else None,
             self.next_features[index] if self.next_features is not None else None,
             self.context[index] if self.context is not None and self.context_kept else None,
+            self.next_context[index]
+            if self.next_context is not None and self.next_context_kept
+            else None,
         )
 
     def state_dict(self) -> dict[str, object]:
@@ -213,6 +226,8 @@ class ReplayBuffer:
             state["next_features"] = self.next_features[:n].clone()
         if self.context is not None:
             state["context"] = self.context[:n].clone()
+        if self.next_context is not None:
+            state["next_context"] = self.next_context[:n].clone()
         return state
 
     def load_state_dict(self, state: dict[str, object]) -> None:
@@ -231,5 +246,11 @@ class ReplayBuffer:
             self.context_kept = isinstance(kept, Tensor) and kept.shape == self.context[:n].shape
             if self.context_kept:
                 self.context[:n] = kept
+        if self.next_context is not None:
+            kept = state.get("next_context")
+            shape = self.next_context[:n].shape
+            self.next_context_kept = isinstance(kept, Tensor) and kept.shape == shape
+            if self.next_context_kept:
+                self.next_context[:n] = kept
         self.position = int(state["position"])  # type: ignore[call-overload]
         self.size = n

@@ -309,6 +309,21 @@ class FuzzyLayer(nn.Module):
         self._conditional = any(c.condition is not None for c in self.constraints)
         self._safety_steps = self._fold_safety()
         self._gathers = self._gather_indices()
+        self._zero = torch.zeros(())
+        self._guarding = bool(self._role_columns["gating"] or self._role_columns["supervisory"])
+        self._idle_rows: dict[int, tuple[Tensor, Tensor, Tensor]] = {}
+        # Discrete actions that no supervisory block replaces and whose safety section only
+        # clips unconditionally to limits that hold every action: the shield never acts.
+        self.shield_never_acts = (
+            self.discrete
+            and not self._role_columns["supervisory"]
+            and all(
+                not isinstance(step, Constraint)
+                and float(step[0][0]) <= 0
+                and float(step[1][0]) >= self.n_actions - 1
+                for step in self._safety_steps
+            )
+        )
 
         n_features = len(system.inputs)
         if self.fusion == "mixture":
@@ -329,7 +344,8 @@ class FuzzyLayer(nn.Module):
         # warm-up) by switching requires_grad off and on again.
         self._learnable = [p for p in self.parameters() if p.requires_grad]
         self._module_learns = [p for p in self.module.parameters() if p.requires_grad]
-        fast = RolloutOutputs.build(self, expanded, with_conditions(bare), config.mode)
+        self._plan_from = (expanded, with_conditions(bare))
+        fast = RolloutOutputs.build(self, expanded, self._plan_from[1], config.mode)
         self._fast = [fast] if fast is not None else []  # a list, as the shield module
 
     @classmethod
@@ -366,10 +382,17 @@ class FuzzyLayer(nn.Module):
         config = self.config
         if config.weight_schedule == "learned":
             return nn.functional.softplus(self.raw_weight)
+        # Rounded once per progress value (np.float32 costs more than the fusion's arithmetic).
+        progress = self.progress
+        kept = self.__dict__.get("_lambda_kept")
+        if kept is not None and kept[0] == progress:
+            return kept[1]
+        value = float(np.float32(config.weight))
         if config.weight_schedule == "linear":
-            t = min(max(self.progress, 0.0), 1.0)
-            return float(np.float32(config.weight + t * (config.weight_final - config.weight)))
-        return float(np.float32(config.weight))
+            t = min(max(progress, 0.0), 1.0)
+            value = float(np.float32(config.weight + t * (config.weight_final - config.weight)))
+        self.__dict__["_lambda_kept"] = (progress, value)
+        return value
 
     def set_progress(self, fraction: float) -> None:
         self.progress = float(fraction)
@@ -397,12 +420,48 @@ class FuzzyLayer(nn.Module):
                 torch.tensor(degree),
                 torch.tensor(graded),
             )
+        # The three roles side by side, for `advise`'s one gather (degrees: gating, supervisory).
+        found["all"] = (
+            torch.cat([found[role][0] for role in ROLE_ORDER]),
+            torch.cat([found[role][1] for role in ROLE_ORDER]),
+            torch.cat([found[role][2] for role in ROLE_ORDER[1:]]),
+            torch.cat([found[role][3] for role in ROLE_ORDER[1:]]),
+        )
         return found
+
+    def freeze(self) -> None:
+        """Keep every parameter as it is for good (no `learn` mark counts any more: the
+        no-MF-learning ablation). The rules' graph-free plan is then built as for a file with
+        nothing marked, so the safety conditions join its one pass."""
+        for parameter in self.parameters():
+            parameter.requires_grad_(False)
+        self._module_learns = []
+        expanded, conditions = self._plan_from
+        fast = RolloutOutputs.build(self, expanded, conditions, self.config.mode)
+        self._fast = [fast] if fast is not None else []
 
     def learning(self) -> bool:
         """Whether the rules' forward needs a graph now. Rules with nothing to learn are a
         constant of the update: evaluated without autograd, exact mode takes its fast plans."""
-        return torch.is_grad_enabled() and any(p.requires_grad for p in self._module_learns)
+        return torch.is_grad_enabled() and self.learns()
+
+    def learns(self) -> bool:
+        """Whether an optimiser may move the rules' values now (with or without a graph)."""
+        return any(p.requires_grad for p in self._module_learns)
+
+    def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> FuzzyLayer:
+        self.__dict__.pop("_stamped", None)  # .to() and the like may replace buffers
+        return super()._apply(fn, *args, **kwargs)
+
+    def values_stamp(self) -> list[int]:
+        """The version counters of everything `advise` reads (the rules, a gate, a selector):
+        an optimiser step (the learners move the counters after their fused steps) or a load
+        changes the stamp, so advice kept with an earlier stamp is known to be stale."""
+        stored = self.__dict__.get("_stamped")
+        if stored is None:
+            stored = list(self.state_dict(keep_vars=True).values())
+            self.__dict__["_stamped"] = stored
+        return [t._version for t in stored]
 
     @property
     def context_width(self) -> int:
@@ -421,8 +480,10 @@ class FuzzyLayer(nn.Module):
         x = x.to(torch.float32)
         learning = self.learning()
         fast = self._fast[0] if self._fast else None
-        if not learning and fast is not None and fast.ready(x):
-            return fast(x)
+        if not learning and fast is not None:
+            y = fast.rows(x)
+            if y is not None:
+                return y
         with torch.set_grad_enabled(learning):
             if not self._degree_columns:
                 y = self.module(x) if learning else by_rows(self.module, x)
@@ -431,6 +492,19 @@ class FuzzyLayer(nn.Module):
         firing = trace.firing.to(torch.float32)
         degrees = [firing[:, list(c.rules)].amax(dim=1) for c in self._degree_columns]
         return torch.cat([y.to(torch.float32), torch.stack(degrees, dim=1)], dim=1)
+
+    def _idle(self, n: int) -> tuple[Tensor, Tensor, Tensor]:
+        """For n rows: the fields of roles the file has no block for (zeros, and `override`
+        as zeros compare with the threshold), and no conditions; made once per n, never
+        written to (every use of an advice's field makes a new tensor)."""
+        found = self._idle_rows.get(n)
+        if found is None:
+            with torch.inference_mode(False):  # usable in an update's graph too
+                zeros = torch.zeros((n, self.action_dim))
+                override = zeros >= self.config.supervisory_threshold
+                found = (zeros, override, torch.zeros((n, 0)))
+            self._idle_rows[n] = found
+        return found
 
     def advise(
         self, features: Tensor, outputs: Tensor | None = None, conditions: bool = True
@@ -443,28 +517,10 @@ class FuzzyLayer(nn.Module):
         """
         x = features.to(torch.float32)
         y = self.outputs(x) if outputs is None else outputs
-        zero = x.new_zeros(())
-
-        def gather(role: str) -> tuple[Tensor, Tensor, Tensor]:
-            value, driven, degree, graded = self._gathers[role]
-            values = y[:, value]
-            # An output whose rules did not fire takes its default; NaN (no default) says
-            # nothing, so that dimension is left to the actor.
-            known = ~torch.isnan(values) & driven
-            if role == "advisory" or not self._degree_columns:
-                return torch.where(known, values, zero), x.new_zeros(values.shape), known
-            degrees = y[:, degree].clamp(0.0, 1.0)
-            return (
-                torch.where(known, values, zero),
-                torch.where(known & graded, degrees, zero),
-                known,
-            )
-
-        advisory, _, advised = gather("advisory")
-        safe, gate, _ = gather("gating")
-        supervisory, fire, _ = gather("supervisory")
-        override = fire >= self.config.supervisory_threshold
-        found = x[:, :0]
+        n, a = x.shape[0], self.action_dim
+        idle = self._idle(n)
+        zero = self._zero
+        found = idle[2]
         if conditions and self._conditional:
             start = self.context_width
             if y.shape[1] > start:  # computed in the same pass
@@ -474,12 +530,35 @@ class FuzzyLayer(nn.Module):
                 with torch.no_grad():
                     found = by_rows(shield, x.to(shield.dtype))[:, self._n_outputs :]
                 found = found.to(torch.float32)
+        if not self._guarding:  # advisory blocks only: the other roles' fields say nothing
+            value, driven, _, _ = self._gathers["advisory"]
+            values = y.index_select(1, value)
+            # An output whose rules did not fire takes its default; NaN (no default) says
+            # nothing, so that dimension is left to the actor.
+            advised = (values == values) & driven
+            advisory = torch.where(advised, values, zero)
+            safe = supervisory = gate = idle[0]
+            override = idle[1]
+        else:  # every role at once (advisory, gating, supervisory: A columns each)
+            value, driven, degree, graded = self._gathers["all"]
+            values = y.index_select(1, value)
+            known = (values == values) & driven
+            values = torch.where(known, values, zero)
+            if self._degree_columns:  # the gating and supervisory blocks' degrees (2A columns)
+                degrees = y.index_select(1, degree).clamp(0.0, 1.0)
+                degrees = torch.where(known[:, a:] & graded, degrees, zero)
+                gate, fire = degrees[:, :a], degrees[:, a:]
+                override = fire >= self.config.supervisory_threshold
+            else:
+                gate, override = idle[0], idle[1]
+            advisory, safe, supervisory = values[:, :a], values[:, a : 2 * a], values[:, 2 * a :]
+            advised = known[:, :a]
         alpha = None
         if self.fusion == "mixture":
             alpha = torch.sigmoid(self.gate(x))
         elif self.fusion == "selector":
             alpha = torch.sigmoid(self.selector(x))  # probability of the actor's action
-        kept = y[:, : self.context_width]
+        kept = y if y.shape[1] == self.context_width else y[:, : self.context_width]
         return Advice(advisory, advised, gate, safe, override, supervisory, found, alpha, x, kept)
 
     # ------------------------------------------------------------ fused distributions
@@ -517,11 +596,18 @@ class FuzzyLayer(nn.Module):
         lam = self._lambda()
 
         def bias(value: Tensor) -> Tensor:
-            return -self.config.sharpness * (value[:, :1] - k) ** 2
+            if value.shape[1] != 1:
+                value = value[:, :1]
+            return -self.config.sharpness * (value - k) ** 2
 
-        advised = advice.advised[:, :1]
+        advised = advice.advised
+        if advised.shape[1] != 1:
+            advised = advised[:, :1]
         if self.fusion == "additive":
-            logits = torch.where(advised, logits + lam * bias(advice.advisory), logits)
+            shift = bias(advice.advisory)
+            if not isinstance(lam, float) or lam != 1.0:  # times 1.0 is the same number
+                shift = lam * shift
+            logits = torch.where(advised, logits + shift, logits)
         elif self.fusion in ("mixture", "selector"):
             # Mix probabilities: alpha of the actor's, the rest of the rules' sharp preference.
             assert advice.alpha is not None
@@ -791,8 +877,15 @@ class RolloutOutputs:
         # Only what may learn is followed; any other change (a load of other rules' values)
         # retires this path, as our degree rules copied those values when built.
         self.follows = {k for k, t in self.source if id(t) in learns}
+        self.tensors = [t for _, t in self.source]
+        self.n_inputs = len(module.input_names)
         self.retired = False
         self.seen = self._versions()
+        # The compiled module's one-row plan for its current values, taken lazily (only a call
+        # of a few rows reads it, and values copied over invalidate it; see `rows`).
+        self._row: Any = None
+        # No output locks its previous value here (`build`), so this state is never read.
+        self._previous = module.previous_outputs.tolist()
 
     @classmethod
     def build(
@@ -863,8 +956,8 @@ class RolloutOutputs:
             return None
         return found
 
-    def _versions(self) -> tuple[int, ...]:
-        return tuple(t._version for _, t in self.source)
+    def _versions(self) -> list[int]:
+        return [t._version for t in self.tensors]
 
     def _copy(self) -> bool:
         """Take the layer module's values; False where they cannot be followed."""
@@ -876,6 +969,7 @@ class RolloutOutputs:
             for key, value in changed:
                 ours[key].copy_(value)
         self.seen = self._versions()
+        self._row = None
         return True
 
     def ready(self, x: Tensor) -> bool:
@@ -889,6 +983,31 @@ class RolloutOutputs:
     def __call__(self, x: Tensor) -> Tensor:
         with torch.no_grad():
             return by_rows(self.module, x).to(torch.float32)
+
+    def rows(self, x: Tensor) -> Tensor | None:
+        """`ready(x)` and `self(x)` in one, for a few rows on the CPU (a rollout's step): the
+        module's one-row plan called on each row's floats directly, the values `by_rows` gives
+        (the same plan, through the module's forward once per row, which costs more than the
+        rules: 4 rows of rules/control.fz 150 against 45 us). None where this path does not
+        take the rows (`ready` is False)."""
+        if self.retired or x.device.type != "cpu":
+            return None
+        if self._versions() != self.seen and not self._copy():
+            self.retired = True
+            return None
+        if x.shape[0] > ROWS_ONE_BY_ONE or x.dim() != 2 or x.shape[1] != self.n_inputs:
+            return self(x) if not bool(torch.isnan(x).any()) else None  # the module checks
+        row = self._row
+        if row is None:
+            stacked = getattr(self.module, "stacked", None) is not None
+            row = self._row = (self.module._prepared()[1] if stacked else None) or False
+        values = x.tolist()
+        if any(v != v for r in values for v in r):
+            return None  # NaN inputs: the trace path (see the class docstring)
+        if row is False:
+            return self(x)
+        previous = self._previous
+        return torch.tensor([row(r, previous)[0] for r in values], dtype=torch.float32)
 
 
 def _discrete_clip(index: Tensor, lo: float, hi: float) -> Tensor:

@@ -57,8 +57,7 @@ class FusedPolicy(nn.Module):
         self.intervention_penalty = float(intervention_penalty)
         self.regulariser = FuzzyRegulariser(layer, beta, eta) if learn_fuzzy else None
         if not learn_fuzzy:
-            for parameter in layer.parameters():
-                parameter.requires_grad_(False)
+            layer.freeze()
         if residual:  # the actor's proposal starts at exactly zero: step 0 is the rules'
             head = getattr(actor, "logits", None) or getattr(actor, "mean", None)
             if isinstance(head, nn.Linear):
@@ -73,20 +72,29 @@ class FusedPolicy(nn.Module):
 
     # ------------------------------------------------------------------ the learner's side
     def advise(self, obs: Tensor, features: Tensor | None, context: Tensor | None = None) -> Advice:
-        # The rollout asks for the distribution, then executes the sample: one fuzzy forward.
-        cached = self.tally.advice
-        if cached is not None and cached[0] is obs and cached[1] is features:
-            return cached[2]
         layer = self.layer
+        if context is not None:  # a learner's update: new rows, never shielded
+            x = layer.binding.gather(obs, features)
+            if layer.learns():  # the stored outputs are of earlier values
+                return layer.advise(x, conditions=False)
+            return layer.advise(x, outputs=context, conditions=False)
+        # The rollout asks for the distribution, then executes the sample: one fuzzy forward.
+        # An entry `context` made for the next observation (SAC stores it with the transition)
+        # serves the next step too, if the rules' values have not moved since (an update).
+        tally = self.tally
+        cached = tally.advice
+        if cached is not None and cached[0] is obs and cached[1] is features:
+            if cached[3] is None:
+                return cached[2]
+            if cached[3] == layer.values_stamp():
+                tally.advice = (obs, features, cached[2], None)
+                return cached[2]
         x = layer.binding.gather(obs, features)
-        acting = not torch.is_grad_enabled()  # only an action to execute needs the conditions
-        if context is not None and not layer.learning():
-            advice = layer.advise(x, outputs=context, conditions=acting)
-        else:
-            advice = layer.advise(x, conditions=acting)
-        if acting:
-            self.tally.advice = (obs, features, advice)
-        return advice
+        if not torch.is_grad_enabled():  # only an action to execute needs the conditions
+            advice = layer.advise(x)
+            tally.advice = (obs, features, advice, None)
+            return advice
+        return layer.advise(x, conditions=False)
 
     # A learner may store `context(obs, features)` (the rules' outputs for those rows, as the
     # rollout's own forward computed them: `context_width` columns) with its transitions and
@@ -97,8 +105,20 @@ class FusedPolicy(nn.Module):
     def context_width(self) -> int:
         return self.layer.context_width
 
+    @property
+    def context_of_next(self) -> bool:
+        """Whether a learner may also ask `context` for each transition's next observation
+        (SAC keeps it for its target's draw; the next step's action then reuses it). Not where
+        an output locks its previous value: there every evaluation moves the rules' state."""
+        return not any(v.lock_previous for v in self.layer.system.outputs)
+
     def context(self, obs: Tensor, features: Tensor | None) -> Tensor:
-        outputs = self.advise(obs, features).outputs
+        cached = self.tally.advice
+        fresh = cached is None or cached[0] is not obs or cached[1] is not features
+        advice = self.advise(obs, features)
+        if fresh and not torch.is_grad_enabled():  # the next observation's: check before use
+            self.tally.advice = (obs, features, advice, self.layer.values_stamp())
+        outputs = advice.outputs
         assert outputs is not None
         return outputs
 
@@ -119,7 +139,7 @@ class FusedPolicy(nn.Module):
         zeros = action.new_zeros(action.shape[0])
         fused = self.layer.fuse_sample(action, zeros, advice, self.actor.action_bias)[0]
         if not torch.is_grad_enabled():
-            self._measure((fused - action).abs())
+            self._note(fused, action, discrete=False)
         return fused
 
     def distribution(
@@ -130,13 +150,28 @@ class FusedPolicy(nn.Module):
         if self.layer.discrete:
             dist = self.layer.fuse_logits(proposal, advice)
             if not torch.is_grad_enabled():
-                own = proposal.argmax(dim=-1)
-                self._measure((dist.probs.argmax(dim=-1) != own).float().unsqueeze(-1))
+                self._note(dist.logits, proposal, discrete=True)
             return dist
         dist = self.layer.fuse_gaussian(proposal, self.actor.log_std, advice)
         if not torch.is_grad_enabled():
-            self._measure((dist.mean - proposal).abs())
+            self._note(dist.mean, proposal, discrete=False)
         return dist
+
+    def _note(self, fused: Tensor, proposal: Tensor, discrete: bool) -> None:
+        """Count a step's |fused - proposal| (Discrete: the fused policy's argmax against the
+        actor's own), as `_measure` does; the arithmetic waits until the tally is read (a
+        trainer that resets the tally at each report never pays it). Where `_measure` is
+        replaced on this instance (an evaluation that looks at every step's change), it gets
+        each step's change at once."""
+        measure = self.__dict__.get("_measure")
+        if measure is not None:
+            measure(_change(fused, proposal, discrete))
+            return
+        tally = self.tally
+        tally.pending.append((fused, proposal, discrete))
+        tally.contributions += proposal.shape[0] if discrete else proposal.numel()
+        if len(tally.pending) >= 1024:
+            tally.fold()
 
     def _measure(self, change: Tensor) -> None:
         tally = self.tally
@@ -156,10 +191,13 @@ class FusedPolicy(nn.Module):
     def execute(
         self, action: Tensor, obs: Tensor, features: Tensor | None
     ) -> tuple[Tensor, Tensor | None]:
+        tally = self.tally
+        if self.layer.shield_never_acts:  # a Discrete sample is an index the shield keeps
+            tally.steps += int(action.shape[0])
+            return action, None
         advice = self.advise(obs, features)
         sample = action.reshape(-1, 1).float() if self.layer.discrete else action
         shield = self.layer.shield(sample, advice)
-        tally = self.tally
         tally.steps += int(shield.executed.shape[0])
         executed = shield.executed
         if self.layer.discrete:
@@ -213,16 +251,50 @@ class Tally:
         self.intervened = 0  # rows the shield changed
         self.interventions: Counter[str] = Counter()  # by block or constraint
         self.contribution = 0.0  # sum of |fused - proposal|
-        self.pending: list[Tensor] = []  # steps' sums not yet in `contribution`
+        # Steps' sums not yet in `contribution`, or what they are the sums of (`_note`).
+        self.pending: list[Tensor | tuple[Tensor, Tensor, bool]] = []
         self.contributions = 0  # how many values that sum has
-        self.advice: tuple[Tensor, Tensor | None, Advice] | None = None  # the last no-grad one
+        # The last no-grad advice: (obs, features, advice, the layer's values stamp where it
+        # was made for a later step, None where for this one).
+        self.advice: tuple[Tensor, Tensor | None, Advice, list[int] | None] | None = None
 
     def fold(self) -> None:
         if self.pending:
-            self.contribution += float(torch.stack(self.pending).sum(dtype=torch.float64))
+            with torch.no_grad():
+                sums = _step_sums(self.pending)
+            self.contribution += float(torch.stack(sums).sum(dtype=torch.float64))
             self.pending = []
 
     def reset(self) -> None:
         advice = self.advice
         self.__init__()  # type: ignore[misc]
         self.advice = advice
+
+
+def _change(fused: Tensor, proposal: Tensor, discrete: bool) -> Tensor:
+    """A step's fuzzy contribution per value: |fused - proposal|, or for Discrete actions 1
+    where the fused policy's most likely action is not the actor's (fused: its log-probs)."""
+    if discrete:
+        own = proposal.argmax(dim=-1)
+        return (fused.softmax(dim=-1).argmax(dim=-1) != own).float().unsqueeze(-1)
+    return (fused - proposal).abs()
+
+
+def _step_sums(pending: list[Tensor | tuple[Tensor, Tensor, bool]]) -> list[Tensor]:
+    """Each pending step's sum of changes, in step order; the noted steps of one shape in a
+    few batched ops (each row's numbers computed exactly as for its step alone)."""
+    sums: list[Tensor | None] = [item if isinstance(item, Tensor) else None for item in pending]
+    noted: dict[tuple[Any, ...], list[int]] = {}
+    for index, item in enumerate(pending):
+        if not isinstance(item, Tensor):
+            fused, proposal, discrete = item
+            key = (discrete, tuple(fused.shape), tuple(proposal.shape))
+            noted.setdefault(key, []).append(index)
+    for (discrete, _, _), indices in noted.items():
+        items = [pending[i] for i in indices]
+        fused = torch.stack([item[0] for item in items])  # type: ignore[index]
+        proposal = torch.stack([item[1] for item in items])  # type: ignore[index]
+        change = _change(fused, proposal, discrete)
+        for i, total in zip(indices, change.flatten(1).sum(dim=1).unbind(), strict=True):
+            sums[i] = total
+    return [total for total in sums if total is not None]

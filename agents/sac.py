@@ -39,7 +39,9 @@ attribute `explores_with_policy = True`, which replaces the uniformly random act
 first `learning_starts` steps by the policy's own samples (a policy fused with rules then
 fills the buffer with the rules' behaviour from the first step).
 `context(obs, features)` with `context_width`, as in ppo.py: stored with each transition and
-passed back to the actor loss's draw, `sample(obs, features, context)`.
+passed back to the actor loss's draw, `sample(obs, features, context)`; where the policy says
+`context_of_next = True`, also asked for each transition's next observation (in the rollout,
+after the step's own) and passed back to the target's draw on it.
 
 Truncation: the replay buffer stores each transition's real next observation (the final one
 where an episode ended; Gymnasium's SAME_STEP autoreset puts it in info["final_obs"]) and a
@@ -213,6 +215,9 @@ class SAC(Learner):
         self._execute = getattr(policy, "execute", None)
         self._context = getattr(policy, "context", None)
         self._random_start = not getattr(policy, "explores_with_policy", False)
+        self._context_of_next = self._context is not None and getattr(
+            policy, "context_of_next", False
+        )
 
         obs_dtype = torch.uint8 if obs_space.dtype == np.uint8 else torch.float32
         self.buffer = ReplayBuffer(
@@ -222,6 +227,7 @@ class SAC(Learner):
             obs_dtype=obs_dtype,
             feature_dim=len(self.feature_names or ()),
             context_dim=policy.context_width if self._context is not None else 0,
+            next_context=self._context_of_next,
         )
         self.step = 0
         self._start()
@@ -259,11 +265,18 @@ class SAC(Learner):
                 real_next_features = torch.where(rows.unsqueeze(1), final_f, next_features)
             else:
                 real_next_features = None
+            following = as_obs(next_obs)
         else:
             real_next, real_next_features = as_obs(next_obs), next_features
+            following = real_next  # the same tensor: the next step finds its context kept
         rewards = torch.from_numpy(reward).float()
         if adjustment is not None:
             rewards += adjustment
+        context = next_context = None
+        if self._context is not None:
+            context = self._context(obs, features)
+            if self._context_of_next:
+                next_context = self._context(real_next, real_next_features)
         self.buffer.add(
             obs,
             action,
@@ -272,9 +285,10 @@ class SAC(Learner):
             torch.from_numpy(terminated).float(),
             features,
             real_next_features,
-            self._context(obs, features) if self._context is not None else None,
+            context,
+            next_context,
         )
-        self.obs, self.features = as_obs(next_obs), next_features
+        self.obs, self.features = following, next_features
         self.step += cfg.n_envs
 
     # ---- one gradient update ----------------------------------------------------------------
@@ -296,7 +310,12 @@ class SAC(Learner):
             self.alpha_optimizer.step()
 
         with torch.no_grad():
-            next_actions, next_log_pi = self.policy.sample(batch.next_obs, batch.next_features)
+            if batch.next_context is None:
+                next_actions, next_log_pi = self.policy.sample(batch.next_obs, batch.next_features)
+            else:
+                next_actions, next_log_pi = self.policy.sample(
+                    batch.next_obs, batch.next_features, batch.next_context
+                )
             next_q = self.target(batch.next_obs, next_actions, batch.next_features).min(0).values
             soft_next = next_q - alpha * next_log_pi
             target_q = batch.rewards + cfg.gamma * (1.0 - batch.terminated) * soft_next

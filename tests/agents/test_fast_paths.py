@@ -199,11 +199,18 @@ def test_sac_draws_the_actor_loss_from_the_stored_rule_outputs() -> None:
     config = SACConfig(total_steps=40, batch_size=16, learning_starts=20, hidden=(16, 16))
     agent = SAC(lambda: _TwoFeatures(), config, policy=policy, feature_names=("a", "b"))
     agent.learn()
-    # 40 acting steps of one row; 20 updates, each running the rules once (the targets' next
-    # observations), the actor loss's draw taking the stored outputs.
-    assert seen.count(1) == 40 and seen.count(16) == 20
+    # One row per acting step, for its next observation (kept for the target's draw and reused
+    # by the next step's action), plus the first observation and the first of each of the 3
+    # episodes after the first 10-step one; the 20 updates run no rules: the actor loss's and
+    # the targets' draws take the stored outputs.
+    assert seen.count(1) == 40 + 1 + 3 and seen.count(16) == 0
     state = agent.buffer.state_dict()
     assert torch.equal(state["context"], agent.buffer.context[:40])  # checkpoints keep them
+    assert agent.buffer.next_context is not None
+    assert torch.equal(state["next_context"], agent.buffer.next_context[:40])
+    # Where an episode goes on, a transition's next observation is the next one's observation:
+    # the same rule outputs, computed once.
+    assert torch.equal(agent.buffer.next_context[:9], agent.buffer.context[1:10])
 
 
 def test_the_regulariser_runs_only_where_the_rules_learn() -> None:

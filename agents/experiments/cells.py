@@ -27,14 +27,24 @@ RUN_MARKER = "run.json"
 SHIFTED = "evaluation_shift.json"
 
 
+def rules_digest(run: Run) -> str:
+    """The rule file's text, hashed: an edited file is another run, though its path is not."""
+    import hashlib
+
+    if run.task.rules is None:
+        return ""
+    return hashlib.sha256(Path(run.task.rules).read_bytes()).hexdigest()
+
+
 def fingerprint(run: Run) -> dict[str, Any]:
-    """The settings that make a run what it is (not where it lies)."""
+    """The settings that make a run what it is (not where it lies), the rules' text included."""
     if run.variant == "rules":
         task = run.task
         return {
             "variant": "rules",
             "env_id": task.env,
             "rules": str(task.rules),
+            "rules_sha256": rules_digest(run),
             "seed": run.seed,
             "steps": run.steps,
             "episodes": task.final_episodes,
@@ -43,7 +53,12 @@ def fingerprint(run: Run) -> dict[str, Any]:
         }
     data = train_config(run).to_data()
     data.pop("out")
-    return {"variant": run.variant, **data, "shift_evaluated": run.task.shift}
+    return {
+        "variant": run.variant,
+        **data,
+        "rules_sha256": rules_digest(run),
+        "shift_evaluated": run.task.shift,
+    }
 
 
 def finished(run: Run) -> bool:
@@ -79,6 +94,10 @@ def _trained(run: Run) -> str:
     stored = _stored_config(out)
     wanted = config.to_data()
     same = stored is not None and alike(_without_out(stored), _without_out(wanted))
+    # The run directory's rules.fz is the file it trained on: an edited file retrains.
+    kept = out / "rules.fz"
+    if same and run.task.rules is not None:
+        same = kept.exists() and kept.read_text("utf-8") == Path(run.task.rules).read_text("utf-8")
     if same and (out / "evaluation.json").exists():
         done = "evaluated"
     elif same and (out / "checkpoint.pt").exists():

@@ -85,9 +85,12 @@ def run_experiment(
         check_writable(out / "results.json")
     except OSError as err:
         raise FuzzcError(f"--out {out}: cannot write there ({err.strerror})") from None
-    if force:  # every run is redone: its marker goes first, so a stopped --force resumes as one
+    if force:  # every run is redone: what would let it be skipped, or only evaluated, or resumed
+        # goes first (its marker, final evaluations, checkpoint), so a stopped --force resumes
+        # as one
         for marker in (*out.glob("runs/**/run.json"), *out.glob("tuning/**/run.json")):
-            marker.unlink()
+            for name in ("run.json", "evaluation.json", "evaluation_shift.json", "checkpoint.pt"):
+                (marker.parent / name).unlink(missing_ok=True)
     counts = {"trained": 0, "skipped": 0}
 
     def counted(result: dict[str, Any]) -> None:

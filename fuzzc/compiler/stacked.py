@@ -57,11 +57,14 @@ _STACKABLE = frozenset(
      "concave", "spike", "binary", "arc", "semi_ellipse"}
 )  # fmt: skip
 
-# Values per row block: every (rows, points) matrix of a block stays within about 1 MiB in
-# float64, so most of a block's temporaries stay in a core's L2 cache (2 MiB here). 1 << 17
-# measured 5-15% faster than 1 << 16 at 10,000 and 16,384 rows of 8 to 25 rules (fewer blocks'
-# fixed costs), about the same at 81.
-_BLOCK_VALUES = 1 << 17
+# Values per row block: every (rows, points) matrix of a block stays within about 512 KiB in
+# float64, so a block's dozens of temporaries live in a core's L2 cache (2 MiB here). Without
+# integral outputs twice that: 1 << 17 measured 5-15% faster than 1 << 16 at 10,000 and 16,384
+# rows of grid Takagi-Sugeno systems of 8 to 25 rules (fewer blocks' fixed costs), about the
+# same at 81; with integrals 1.3-1.6x slower (terms/function.fll, mamdani/all_terms.fll: the
+# integrals' own grids grow with the rows).
+_BLOCK_VALUES = 1 << 16
+_WEIGHTED_BLOCK_VALUES = 1 << 17
 _MIN_BLOCK_ROWS = 256
 
 # (variable, term) -> (parameter values, height), as Python floats.
@@ -581,9 +584,11 @@ class StackedExact:
         rows = prepared.block_rows
         if rows == 0:
             width = max(prepared.n_terms, self.rule_count + len(prepared.extra), 1)
-            rows = max(_MIN_BLOCK_ROWS, _BLOCK_VALUES // width)
             if any(isinstance(o, PreparedIntegral) for o in prepared.outputs):
+                rows = max(_MIN_BLOCK_ROWS, _BLOCK_VALUES // width)
                 rows = max(rows, 1 << 14)  # integrals block their own grids
+            else:
+                rows = max(_MIN_BLOCK_ROWS, _WEIGHTED_BLOCK_VALUES // width)
             prepared.block_rows = rows
         columns = _columns(x)
         if prepared.lower is not None:

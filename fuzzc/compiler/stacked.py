@@ -58,13 +58,13 @@ _STACKABLE = frozenset(
 )  # fmt: skip
 
 # Values per row block: every (rows, points) matrix of a block stays within about 512 KiB in
-# float64, so a block's dozens of temporaries live in a core's L2 cache (2 MiB here). Without
-# integral outputs twice that: 1 << 17 measured 5-15% faster than 1 << 16 at 10,000 and 16,384
-# rows of grid Takagi-Sugeno systems of 8 to 25 rules (fewer blocks' fixed costs), about the
-# same at 81; with integrals 1.3-1.6x slower (terms/function.fll, mamdani/all_terms.fll: the
-# integrals' own grids grow with the rows).
+# float64, so a block's dozens of temporaries live in a core's L2 cache (2 MiB here). Systems
+# without integral outputs of at most `_NARROW` rows (terms, rules) take twice that: at 10,000
+# rows, alternating A/B, 11% faster for grids of 8 and 16 rules (one block instead of two), 3%
+# for 25, but 22% slower for 27 rules (3 blocks of 3,334 instead of 5 of 2,000).
 _BLOCK_VALUES = 1 << 16
 _WEIGHTED_BLOCK_VALUES = 1 << 17
+_NARROW = 16
 _MIN_BLOCK_ROWS = 256
 
 # (variable, term) -> (parameter values, height), as Python floats.
@@ -588,7 +588,8 @@ class StackedExact:
                 rows = max(_MIN_BLOCK_ROWS, _BLOCK_VALUES // width)
                 rows = max(rows, 1 << 14)  # integrals block their own grids
             else:
-                rows = max(_MIN_BLOCK_ROWS, _WEIGHTED_BLOCK_VALUES // width)
+                values = _WEIGHTED_BLOCK_VALUES if width <= _NARROW else _BLOCK_VALUES
+                rows = max(_MIN_BLOCK_ROWS, values // width)
             prepared.block_rows = rows
         columns = _columns(x)
         if prepared.lower is not None:

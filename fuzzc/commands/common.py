@@ -76,8 +76,9 @@ def short_lived() -> Iterator[None]:
     collector, and, under `fuzzc.cli.main`, ending without Python's teardown.
 
     At 10,000 rules `fuzzc compile` spent 0.3 s of CPU in the collector (importing torch and
-    building 200,000 IR records and the module, none of them cyclic garbage) and 0.3 s more in
-    tearing down an interpreter that imported torch, which nothing a finished command needs:
+    building 200,000 IR records and the module: long-lived objects, scanned again and again;
+    the command's peak memory is 331 MB, 346 MB before) and 0.3 s more in tearing down an
+    interpreter that imported torch, which nothing a finished command needs:
     its files are written and closed (atomically), and `main` flushes stdout and stderr before
     it ends the process. In-process callers (tests, `typer.testing.CliRunner`) never go through
     `main`: they get the collector back when the body ends, and a normal return.

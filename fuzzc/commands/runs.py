@@ -18,6 +18,7 @@ from fuzzc.commands.common import (
     check_writable,
     console,
     err_console,
+    flag,
     parse_env_kwargs,
     reporting,
     write_atomic,
@@ -57,7 +58,7 @@ def run(
     env_kwarg: EnvKwargs = None,
     blend: Annotated[
         bool,
-        typer.Option(
+        flag(
             "--blend",
             help="Evaluate every rule block as one fuzzylite controller, ignoring roles "
             "(default: gating and supervisory blocks act as a hybrid agent executes them).",

@@ -96,8 +96,8 @@ def _trained(run: Run) -> str:
     same = stored is not None and alike(_without_out(stored), _without_out(wanted))
     # The run directory's rules.fz is the file it trained on: an edited file retrains.
     kept = out / "rules.fz"
-    if same and run.task.rules is not None:
-        same = kept.exists() and kept.read_text("utf-8") == Path(run.task.rules).read_text("utf-8")
+    if same and config.rules is not None:  # drl runs hold no rules
+        same = kept.exists() and kept.read_text("utf-8") == Path(config.rules).read_text("utf-8")
     if same and (out / "evaluation.json").exists():
         done = "evaluated"
     elif same and (out / "checkpoint.pt").exists():

@@ -142,7 +142,12 @@ class Agent:
 def with_role(system: ir.FuzzySystem, role: str | None) -> ir.FuzzySystem:
     if role is None:
         return system
-    blocks = tuple(replace(b, role=role) for b in system.rule_blocks)
+    # A fusion belongs to the advisory role: a block made gating or supervisory drops it, or
+    # the learned file would read `role gating additive`, which the checker refuses.
+    blocks = tuple(
+        replace(b, role=role, fusion=b.fusion if role == "advisory" else None)
+        for b in system.rule_blocks
+    )
     return replace(system, rule_blocks=blocks)
 
 

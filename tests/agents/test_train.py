@@ -515,3 +515,16 @@ def test_verify_refuses_learned_rules_that_lose_a_guarantee(
     assert warned.learned is not None and not (out / "learned.unverified.fz").exists()
     with pytest.raises(FuzzcError, match="--verify needs --rules"):
         small(tmp_path / "x", rules=None, verify="refuse")
+
+
+@pytest.mark.parametrize("role", ["gating", "supervisory"])
+def test_a_role_run_writes_files_the_checker_accepts(tmp_path: Path, role: str) -> None:
+    # pendulum.fz's block says `role advisory additive`; made gating or supervisory, the fusion
+    # goes (it was printed as `role gating additive`, which `fuzzc check` refuses).
+    out = tmp_path / "run"
+    train(small(out, steps=256, role=role), argv=["fuzzc", "train"])
+    for name in ("rules.fz", "learned.fz"):  # the file as given, and as learned
+        result = runner.invoke(app, ["check", str(out / name)])
+        assert result.exit_code == 0, (name, result.output)
+    text = (out / "learned.fz").read_text(encoding="utf-8")
+    assert f"rules swing role {role}\n" in text and "additive" not in text

@@ -435,6 +435,26 @@ def condition_block(
     return tuple(outputs), block
 
 
+def mark_all(system: FuzzySystem, learn: Learn | None) -> FuzzySystem:
+    """The system with every variable, term and rule weight (and the system) marked `learn`:
+    `Learn()` makes everything learnable, None leaves every mark off (everything as written)."""
+
+    def variable(v):  # type: ignore[no-untyped-def]
+        return replace(v, learn=learn, terms=tuple(replace(t, learn=learn) for t in v.terms))
+
+    blocks = tuple(
+        replace(b, rules=tuple(replace(r, learn_weight=learn) for r in b.rules))
+        for b in system.rule_blocks
+    )
+    return replace(
+        system,
+        learn=learn,
+        inputs=tuple(variable(v) for v in system.inputs),
+        outputs=tuple(variable(v) for v in system.outputs),
+        rule_blocks=blocks,
+    )
+
+
 def strip_spans(obj):  # type: ignore[no-untyped-def]
     """A copy without source spans (spans never affect equality; this is for printing reprs)."""
     if isinstance(obj, tuple):

@@ -136,24 +136,9 @@ def condition_system(
 
 
 def fixed(system: ir.FuzzySystem) -> ir.FuzzySystem:
-    """The system with nothing learnable: the compiler stores learnable knots under ordering
-    constraints that move coinciding ones apart (a learnable triangle(0, 0, 10) evaluates as
-    triangle(-1e-4, 0.0101, 10.0001)), so only a fixed copy computes the file's own function."""
-
-    def variable(v):  # type: ignore[no-untyped-def]
-        return replace(v, learn=None, terms=tuple(replace(t, learn=None) for t in v.terms))
-
-    blocks = tuple(
-        replace(b, rules=tuple(replace(r, learn_weight=None) for r in b.rules))
-        for b in system.rule_blocks
-    )
-    return replace(
-        system,
-        learn=None,
-        inputs=tuple(variable(v) for v in system.inputs),
-        outputs=tuple(variable(v) for v in system.outputs),
-        rule_blocks=blocks,
-    )
+    """The system with nothing learnable: the verifier bounds the numbers as written, not a
+    learnable module's mapped parameters."""
+    return ir.mark_all(system, None)
 
 
 class Concrete:

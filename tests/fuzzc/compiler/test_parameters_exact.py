@@ -4,7 +4,6 @@ mode computes the fixed system's outputs bit for bit (issue 14: coinciding knots
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -23,22 +22,7 @@ RULES = sorted((Path(__file__).parents[3] / "rules").glob("*.fz"))
 
 def everything_learns(system: ir.FuzzySystem) -> ir.FuzzySystem:
     """Every term, variable and rule weight marked `learn` (overriding any `fixed`)."""
-    learn = ir.Learn()
-
-    def variable(v):  # type: ignore[no-untyped-def]
-        return replace(v, learn=learn, terms=tuple(replace(t, learn=learn) for t in v.terms))
-
-    blocks = tuple(
-        replace(b, rules=tuple(replace(r, learn_weight=learn) for r in b.rules))
-        for b in system.rule_blocks
-    )
-    return replace(
-        system,
-        learn=learn,
-        inputs=tuple(variable(v) for v in system.inputs),
-        outputs=tuple(variable(v) for v in system.outputs),
-        rule_blocks=blocks,
-    )
+    return ir.mark_all(system, ir.Learn())
 
 
 def test_the_shipped_files_are_all_here() -> None:

@@ -99,7 +99,9 @@ def short_lived() -> Iterator[None]:
 
 @contextmanager
 def reporting(debug: bool = False) -> Iterator[None]:
-    """Turn a FuzzcError into one located red message and exit 1, with no traceback."""
+    """Turn a FuzzcError into one located red message and exit 1, and Ctrl-C into one line and
+    exit 130, with no traceback (commands write their outputs atomically, so an interrupted one
+    leaves none half-written; train and experiment say how to resume before this)."""
     from fuzzc.errors import FuzzcError
 
     try:
@@ -109,6 +111,11 @@ def reporting(debug: bool = False) -> Iterator[None]:
             raise
         err_console.print(err.render(), style="red", markup=False)
         raise typer.Exit(1) from None
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        err_console.print("interrupted: nothing more was written", style="red", markup=False)
+        raise typer.Exit(130) from None
 
 
 def stdout_write(text: str) -> None:

@@ -416,14 +416,20 @@ class SmoothInference(nn.Module):
 
     def _base_log_memberships(self, x: Tensor, terms) -> Tensor:  # type: ignore[no-untyped-def]
         pieces = []
+        by_input: Tensor | None = None
         for g, group in enumerate(self.groups):
             stack = self._stack(("in", g), terms, group.keys)
-            columns = x.index_select(1, self._buffers[f"group_inputs_{g}"])
+            picks = self._buffers[f"group_inputs_{g}"]
             if stack.mapped_gaussians:  # mapped inside the Function: no mapping ops here
+                # term-major (see _MappedGaussianLog): the columns as a view of (terms, N)
+                if by_input is None:
+                    by_input = x.T.contiguous()
+                columns = by_input.index_select(0, picks).T
                 lower, upper = stack.bounds()
                 args = (columns, stack.raw(), lower, upper, stack.log_heights())
                 pieces.append(_MappedGaussianLog.apply(*args))
                 continue
+            columns = x.index_select(1, picks)
             values = stack()
             heights = stack.heights()
             params = list(values.unbind(dim=1))
@@ -682,12 +688,17 @@ class _MappedGaussianLog(torch.autograd.Function):
     `map_parameters` maps a bounded (location, positive) term; the gradient goes back to raw
     the way autograd takes it through those ops (sigmoid's grad * (1 - s) * s, softplus's
     threshold of 20), without a graph node per op (the mapping's nodes took a tenth of a grid's
-    training step). tests/fuzzc/compiler/test_smooth_functions.py holds it to map_parameters."""
+    training step). tests/fuzzc/compiler/test_smooth_functions.py holds it to map_parameters.
+
+    Works term-major: the (N, n) columns and the result are transposed views of (n, N)
+    tensors when the caller builds them so (`_base_log_memberships` does), so every op runs
+    along the batch, not along rows of n (short inner loops are what CPU kernels do worst).
+    Any layout of `columns` and of the incoming gradient is accepted."""
 
     @staticmethod
     def forward(  # type: ignore[override]
         ctx: torch.autograd.function.FunctionCtx,
-        x: Tensor,
+        columns: Tensor,
         raw: Tensor,
         lower: Tensor,
         upper: Tensor,
@@ -697,9 +708,10 @@ class _MappedGaussianLog(torch.autograd.Function):
         unit = torch.sigmoid(raw[:, 0])
         mean = lower + span * unit
         sigma = nn.functional.softplus(raw[:, 1])
-        diff = x - mean
+        diff = columns.T.sub(mean[:, None])  # (n, N)
         ctx.save_for_backward(diff, sigma, raw, span, unit)
-        return torch.square(diff).div_(2.0 * sigma**2).neg_().add_(log_h)
+        scale = (-0.5 / sigma**2)[:, None]
+        return torch.square(diff).mul_(scale).add_(log_h[:, None]).T
 
     @staticmethod
     def backward(  # type: ignore[override]
@@ -707,12 +719,12 @@ class _MappedGaussianLog(torch.autograd.Function):
     ) -> tuple[Tensor | None, ...]:
         diff, sigma, raw, span, unit = ctx.saved_tensors  # type: ignore[attr-defined]
         need_x, need_raw = ctx.needs_input_grad[:2]  # type: ignore[attr-defined]
-        pull = (grad * diff).div_(sigma**2)
-        d_x = -pull if need_x else None
+        pull = (grad.T * diff).mul_((1.0 / sigma**2)[:, None])  # (n, N)
+        d_x = -pull.T if need_x else None
         d_raw = None
         if need_raw:
-            d_mean = pull.sum(dim=0)
-            d_sigma = (pull * diff).sum(dim=0) / sigma
+            d_mean = pull.sum(dim=1)
+            d_sigma = (pull.mul_(diff)).sum(dim=1) / sigma
             d_unit = (d_mean * span) * (1 - unit) * unit
             z = torch.exp(raw[:, 1])
             d_width = torch.where(raw[:, 1] > 20.0, d_sigma, d_sigma * z / (z + 1))
@@ -725,20 +737,23 @@ class _GridTakagiSugeno(torch.autograd.Function):
 
     Takes the log-memberships `base` (N, base columns, input by input), the consequents in cell
     order `c` ((cells, inputs + 1) linear, or (cells, 1) constant), the inputs x ((N, inputs),
-    or None for constants), the 0/1 matrices `cells` (cells, base columns: the terms each cell
-    reads) and `blocks` (base columns, inputs: the input of each column), and `sizes`, the
-    number of terms of each input.
+    or None for constants), the 0/1 matrix `cells` (cells, base columns: the terms each cell
+    reads), `blocks` (base columns, inputs: the input of each column; kept for the callers,
+    the blocks are contiguous row ranges here) and `sizes`, the number of terms of each input.
 
-    Each input's memberships are normalised to sum to 1 (shifted by their maximum first, so a
-    row far out in every set does not underflow); a cell's normalised firing strength is the
-    product of its terms' normalised memberships, W = exp(shifted @ cells^T - sum of the
-    inputs' log sums) (N, cells); y = sum_cells W * (c . [x, 1]) = ((W @ c) * [x, 1]).sum(1).
-    The backward pass needs no graph: with G = dy * [x, 1] and H = W * (G @ c^T), the gradient
-    by the normalised log-memberships is H @ cells (each column sums H over the cells that read
-    that term), by `base` that minus p * H.sum(1) (the normalisation's share, p the
-    normalised memberships), by c W^T @ G, by x dy * (W @ c) without its last column. Autograd
-    over the same formula builds and walks several (N, cells) tensors more, and reduces over the
-    short rows of each input, which is slow on a CPU; this is the training step's hot path.
+    Each input's log-memberships are shifted by their maximum (so a row far out in every set
+    does not underflow; the output does not change when one input's are all shifted alike);
+    a cell's firing strength is the product of its terms' shifted memberships, as one matrix
+    product in log space, V = exp(cells @ shifted^T) (cells, N), and they sum to the product
+    D over the inputs of their shifted memberships' sums (each at least 1). Then
+    y = (sum_cells V * (c . [x, 1])) / D = ((c^T @ V) . [x, 1]) / D.
+
+    The backward pass needs no graph: with q = dy / D and G = [q x, q, -q y] (the last row the
+    normaliser's share), H = V * ([c, 1] @ G) is the gradient by the log firing strengths, the
+    one by `base` is cells^T @ H, by c (G[:-1] @ V^T)^T, by x q (c^T @ V) without its last
+    row. Everything is term-major, (cells, N) and (terms, N), so every elementwise op and
+    reduction runs along the batch: (N, cells) row-major kernels with short rows and
+    row-broadcasts were most of this step's time on a CPU.
 
     Returns y and the rows where no rule fires (an input with every membership exactly zero);
     those and rows where y is NaN take `default`.
@@ -755,33 +770,34 @@ class _GridTakagiSugeno(torch.autograd.Function):
         sizes: tuple[int, ...],
         default: float,
     ) -> tuple[Tensor, Tensor]:
-        n, k = base.shape[0], len(sizes)
+        del blocks
+        terms = base.T.contiguous()  # (base columns, N): free when base is term-major already
+        n, k = terms.shape[1], len(sizes)
         width = sizes[0] if len(set(sizes)) == 1 else 0
         if width:
-            top = base.view(n, k, width).amax(dim=2)
-            shifted = (base.view(n, k, width) - top[:, :, None]).view(n, -1)
+            by_input = terms.view(k, width, n)
+            top = by_input.amax(dim=1)  # (inputs, N)
+            shifted = (by_input - top[:, None]).view(-1, n)
+            sums = torch.exp(shifted).view(k, width, n).sum(dim=1)
         else:
-            top = torch.stack([piece.amax(dim=1) for piece in base.split(sizes, dim=1)], dim=1)
-            shifted = base - top.repeat_interleave(torch.tensor(sizes, device=base.device), dim=1)
-        memberships = torch.exp(shifted)
-        sums = memberships @ blocks  # (N, inputs), each at least 1
-        log_sums = torch.log(sums)
-        none_fired = (top + log_sums).sum(dim=1) <= _FIRED
-        # exp of a sum of logs: on CPU one matrix product and one exp beat running outer
-        # products (broadcasting kernels over short rows are slow)
-        log_total = log_sums.sum(dim=1, keepdim=True)
-        weights = torch.addmm(log_total, shifted, cells.T, beta=-1.0).exp_()
-        mixed = weights @ coefficients  # (N, inputs + 1), or (N, 1)
+            pieces = terms.split(sizes, dim=0)
+            top = torch.stack([piece.amax(dim=0) for piece in pieces])
+            shifted = torch.cat([piece - t for piece, t in zip(pieces, top, strict=True)])
+            sums = torch.stack(
+                [torch.exp(piece - t).sum(dim=0) for piece, t in zip(pieces, top, strict=True)]
+            )
+        total = sums.prod(dim=0)  # (N,): the sum of every cell's firing strength
+        none_fired = top.sum(dim=0) + torch.log(total) <= _FIRED
+        strengths = (cells @ shifted).exp_()  # (cells, N)
+        mixed = coefficients.T @ strengths  # (inputs + 1, N), or (1, N)
         if inputs is None:
-            y = mixed[:, 0].clone()
+            y = mixed[0] / total
         else:
-            y = torch.linalg.vecdot(mixed[:, :-1], inputs).add_(mixed[:, -1])
+            y = torch.linalg.vecdot(mixed[:-1], inputs.T, dim=0).add_(mixed[-1]).div_(total)
         fell_back = none_fired | torch.isnan(y)
         y = y.masked_fill_(fell_back, default)
-        saved = (weights, coefficients, inputs, mixed, cells, memberships, sums, fell_back)
-        ctx.save_for_backward(*saved)
+        ctx.save_for_backward(strengths, coefficients, inputs, mixed, cells, total, y, fell_back)
         ctx.mark_non_differentiable(none_fired)
-        ctx.sizes = sizes  # type: ignore[attr-defined]
         return y, none_fired
 
     @staticmethod
@@ -789,31 +805,25 @@ class _GridTakagiSugeno(torch.autograd.Function):
         ctx: torch.autograd.function.FunctionCtx, dy: Tensor, _: Tensor | None
     ) -> tuple[Tensor | None, ...]:
         saved = ctx.saved_tensors  # type: ignore[attr-defined]
-        weights, coefficients, inputs, mixed, cells, memberships, sums, fell_back = saved
-        dy = dy.masked_fill(fell_back, 0.0)  # the default does not depend on anything
-        if inputs is None:
-            g = dy[:, None]
-        else:
-            g = torch.cat([inputs, inputs.new_ones(inputs.shape[0], 1)], dim=1) * dy[:, None]
+        strengths, coefficients, inputs, mixed, cells, total, y, fell_back = saved
+        # the default does not depend on anything; 0 * a NaN default would not be 0
+        q = dy.masked_fill(fell_back, 0.0).div_(total)
+        width = coefficients.shape[1]
+        g = q.new_empty(width + 1, q.shape[0])
+        if inputs is not None:
+            torch.mul(inputs.T, q, out=g[:-2])
+        g[-2] = q
+        torch.mul(y.masked_fill(fell_back, 0.0), q, out=g[-1]).neg_()
         need_base, need_c, need_x = ctx.needs_input_grad[:3]  # type: ignore[attr-defined]
         d_base = d_c = d_x = None
         if need_base:
-            sizes = ctx.sizes  # type: ignore[attr-defined]
-            n = memberships.shape[0]
-            by_term = ((g @ coefficients.T).mul_(weights)) @ cells
-            if len(set(sizes)) == 1:
-                p = (memberships.view(n, len(sizes), -1) / sums[:, :, None]).view(n, -1)
-            else:
-                repeats = torch.tensor(sizes, device=sums.device)
-                p = memberships / sums.repeat_interleave(repeats, dim=1)
-            # what the normalisation takes back: every input's terms share out sum(H) = the
-            # sum over the first input's columns
-            total = by_term[:, : sizes[0]].sum(dim=1, keepdim=True)
-            d_base = by_term.addcmul_(p, total, value=-1.0)
+            spread = torch.cat([coefficients, coefficients.new_ones(len(coefficients), 1)], 1)
+            by_cell = (spread @ g).mul_(strengths)  # (cells, N)
+            d_base = (cells.T @ by_cell).T
         if need_c:
-            d_c = weights.T @ g
+            d_c = (g[:-1] @ strengths.T).T
         if need_x and inputs is not None:
-            d_x = mixed[:, :-1] * dy[:, None]
+            d_x = (mixed[:-1] * q).T
         return d_base, d_c, d_x, None, None, None, None
 
 

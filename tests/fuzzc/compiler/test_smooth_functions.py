@@ -146,3 +146,43 @@ def test_mapped_gaussians_learn_as_map_parameters_maps_them(layout: str) -> None
     for a, b in zip(g1, g2, strict=True):
         assert torch.allclose(a, b, atol=1e-11)
     assert torch.allclose(x1, x2, atol=1e-11)
+
+
+def test_the_grid_function_reads_a_term_major_base_alike() -> None:
+    """`_base_log_memberships` hands the grid a transposed view of (terms, N) log-memberships:
+    the same values and gradients as from a row-major copy."""
+    generator = torch.Generator().manual_seed(2)
+    sizes = [3, 2]
+    cells, blocks = _grid(sizes)
+    term_major = torch.randn(5, 7, dtype=torch.float64, generator=generator).requires_grad_()
+    coefficients = torch.randn(6, 3, dtype=torch.float64, generator=generator)
+    inputs = torch.randn(7, 2, dtype=torch.float64, generator=generator)
+    args = (coefficients, inputs, cells, blocks, tuple(sizes), 0.0)
+    y_view = _GridTakagiSugeno.apply(term_major.T, *args)[0]
+    (g_view,) = torch.autograd.grad((y_view * torch.arange(7)).sum(), term_major)
+    row_major = term_major.detach().T.contiguous().requires_grad_()
+    y_rows = _GridTakagiSugeno.apply(row_major, *args)[0]
+    (g_rows,) = torch.autograd.grad((y_rows * torch.arange(7)).sum(), row_major)
+    assert torch.allclose(y_view, y_rows, atol=1e-14)
+    assert torch.allclose(g_view.T, g_rows, atol=1e-14)
+    assert torch.allclose(y_rows, _reference(row_major, coefficients, inputs, sizes), atol=1e-12)
+
+
+def test_a_nan_default_leaves_the_other_rows_gradients_finite() -> None:
+    cells, blocks = _grid([2, 2])
+    base = torch.tensor([[0.0, -1.0, -0.5, -2.0], [-1e30, -1e30, -0.5, -2.0]], dtype=torch.float64)
+    base.requires_grad_()
+    coefficients = torch.ones(4, 3, dtype=torch.float64, requires_grad=True)
+    inputs = torch.tensor([[0.2, 0.4], [0.5, 0.5]], dtype=torch.float64)
+    y, none_fired = _GridTakagiSugeno.apply(
+        base, coefficients, inputs, cells, blocks, (2, 2), float("nan")
+    )
+    assert none_fired.tolist() == [False, True] and bool(torch.isnan(y[1]))
+    assert y[0].item() == pytest.approx(0.2 + 0.4 + 1.0)
+    y[0].backward()
+    assert base.grad is not None and coefficients.grad is not None
+    assert torch.isfinite(base.grad).all() and torch.isfinite(coefficients.grad).all()
+    assert torch.equal(base.grad[1], torch.zeros(4, dtype=torch.float64))
+    # every cell's consequent is the same plane, so y moves with no membership
+    assert torch.allclose(base.grad[0], torch.zeros(4, dtype=torch.float64), atol=1e-15)
+    assert coefficients.grad.sum(dim=0).tolist() == pytest.approx([0.2, 0.4, 1.0])

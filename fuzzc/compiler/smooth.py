@@ -732,6 +732,18 @@ class _MappedGaussianLog(torch.autograd.Function):
         return d_x, d_raw, None, None, None
 
 
+def _outer_products(pieces: list[Tensor]) -> Tensor:
+    """Row-major products over the pieces' rows, (prod of rows, N), pieces (rows_i, N): a grid's
+    firing strengths from its inputs' memberships. Halves first, so the one full-size op is the
+    last multiplication (twice as fast as exp of cells @ log-memberships, which writes the
+    (cells, N) matrix twice and sums in a matrix product)."""
+    if len(pieces) == 1:
+        return pieces[0]
+    half = len(pieces) // 2
+    left, right = _outer_products(pieces[:half]), _outer_products(pieces[half:])
+    return (left[:, None, :] * right[None, :, :]).view(-1, left.shape[1])
+
+
 class _GridTakagiSugeno(torch.autograd.Function):
     """A Takagi-Sugeno output of a grid partition, forward and backward in few, large ops.
 
@@ -743,9 +755,9 @@ class _GridTakagiSugeno(torch.autograd.Function):
 
     Each input's log-memberships are shifted by their maximum (so a row far out in every set
     does not underflow; the output does not change when one input's are all shifted alike);
-    a cell's firing strength is the product of its terms' shifted memberships, as one matrix
-    product in log space, V = exp(cells @ shifted^T) (cells, N), and they sum to the product
-    D over the inputs of their shifted memberships' sums (each at least 1). Then
+    a cell's firing strength is the product of its terms' shifted memberships, V (cells, N),
+    built by outer products (`_outer_products`), and they sum to the product D over the inputs
+    of their shifted memberships' sums (each at least 1). Then
     y = (sum_cells V * (c . [x, 1])) / D = ((c^T @ V) . [x, 1]) / D.
 
     The backward pass needs no graph: with q = dy / D and G = [q x, q, -q y] (the last row the
@@ -777,18 +789,17 @@ class _GridTakagiSugeno(torch.autograd.Function):
         if width:
             by_input = terms.view(k, width, n)
             top = by_input.amax(dim=1)  # (inputs, N)
-            shifted = (by_input - top[:, None]).view(-1, n)
-            sums = torch.exp(shifted).view(k, width, n).sum(dim=1)
+            memberships = torch.exp(by_input - top[:, None])
+            sums = memberships.sum(dim=1)
+            pieces = list(memberships.unbind(dim=0))
         else:
-            pieces = terms.split(sizes, dim=0)
-            top = torch.stack([piece.amax(dim=0) for piece in pieces])
-            shifted = torch.cat([piece - t for piece, t in zip(pieces, top, strict=True)])
-            sums = torch.stack(
-                [torch.exp(piece - t).sum(dim=0) for piece, t in zip(pieces, top, strict=True)]
-            )
+            split = terms.split(sizes, dim=0)
+            top = torch.stack([piece.amax(dim=0) for piece in split])
+            pieces = [torch.exp(piece - t) for piece, t in zip(split, top, strict=True)]
+            sums = torch.stack([piece.sum(dim=0) for piece in pieces])
         total = sums.prod(dim=0)  # (N,): the sum of every cell's firing strength
         none_fired = top.sum(dim=0) + torch.log(total) <= _FIRED
-        strengths = (cells @ shifted).exp_()  # (cells, N)
+        strengths = _outer_products(pieces)  # (cells, N)
         mixed = coefficients.T @ strengths  # (inputs + 1, N), or (1, N)
         if inputs is None:
             y = mixed[0] / total

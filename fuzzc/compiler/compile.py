@@ -64,7 +64,7 @@ from fuzzc.compiler.parameters import (
 )
 from fuzzc.compiler.smooth import SmoothInference
 from fuzzc.compiler.stacked import StackedExact
-from fuzzc.compiler.threads import threads
+from fuzzc.compiler.threads import threads, threads_for
 from fuzzc.errors import FuzzcError
 from fuzzc.terms import TERM_KINDS
 
@@ -348,8 +348,10 @@ class FuzzyModule(nn.Module):
                 f"expected inputs of shape (N, {len(self.input_names)}) for "
                 f"{', '.join(self.input_names)}, got {tuple(x.shape)}"
             )
-        x = x.to(self.previous_outputs.dtype)
-        stacked = self.mode == "exact" and self.stacked is not None and not trace
+        dtype = self.previous_outputs.dtype
+        if x.dtype != dtype:
+            x = x.to(dtype)
+        stacked = not trace and self.mode == "exact" and self.stacked is not None
         if stacked and not self._needs_graph(x):
             return self._stacked(x)
         one_row = self.mode == "smooth" and not trace and x.shape[0] == 1 and x.device.type == "cpu"
@@ -373,13 +375,26 @@ class FuzzyModule(nn.Module):
     def _stacked(self, x: Tensor) -> Tensor:
         """Nothing needs a gradient: the stacked plan, its parameter-dependent part built once
         per set of parameter values; one row on Python floats."""
-        assert self.stacked is not None
+        plan = self._stacked_plan[0]
+        assert plan is not None
         prepared, row = self._prepared()
-        if row is not None and x.shape[0] == 1 and x.device.type == "cpu":
+        rows = x.shape[0]
+        if rows == 1 and row is not None and x.is_cpu:
             return self._one_row(row, x)
-        with threads(x.shape[0] * prepared.cost_per_row), torch.no_grad():
-            y, state = self.stacked(x, prepared, self.previous_outputs)
-            if state is not self.previous_outputs:
+        # No torch.no_grad() needed: nothing here requires a gradient (`_needs_graph`), so no
+        # operation records one. The thread count changes only where the call wants another.
+        configured = torch.get_num_threads()
+        wanted = threads_for(rows * prepared.cost_per_row, configured)
+        if wanted == configured:
+            y, state = plan(x, prepared, self.previous_outputs)
+        else:
+            torch.set_num_threads(wanted)
+            try:
+                y, state = plan(x, prepared, self.previous_outputs)
+            finally:
+                torch.set_num_threads(configured)
+        if state is not self.previous_outputs:
+            with torch.no_grad():
                 self.previous_outputs.copy_(state)
         return y
 

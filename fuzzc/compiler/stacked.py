@@ -591,10 +591,14 @@ class StackedExact:
                 values = _WEIGHTED_BLOCK_VALUES if width <= _NARROW else _BLOCK_VALUES
                 rows = max(_MIN_BLOCK_ROWS, values // width)
             prepared.block_rows = rows
-        columns = _columns(x)
+        columns, copied = _columns(x)
         if prepared.lower is not None:
-            # clamp(x, lower, upper) as two passes: its (n, 1)-bounds kernel takes 2x as long
-            columns = columns.clamp_min(prepared.lower).clamp_max_(prepared.upper)
+            # clamp(x, lower, upper) as two passes: its (n, 1)-bounds kernel takes 2x as long;
+            # in place on this call's own copy
+            if copied:
+                columns.clamp_min_(prepared.lower).clamp_max_(prepared.upper)
+            else:
+                columns = columns.clamp_min(prepared.lower).clamp_max_(prepared.upper)
         fits = 2
         if n and prepared.bounds and prepared.largest is None:
             # Each input's extremes say whether every input is finite (NaN and infinities
@@ -656,12 +660,13 @@ class StackedExact:
         results, states = [], []
         nan = None
         dense = safe and prepared.dense is not None and fits == 2
-        sums = torch.mm(prepared.dense, activated) if dense else None
+        sums = torch.mm(prepared.dense, activated).unbind(0) if dense else None
+        rows_of_columns = columns.unbind(0) if dense else ()
         for j, out in enumerate(system.outputs):
             plan = prepared.outputs[j]
             if sums is not None:
                 assert isinstance(plan, _WeightedOutput)
-                raw = _dense_value(plan, sums, prepared.dense_layout[j], columns)
+                raw = _dense_value(plan, sums, prepared.dense_layout[j], rows_of_columns)
             elif plan is None:
                 if nan is None:
                     nan = columns.new_full((n,), math.nan)
@@ -864,15 +869,22 @@ def _fits(prepared: Prepared, largest: list[float]) -> int:
     return fits
 
 
-def _dense_value(plan: _WeightedOutput, sums: Tensor, first: int, columns: Tensor) -> Tensor:
-    """An output from its rows of `Prepared.dense` times the degrees (see there)."""
+def _dense_value(
+    plan: _WeightedOutput, sums: tuple[Tensor, ...], first: int, columns: tuple[Tensor, ...]
+) -> Tensor:
+    """An output from its rows of `Prepared.dense` times the degrees (see there): `sums` and
+    `columns` as rows (`unbind`: one call for all the views)."""
     used = plan.used_inputs
     weights = sums[first + len(used) + 1]
     numerator = sums[first + len(used)]
-    for k, i in enumerate(used):
-        numerator = torch.addcmul(numerator, columns[i], sums[first + k])
-    y = numerator / weights
-    return y * weights if plan.weighted_sum else y
+    if used:  # the first product a new tensor, the others added in place (the same roundings)
+        numerator = torch.addcmul(numerator, columns[used[0]], sums[first])
+        for k in range(1, len(used)):
+            numerator.addcmul_(columns[used[k]], sums[first + k])
+        y = numerator.div_(weights)
+    else:
+        y = numerator / weights
+    return y.mul_(weights) if plan.weighted_sum else y
 
 
 def _fusable(kind: str, p: list[float]) -> str | None:
@@ -987,8 +999,8 @@ def _fused_unit(kind: str, form: str, x: Tensor, params: list[Tensor]) -> Tensor
     reciprocal = form.endswith("_reciprocal")
     if kind == "gaussian":
         mean, divisor = params
-        y = x - mean
-        return (y.mul_(y).mul_ if reciprocal else y.mul_(y).div_)(divisor).exp_()
+        y = _squared_difference(x, mean)
+        return (y.mul_ if reciprocal else y.div_)(divisor).exp_()
     if kind == "bell":  # 1 / (1 + |(x - c) / w| ^ 2s)
         center, width, exponent = params
         y = x - center
@@ -1040,6 +1052,19 @@ def _fused_unit(kind: str, form: str, x: Tensor, params: list[Tensor]) -> Tensor
     (down.mul_ if reciprocal else down.div_)(fall)
     torch.minimum(y, down, out=y)
     return y.clamp_(0.0, 1.0)
+
+
+def _squared_difference(x: Tensor, mean: Tensor) -> Tensor:
+    """(x - mean)^2 broadcast, in one pass: mse_loss without reduction computes each value as
+    d * d with d = x - mean, the same two roundings as the two operations (NaN and infinities
+    alike), where a subtraction then a square are two passes over the (terms, N) matrix."""
+    if _MSE is not None:
+        return _MSE(x, mean, 0)  # 0: no reduction
+    y = x - mean
+    return y.mul_(y)
+
+
+_MSE = getattr(torch._C._nn, "mse_loss", None)
 
 
 def _grid_leaves(rows: list[list[int]], tensor: Callable[..., Tensor]) -> list[_LeafRows] | None:
@@ -1123,13 +1148,16 @@ def _one(x: Tensor) -> Tensor:
     return torch.ones((), dtype=x.dtype, device=x.device)
 
 
-def _columns(x: Tensor) -> Tensor:
-    """(N, n) -> (n, N), contiguous. numpy transposes small inner dimensions several times
-    faster than torch's strided copy on the CPU."""
-    if x.device.type == "cpu" and x.dtype in (torch.float64, torch.float32):
+def _columns(x: Tensor) -> tuple[Tensor, bool]:
+    """(N, n) -> (n, N), contiguous, and whether that is a copy (False: it shares `x`'s memory,
+    for one input or one row). numpy transposes small inner dimensions several times faster
+    than torch's strided copy on the CPU."""
+    if x.is_cpu and x.dtype in (torch.float64, torch.float32):
         array = (x.detach() if x.requires_grad else x).numpy().T
-        return torch.from_numpy(np.ascontiguousarray(array))
-    return x.t().contiguous()
+        columns = np.ascontiguousarray(array)
+        return torch.from_numpy(columns), columns is not array
+    columns = x.t()
+    return columns.contiguous(), not columns.is_contiguous()
 
 
 def _context(system: ir.FuzzySystem, columns: Tensor) -> Context:

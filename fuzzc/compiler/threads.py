@@ -66,9 +66,11 @@ def idle_cores() -> int:
     return max(1, cores - (running - 1))  # the count includes the thread reading it
 
 
-def threads_for(work: int) -> int:
-    """The thread count for a call of `work` element operations."""
-    configured = torch.get_num_threads()
+def threads_for(work: int, configured: int | None = None) -> int:
+    """The thread count for a call of `work` element operations (`configured`: torch's
+    setting, where the caller has read it already)."""
+    if configured is None:
+        configured = torch.get_num_threads()
     fixed = _fixed()
     if fixed is not None:
         return configured if fixed == 0 else fixed
@@ -81,7 +83,7 @@ def threads_for(work: int) -> int:
 def threads(work: int) -> Iterator[None]:
     """Run the block on `threads_for(work)` threads, then restore torch's setting."""
     configured = torch.get_num_threads()
-    wanted = threads_for(work)
+    wanted = threads_for(work, configured)
     if wanted == configured:
         yield
         return

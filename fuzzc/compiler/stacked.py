@@ -699,7 +699,9 @@ class StackedExact:
             if group.form == "single":
                 x = columns[group.terms[0][0] : group.terms[0][0] + 1]
             elif group.span is not None:
-                x = columns[group.span[0] : group.span[1], None]
+                lo, hi, _ = group.span
+                # every input in order (a grid's usual group): one view instead of two
+                x = (columns if lo == 0 and hi == len(columns) else columns[lo:hi]).unsqueeze(1)
             else:
                 x = columns.index_select(0, group.inputs)
             if group.form.startswith("fused"):

@@ -9,9 +9,13 @@ worker and the main thread share the remaining core, so every call slows down se
 for a 4-rule Takagi-Sugeno system at 16,384 rows with a test suite running beside it).
 
 So a call runs on one thread unless it holds at least `PARALLEL_WORK` element operations (then
-each operation is long enough for a fork and join to pay) and cores are idle right now: the
-runnable count of /proc/loadavg, read only for such calls, says how many, and never more than
-the process's CPU affinity allows (a process pinned to one core of two runs on one thread).
+each operation is long enough for a fork and join to pay) and cores are idle, now and lately:
+/proc/loadavg, read only for such calls, says how many (its runnable count now, and its
+1-minute average, which must leave a core free for more than 3/4 of the last minute: see
+`RECENT_SHARE`), never more than the process's CPU affinity allows (a process pinned to one
+core of two runs on one thread). A second core that is busy, or was lately, costs a call
+nothing; the price is that a sustained run of large calls on an otherwise idle machine raises
+the average itself and then alternates between two threads and one.
 `torch.set_num_threads` is process-wide: the setting is changed for the call and restored after
 it, which costs well under a microsecond; a program that calls modules from several Python
 threads at once may see one of them run on one thread where it would have had two, nothing
@@ -22,6 +26,7 @@ pass runs under it anyway.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -31,6 +36,12 @@ import torch
 # Element operations (about one per float read or written) of a call below which one thread
 # wins: ~20 ms of arithmetic on one core, where a fork and join per operation is noise.
 PARALLEL_WORK = 1 << 25
+
+# A core that other processes kept busy for more than this share of the last minute (the
+# 1-minute load average less this process's own thread) counts as busy: work that comes and
+# goes (a periodic job; a benchmark's spinner between its pauses) is likely back within a long
+# call, and a call on two threads that meets it runs several times slower than on one.
+RECENT_SHARE = 0.25
 
 
 def _fixed() -> int | None:
@@ -53,17 +64,27 @@ def usable_cores() -> int:
 
 
 def idle_cores() -> int:
-    """Cores this process may use with nothing to run right now (at least 1: the caller's
-    own)."""
+    """Cores this process may use with nothing else to run, now or lately (at least 1: the
+    caller's own)."""
     cores = usable_cores()
     if cores == 1:
         return 1
     try:
         with open("/proc/loadavg", encoding="ascii") as f:
-            running = int(f.read().split()[3].split("/")[0])
+            fields = f.read().split()
+        recent, running = float(fields[0]), int(fields[3].split("/")[0])
     except (OSError, ValueError, IndexError):
         return cores
-    return max(1, cores - (running - 1))  # the count includes the thread reading it
+    return idle_of(cores, recent, running)
+
+
+def idle_of(cores: int, recent: float, running: int) -> int:
+    """`idle_cores` from /proc/loadavg's 1-minute average `recent` and runnable count
+    `running` (both counting the thread that reads them)."""
+    busy_now = running - 1
+    others = recent - 1.0
+    busy_lately = math.ceil(others - RECENT_SHARE) if others > RECENT_SHARE else 0
+    return max(1, cores - max(busy_now, busy_lately))
 
 
 def threads_for(work: int, configured: int | None = None) -> int:

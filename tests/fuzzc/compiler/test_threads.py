@@ -82,3 +82,36 @@ def test_a_process_pinned_to_one_core_runs_on_one_thread(
     assert threads.threads_for(10 * threads.PARALLEL_WORK) == 1
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
     assert threads.usable_cores() == 2
+
+
+def test_a_core_busy_now_or_lately_is_not_idle() -> None:
+    # /proc/loadavg counts the thread that reads it, in the runnable count and in the average
+    assert threads.idle_of(2, recent=1.0, running=1) == 2  # only this process, for a minute
+    assert threads.idle_of(2, recent=1.1, running=1) == 2
+    assert threads.idle_of(2, recent=1.0, running=2) == 1  # another process running now
+    # a spinner that ran a third of the last minute and is paused right now: still busy
+    assert threads.idle_of(2, recent=1.33, running=1) == 1
+    assert threads.idle_of(4, recent=2.5, running=1) == 2
+    assert threads.idle_of(2, recent=9.0, running=9) == 1  # never less than the caller's own
+
+
+def test_large_calls_wait_for_a_core_idle_for_the_last_minute(
+    two_threads: None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    real_open = open
+
+    def loadavg(text: str):  # type: ignore[no-untyped-def]
+        def fake(path, *args, **kwargs):  # type: ignore[no-untyped-def]
+            if path == "/proc/loadavg":
+                import io
+
+                return io.StringIO(text)
+            return real_open(path, *args, **kwargs)
+
+        return fake
+
+    monkeypatch.setattr("builtins.open", loadavg("1.05 1.00 0.90 1/120 4242\n"))
+    assert threads.threads_for(10 * threads.PARALLEL_WORK) == 2
+    monkeypatch.setattr("builtins.open", loadavg("1.40 1.10 0.90 1/120 4242\n"))
+    assert threads.threads_for(10 * threads.PARALLEL_WORK) == 1

@@ -14,7 +14,8 @@
    stores one tensor per group of terms, `layout=named` one per term parameter; the general path
    (log firing strengths, a row maximum and a softmax over the rules) is what a grid partition
    such as this one skips by normalising per input, its output one autograd Function with a
-   hand-written backward (`fuzzc.compiler.smooth._GridTakagiSugeno`). The CPU time of the timing
+   hand-written backward (`fuzzc.compiler.smooth._GridTakagiSugeno`, term-major: (cells, N)
+   firing strengths as outer products of the inputs' memberships). The CPU time of the timing
    thread (time.thread_time) is shown too: on a machine shared with other work it is the
    steadier of the two.
 """

@@ -10,7 +10,9 @@ Methods (`FitConfig.method`):
 - `adam`: Adam on every learnable parameter (the default, via "auto", for other outputs);
 - `lbfgs`: torch's L-BFGS with a strong-Wolfe line search on the full batch, for small data.
 The Adam step size follows a cosine schedule from `lr` down to `lr * lr_final` over `epochs`
-(a function of the epoch alone, so resuming needs no scheduler state).
+(a function of the epoch alone, so resuming needs no scheduler state), or, with
+`schedule="jang"`, Jang's step-size rule from `lr` (`fuzzc.learning.schedule`; its state is
+replayed from the checkpointed history on resume).
 
 Read `_fit()` top to bottom: data split, module and optimizer, (resume), the epoch loop with
 early stopping and checkpoints, then the best parameters back as IR. Only the parameters the
@@ -58,8 +60,10 @@ from fuzzc.learning.losses import (
     rule_sparsity,
 )
 from fuzzc.learning.lstsq import DEFAULT_RIDGE, ConsequentSolver
+from fuzzc.learning.schedule import StepSizeRule, cosine_lr
 
 METHODS = ("auto", "hybrid", "adam", "lbfgs")
+SCHEDULES = ("cosine", "jang")
 
 
 @dataclass(frozen=True)
@@ -70,6 +74,7 @@ class FitConfig:
     lr: float = 0.01  # Adam step size at the start of the schedule
     method: str = "auto"  # auto | hybrid | adam | lbfgs (auto: hybrid where it applies)
     lr_final: float = 0.01  # the cosine schedule ends at lr * lr_final (1: a constant lr)
+    schedule: str = "cosine"  # cosine | jang (Jang's step-size rule from lr; lr_final unused)
     ridge: float = DEFAULT_RIDGE  # hybrid: Tikhonov term of the consequents' least squares
     lbfgs_iterations: int = 20  # lbfgs: inner iterations per epoch
     batch_size: int = 0  # 0: the whole training set in every step
@@ -91,6 +96,7 @@ class FitConfig:
             "lr": self.lr > 0 and math.isfinite(self.lr),
             "method": self.method in METHODS,
             "lr-final": 0 < self.lr_final <= 1,
+            "schedule": self.schedule in SCHEDULES,
             "ridge": self.ridge >= 0 and math.isfinite(self.ridge),
             "lbfgs-iterations": self.lbfgs_iterations >= 1,
             "batch-size": self.batch_size >= 0,
@@ -512,6 +518,9 @@ def _fit(
         )
         save_checkpoint(checkpoint, checkpoint_path)
 
+    # Jang's rule: a function of the training errors so far (rebuilt from them on resume)
+    step_rule = StepSizeRule(config.lr, (h["train"] for h in state["history"]))
+
     # The compiled modules behave the same in train and eval mode (no dropout, no batch
     # statistics), and switching walks every submodule: once here, not twice an epoch.
     module.train()
@@ -524,7 +533,11 @@ def _fit(
                 reg, interp = _lbfgs_epoch(optimizer, objective, x_train, y_train)
             elif optimizer is not None:
                 for group in optimizer.param_groups:
-                    group["lr"] = _scheduled_lr(config, state["epoch"])
+                    group["lr"] = (
+                        step_rule.lr
+                        if config.schedule == "jang"
+                        else _scheduled_lr(config, state["epoch"])
+                    )
                 order_of_rows = torch.randperm(len(train_rows), generator=batches)
                 for start in range(0, len(train_rows), batch_size):
                     rows = order_of_rows[start : start + batch_size]
@@ -546,6 +559,7 @@ def _fit(
                 "interp": interp.item(),
             }
             state["history"].append(stats)
+            step_rule.update(train_mse)
             if val_mse < state["best_loss"] - config.min_delta:
                 state.update(best_loss=val_mse, best_epoch=state["epoch"], stale=0)
                 state["best_state"] = _copy(module.state_dict())
@@ -642,9 +656,7 @@ def _lbfgs_epoch(
 
 def _scheduled_lr(config: FitConfig, epoch: int) -> float:
     """Cosine from lr (epoch 0) to lr * lr_final (the last epoch of the budget)."""
-    progress = epoch / max(config.epochs - 1, 1)
-    factor = config.lr_final + (1 - config.lr_final) * 0.5 * (1 + math.cos(math.pi * progress))
-    return config.lr * factor
+    return cosine_lr(config.lr, config.lr_final, config.epochs, epoch)
 
 
 def _fresh_state(module: Any) -> dict[str, Any]:

@@ -428,7 +428,7 @@ class FuzzyModule(nn.Module):
         self._tracked = [
             t for name, t in (*self.named_parameters(), *self.named_buffers()) if name in stored
         ]
-        self._snapshot: tuple[tuple[Any, ...], Any] | None = None
+        self._snapshot: tuple[list[int], Any] | None = None
 
     def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> FuzzyModule:
         # .to(), .double(), .cuda() replace buffers (and parameters' data): track the new ones.
@@ -436,9 +436,10 @@ class FuzzyModule(nn.Module):
         self._track()
         return result
 
-    def _values_key(self) -> tuple[Any, ...]:
-        first = self.previous_outputs
-        return (first.device, first.dtype, *[t._version for t in self._tracked])
+    def _values_key(self) -> list[int]:
+        # Versions only: a move to another device or dtype goes through `_apply`, which tracks
+        # the new tensors and drops the snapshot.
+        return [t._version for t in self._tracked]
 
     def float_values(self) -> tuple[dict[tuple[str, str], tuple[list[float], float]], list[float]]:
         """Every term's constrained parameters and height, and the rule weights, as floats."""

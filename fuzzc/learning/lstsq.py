@@ -61,6 +61,11 @@ class _OutputPlan:
     kinds: dict[str, str]  # term name -> kind
     solved: dict[str, _Block]  # learnable terms, by name
     size: int
+    # "linear" / "constant": every rule concludes its own solved term of that kind, the blocks
+    # in rule order, so the design matrix is one broadcast product; None otherwise
+    one_block_per_rule: str | None = None
+    # the packed parameter whose rows are the linear blocks in order (one copy writes them)
+    packed_rows: Tensor | None = None
 
 
 class ConsequentSolver:
@@ -120,8 +125,15 @@ class ConsequentSolver:
                     total = w.sum(dim=1, keepdim=True)
                     # A row where no rule fires takes the default; it cannot inform the solve.
                     w = torch.where(total > 0, w / total.clamp_min(1e-300), 0.0)
-                a = x64.new_zeros(len(x64), plan.size)
                 fixed = x64.new_zeros(len(x64))
+                if plan.one_block_per_rule == "linear":  # the usual case, in two ops
+                    a = (w[:, :, None] * augmented[:, None, :]).reshape(len(x64), plan.size)
+                    result.append((plan, a, fixed))
+                    continue
+                if plan.one_block_per_rule == "constant":
+                    result.append((plan, w.clone(), fixed))
+                    continue
+                a = x64.new_zeros(len(x64), plan.size)
                 for k, (_, term) in enumerate(plan.rules):
                     basis = augmented if plan.kinds[term] == "linear" else augmented[:, -1:]
                     block = plan.solved.get(term)
@@ -163,6 +175,10 @@ class ConsequentSolver:
 
     def _write(self, plan: _OutputPlan, theta: Tensor) -> None:
         with torch.no_grad():
+            if plan.packed_rows is not None:  # every block one row of one packed tensor, in order
+                stored = plan.packed_rows
+                stored.copy_(theta.view(stored.shape).to(stored.dtype))
+                return
             for block in plan.solved.values():
                 values = theta[block.start : block.start + block.size]
                 handle = block.handle
@@ -249,4 +265,27 @@ def _plan(module: Any, system: ir.FuzzySystem, name: str, n_inputs: int) -> _Out
         size += width
     column = [v.name for v in system.outputs].index(name)
     normalise = d.kind == "weighted_average"
-    return _OutputPlan(column, name, normalise, rules, kinds, solved, size)
+    plan = _OutputPlan(column, name, normalise, rules, kinds, solved, size)
+    order = [solved.get(term) for _, term in rules]
+    if len(set(t for _, t in rules)) == len(rules) and all(b is not None for b in order):
+        blocks = [b for b in order if b is not None]
+        kinds_used = {b.kind for b in blocks}
+        width = n_inputs + 1 if kinds_used == {"linear"} else 1
+        if len(kinds_used) == 1 and all(b.start == k * width for k, b in enumerate(blocks)):
+            plan.one_block_per_rule = blocks[0].kind
+            plan.packed_rows = _packed_rows(blocks) if blocks[0].kind == "linear" else None
+    return plan
+
+
+def _packed_rows(blocks: list[_Block]) -> Tensor | None:
+    """The packed parameter holding the blocks' linear terms as its rows 0, 1, ..., if any."""
+    holders = [getattr(b.handle, "_packed", None) for b in blocks]
+    if not all(holders):
+        return None
+    first = holders[0][0][0]  # type: ignore[index]
+    rows_in_order = all(h[0][0] is first and h[0][1] == k for k, h in enumerate(holders))  # type: ignore[index]
+    if not rows_in_order or first.weight.shape[0] != len(blocks):
+        return None
+    if any("fixed" in b.handle.spec.roles for b in blocks):
+        return None
+    return first.weight

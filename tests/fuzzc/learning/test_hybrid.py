@@ -82,6 +82,25 @@ def test_the_design_matrix_reproduces_the_module() -> None:
     assert len(solver.parameters()) == 16 * 3  # every consequent coefficient, none of the bells
 
 
+def test_the_one_product_design_and_the_packed_write_match_the_rule_by_rule_ones() -> None:
+    system = load_system(ROOT / "examples" / "sinc" / "sinc.fz")
+    module = compile_system(system, mode="smooth", dtype=torch.float64)  # packed
+    solver = ConsequentSolver.build(module, system, ("z",), 1e-8)
+    plan = solver.plans[0]
+    assert plan.one_block_per_rule == "linear" and plan.packed_rows is not None
+    x = torch.rand(50, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(4)) * 20
+    fast = solver.design(module, x - 10)[0][1]
+    plan.one_block_per_rule, packed = None, plan.packed_rows
+    slow = solver.design(module, x - 10)[0][1]
+    assert fast.shape == slow.shape == (50, 48) and torch.equal(fast, slow)
+    theta = torch.randn(48, dtype=torch.float64, generator=torch.Generator().manual_seed(5))
+    solver._write(plan, theta)  # term by term
+    by_term = packed.detach().clone()
+    plan.packed_rows = packed
+    solver._write(plan, -theta)  # one copy
+    assert torch.equal(packed.detach(), -by_term) and torch.equal(by_term.view(-1), theta)
+
+
 def test_least_squares_recovers_consequents_exactly() -> None:
     """Data made by the rules themselves: one solve finds the consequents that made it."""
     system = load_system(ROOT / "examples" / "sinc" / "sinc.fz")

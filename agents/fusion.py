@@ -49,6 +49,7 @@ shared, possibly learned input sets, exactly as the exported file will read).
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -184,6 +185,21 @@ class Constraint:
     lo: float
     hi: float
     condition: int | None  # column of its condition's degree in the shield module; None: always
+
+
+@dataclass(frozen=True)
+class LogitPlan:
+    """Discrete logits biased by one advisory output (see `FuzzyLayer.logit_rows`)."""
+
+    column: int  # the output's column in `FuzzyLayer.outputs`
+    width: int  # columns of `FuzzyLayer.outputs` (its context width)
+    indices: list[float]  # the actions k
+    scale: float  # -sharpness, in float32
+
+
+def _float32(values: list[float]) -> list[float]:
+    # Each value rounded to float32 (to nearest, overflow to inf), as a float32 tensor holds it.
+    return array("f", values).tolist()
 
 
 # --------------------------------------------------------------------------------- the advice
@@ -347,6 +363,7 @@ class FuzzyLayer(nn.Module):
         self._plan_from = (expanded, with_conditions(bare))
         fast = RolloutOutputs.build(self, expanded, self._plan_from[1], config.mode)
         self._fast = [fast] if fast is not None else []  # a list, as the shield module
+        self.logit_plan = self._plan_logits()
 
     @classmethod
     def build(
@@ -359,6 +376,67 @@ class FuzzyLayer(nn.Module):
     ) -> FuzzyLayer:
         binding = bind(system, env_id, observation_space, action_space)
         return cls(system, binding, action_space, config)
+
+    def _plan_logits(self) -> LogitPlan | None:
+        """Where advisory additive rules bias Discrete logits and nothing else acts (no gating
+        or supervisory block, a shield that never acts, a weight that does not learn): the
+        rollout's fused logits from the rules' floats in one addition (`logit_rows`)."""
+        if not self.discrete or self.fusion != "additive" or self._guarding:
+            return None
+        if self.config.weight_schedule == "learned" or not self.shield_never_acts:
+            return None
+        value, driven, _, _ = self._gathers["advisory"]
+        if not bool(driven[0]):
+            return None
+        return LogitPlan(
+            column=int(value[0]),
+            width=self.context_width,
+            indices=[float(k) for k in range(self.n_actions)],
+            scale=_float32([-self.config.sharpness])[0],
+        )
+
+    def logit_bias(self, outputs: Tensor) -> Tensor:
+        """`logit_plan`'s bias columns -sharpness * (F - k)^2 of a batch of the rules' outputs
+        (`outputs`' layout), 0 where F is NaN (no advice: the actor's logits plus 0)."""
+        plan = self.logit_plan
+        assert plan is not None
+        value = outputs[:, plan.column : plan.column + 1]
+        bias = plan.scale * (value - self.indices) ** 2
+        return torch.where(value == value, bias, self._zero)
+
+    def logit_rows(self, x: Tensor) -> tuple[Tensor, Tensor] | None:
+        """For a rollout's few rows (`logit_plan`): the shift lambda * bias the actor's logits
+        take, (N, actions), and the context a learner stores, (N, width + actions): the rules'
+        outputs as `outputs(x)` gives them, then the bias as `logit_bias` makes it. Computed
+        on the one-row plan's floats, each operation rounded to float32 as the tensors round
+        it (float64 arithmetic rounded once to float32 is the float32 result of +, - and *);
+        None where the one-row plan does not take the rows."""
+        plan = self.logit_plan
+        fast = self._fast[0] if self._fast else None
+        if plan is None or fast is None or self.learning():
+            return None
+        y = fast.floats(x)
+        if y is None:
+            return None
+        width, indices, scale = plan.width, plan.indices, plan.scale
+        n, rows = len(indices), len(y)
+        outputs = [row[:width] if len(row) != width else row for row in y]
+        values = _float32([v for row in outputs for v in row])
+        advice = values[plan.column :: width]
+        bias = _float32([e * e for e in _float32([v - k for v in advice for k in indices])])
+        bias = _float32([scale * e for e in bias])
+        if any(v != v for v in advice):  # no advice: the actor's logits (plus 0)
+            bias = [0.0 if advice[i // n] != advice[i // n] else b for i, b in enumerate(bias)]
+        lam = self._lambda()
+        assert isinstance(lam, float)
+        shift = bias if lam == 1.0 else [lam * b for b in bias]  # rounded by np.float32
+        context = [
+            values[i * width : (i + 1) * width] + bias[i * n : (i + 1) * n] for i in range(rows)
+        ]
+        return (
+            torch.from_numpy(np.array(shift, dtype=np.float32).reshape(rows, n)),
+            torch.from_numpy(np.array(context, dtype=np.float32)),
+        )
 
     # ---------------------------------------------------------------------- parameters
     def fuzzy_parameters(self) -> list[nn.Parameter]:
@@ -997,17 +1075,42 @@ class RolloutOutputs:
             return None
         if x.shape[0] > ROWS_ONE_BY_ONE or x.dim() != 2 or x.shape[1] != self.n_inputs:
             return self(x) if not bool(torch.isnan(x).any()) else None  # the module checks
+        values = x.tolist()
+        if any(v != v for r in values for v in r):
+            return None  # NaN inputs: the trace path (see the class docstring)
+        row = self._one_row()
+        if row is None:
+            return self(x)
+        return torch.tensor(row.many(values), dtype=torch.float32)
+
+    def floats(self, x: Tensor) -> list[list[float]] | None:
+        """What `rows(x)` gives, before it is a tensor: each row's outputs on the one-row
+        plan, in float64 (a float32 tensor of them is `rows(x)`); None where `rows` would not
+        take the one-row plan (more rows, NaN inputs, another device, a retired path)."""
+        if self.retired or x.device.type != "cpu":
+            return None
+        if self._versions() != self.seen and not self._copy():
+            self.retired = True
+            return None
+        if x.shape[0] > ROWS_ONE_BY_ONE or x.dim() != 2 or x.shape[1] != self.n_inputs:
+            return None
+        row = self._one_row()
+        values = x.tolist()
+        if row is None or _has_nan(values):
+            return None
+        return row.many(values, checked=True)
+
+    def _one_row(self) -> Any:
         row = self._row
         if row is None:
             stacked = getattr(self.module, "stacked", None) is not None
             row = self._row = (self.module._prepared()[1] if stacked else None) or False
-        values = x.tolist()
-        if any(v != v for r in values for v in r):
-            return None  # NaN inputs: the trace path (see the class docstring)
-        if row is False:
-            return self(x)
-        previous = self._previous
-        return torch.tensor([row(r, previous)[0] for r in values], dtype=torch.float32)
+        return row or None
+
+
+def _has_nan(rows: list[list[float]]) -> bool:
+    total = sum(map(sum, rows))  # NaN where a value is (or where infinities cancel)
+    return total != total and any(v != v for row in rows for v in row)
 
 
 def _discrete_clip(index: Tensor, lo: float, hi: float) -> Tensor:

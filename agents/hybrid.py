@@ -29,6 +29,7 @@ from torch import Tensor, nn
 from torch.distributions import Distribution
 
 from fuzzc.agents.fusion import Advice, FuzzyLayer, FuzzyRegulariser
+from fuzzc.agents.networks import GumbelCategorical
 
 
 class FusedPolicy(nn.Module):
@@ -103,7 +104,10 @@ class FusedPolicy(nn.Module):
     # fuzzy forward. Where they learn, the context is ignored and the rules run with a graph.
     @property
     def context_width(self) -> int:
-        return self.layer.context_width
+        layer = self.layer
+        # Biased Discrete logits (`FuzzyLayer.logit_plan`) keep their bias columns too: the
+        # update then adds them to the logits instead of recomputing them from the outputs.
+        return layer.context_width + (layer.n_actions if layer.logit_plan else 0)
 
     @property
     def context_of_next(self) -> bool:
@@ -113,6 +117,14 @@ class FusedPolicy(nn.Module):
         return not any(v.lock_previous for v in self.layer.system.outputs)
 
     def context(self, obs: Tensor, features: Tensor | None) -> Tensor:
+        layer = self.layer
+        if layer.logit_plan is not None:
+            block = self.tally.block
+            if block is not None and block[0] is obs and block[1] is features:
+                return block[2]
+            outputs = self.advise(obs, features).outputs
+            assert outputs is not None
+            return torch.cat([outputs, layer.logit_bias(outputs)], dim=1)
         cached = self.tally.advice
         fresh = cached is None or cached[0] is not obs or cached[1] is not features
         advice = self.advise(obs, features)
@@ -145,6 +157,13 @@ class FusedPolicy(nn.Module):
     def distribution(
         self, obs: Tensor, features: Tensor | None = None, context: Tensor | None = None
     ) -> Distribution:
+        layer = self.layer
+        if layer.logit_plan is not None:
+            fused = self._biased(obs, features, context)
+            if fused is not None:
+                return fused
+            if context is not None:
+                context = context[:, : layer.context_width]
         advice = self.advise(obs, features, context)
         proposal = self.actor(obs, features)
         if self.layer.discrete:
@@ -155,6 +174,34 @@ class FusedPolicy(nn.Module):
         dist = self.layer.fuse_gaussian(proposal, self.actor.log_std, advice)
         if not torch.is_grad_enabled():
             self._note(dist.mean, proposal, discrete=False)
+        return dist
+
+    def _biased(
+        self, obs: Tensor, features: Tensor | None, context: Tensor | None
+    ) -> Distribution | None:
+        """`distribution` for logits that advisory rules alone bias (`FuzzyLayer.logit_plan`):
+        the actor's logits plus lambda * bias, the same numbers `fuse_logits` gives, in one
+        addition. A rollout step takes the bias from the rules' floats (`logit_rows`), an
+        update from the stored context where nothing in the rules learns. None: the general
+        path."""
+        layer = self.layer
+        if context is not None:
+            if layer.learns():
+                return None
+            bias = context[:, layer.context_width :]
+            lam = layer._lambda()
+            shift = bias if lam == 1.0 else lam * bias
+            return GumbelCategorical(self.actor(obs, features) + shift)
+        if torch.is_grad_enabled():
+            return None
+        found = layer.logit_rows(layer.binding.gather(obs, features))
+        if found is None:
+            return None
+        shift, context = found
+        self.tally.block = (obs, features, context)
+        proposal = self.actor(obs, features)
+        dist = GumbelCategorical(proposal + shift)
+        self._note(dist.logits, proposal, discrete=True)
         return dist
 
     def _note(self, fused: Tensor, proposal: Tensor, discrete: bool) -> None:
@@ -257,6 +304,8 @@ class Tally:
         # The last no-grad advice: (obs, features, advice, the layer's values stamp where it
         # was made for a later step, None where for this one).
         self.advice: tuple[Tensor, Tensor | None, Advice, list[int] | None] | None = None
+        # The last rollout step's `FuzzyLayer.logit_rows`: (obs, features, block).
+        self.block: tuple[Tensor, Tensor | None, Tensor] | None = None
 
     def fold(self) -> None:
         if self.pending:
@@ -266,9 +315,9 @@ class Tally:
             self.pending = []
 
     def reset(self) -> None:
-        advice = self.advice
+        advice, block = self.advice, self.block
         self.__init__()  # type: ignore[misc]
-        self.advice = advice
+        self.advice, self.block = advice, block
 
 
 def _change(fused: Tensor, proposal: Tensor, discrete: bool) -> Tensor:

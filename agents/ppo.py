@@ -329,7 +329,9 @@ class PPO(Learner):
             entropy = dist.entropy().mean()
             loss = loss - cfg.ent_coef * entropy
         if self._regularization is not None:
-            loss = loss + self._regularization()
+            regularization = self._regularization()
+            if regularization.requires_grad:  # a constant moves no gradient: leave it out
+                loss = loss + regularization
 
         for parameter in self.parameters:
             parameter.grad = None

@@ -94,10 +94,22 @@ class RowExact:
             index[(i, t)] = len(self.terms)
             self.terms.append((i, f))
         self.rules: list[Rule] = []
+        # The commonest rule, `if x is t then ...`: its degree is the term's membership (times
+        # its weight), read by index with no call. (rule, membership, weight or None) each.
+        simple: list[tuple[int, int, float | None]] = []
         for group in stacked.rule_groups:
             for leaves, r in zip(group.leaves, group.rules, strict=True):
                 tree = _tree(group.shape, group.block, iter(leaves), index)
+                if group.shape[0] == "term" and not group.shape[1]:
+                    k = index[(leaves[0].input, leaves[0].term)]
+                    simple.append((len(self.rules), k, None if weights[r] == 1.0 else weights[r]))
                 self.rules.append(_weighted_rule(tree, weights[r]))
+        self.simple: tuple[list[int], list[tuple[int, float]]] | None = None
+        if len(simple) == len(self.rules):
+            self.simple = (
+                [k for _, k, _ in simple],
+                [(r, w) for r, _, w in simple if w is not None],
+            )
         self.extra = [(a.rule, a.hedges) for a in stacked.activations if a.hedges]
         rows: list[int] = []
         extra_row = len(self.rules)
@@ -115,6 +127,8 @@ class RowExact:
             else:
                 self.outputs.append(self._weighted(out, mine, values))
         self.locked = [j for j, o in enumerate(system.outputs) if o.lock_previous]
+        self.clamps = any(b is not None for b in self.bounds)
+        self._unset = [NAN] * len(system.outputs)  # the previous values `many` never reads
         self.reads = [
             [i for i, v in enumerate(system.inputs) if v.name in engine.dependencies[o.name]]
             for o in system.outputs
@@ -139,6 +153,28 @@ class RowExact:
             consequents.append(_consequent(term.kind, ts_type, list(params), height, n))
         weighted_sum = out.defuzzifier is not None and out.defuzzifier.kind == "weighted_sum"
         groups = list(zip(members, consequents, strict=True))
+        # A constant consequent's z(w, x) is `1.0 * value`, the same number every call; and the
+        # maximum of degrees that are never NaN (every activated degree went through
+        # nan_to_num) is the larger one, which nan_to_num keeps: both without a call.
+        fixed = [
+            (rows, getattr(z, "constant", None)) for rows, z in groups if hasattr(z, "constant")
+        ]
+        if fixed and len(fixed) == len(groups) and snorm is maximum:
+
+            def constants(activated: list[float], x: list[float]) -> float:
+                total = weights = 0.0
+                for rows, c in fixed:
+                    w = activated[rows[0]]
+                    for r in rows[1:]:
+                        a = activated[r]
+                        if not w >= a:
+                            w = a
+                    total = total + w * c
+                    weights = weights + w
+                y = scalar.div(total, weights)
+                return y * weights if weighted_sum else y
+
+            return constants
 
         def value(activated: list[float], x: list[float]) -> float:
             if not groups:
@@ -156,28 +192,60 @@ class RowExact:
         return value
 
     def __call__(self, row: list[float], previous: list[float]) -> tuple[list[float], list[float]]:
-        x = [
-            value if bounds is None else clamp(value, bounds[0], bounds[1])
-            for value, bounds in zip(row, self.bounds, strict=True)
-        ]
-        m = [f(x[i]) for i, f in self.terms]
-        degrees = [rule(m) for rule in self.rules]
-        for r, hedges in self.extra:
-            d = degrees[r]
-            for h in hedges:
-                d = scalar.apply_hedges(h, d)
-            degrees.append(d)
-        activated = [nan_to_num(d) for d in degrees]
-        y, state = [], list(previous)
-        for j, out in enumerate(self.system.outputs):
-            plan = self.outputs[j]
-            raw = NAN if plan is None else plan(activated, x)
-            y.append(finalise(out, raw, previous[j]))
+        y = self._outputs(row, previous)
+        state = list(previous)
         for j in self.locked:
             state[j] = y[j]  # what fuzzylite carries to the next call: after default and range
         if self.engine.nan_policy == "default" and any(v != v for v in row):
             y = self._nan_inputs(row, y)
         return y, state
+
+    def many(self, rows: list[list[float]], checked: bool = False) -> list[list[float]]:
+        """Each row's outputs, as `self(row, previous)[0]` row after row gives them, for a plan
+        where no output locks its previous value (so no row's result depends on another's): a
+        few rows of an agent's vector step in one call. `checked`: the caller knows no value
+        is NaN."""
+        assert not self.locked, "rows of a lock-previous system depend on the row before"
+        nan_default = not checked and self.engine.nan_policy == "default"
+        if nan_default and any(v != v for row in rows for v in row):
+            return [self(row, self._unset)[0] for row in rows]
+        unset = self._unset
+        return [self._outputs(row, unset) for row in rows]
+
+    def _outputs(self, row: list[float], previous: list[float]) -> list[float]:
+        """The outputs after default and range, before a NaN input's default."""
+        if self.clamps:
+            x = [
+                value if bounds is None else clamp(value, bounds[0], bounds[1])
+                for value, bounds in zip(row, self.bounds, strict=True)
+            ]
+        else:
+            x = row
+        m = [f(x[i]) for i, f in self.terms]
+        simple = self.simple
+        if simple is not None:
+            degrees = [m[k] for k in simple[0]]
+            for r, w in simple[1]:
+                degrees[r] = w * degrees[r]
+        else:
+            degrees = [rule(m) for rule in self.rules]
+        for r, hedges in self.extra:
+            d = degrees[r]
+            for h in hedges:
+                d = scalar.apply_hedges(h, d)
+            degrees.append(d)
+        # nan_to_num changes only NaN and infinities, the values for which d - d is not 0;
+        # a finite sum says there are none (an overflowing one just takes the long way).
+        total = sum(degrees)
+        if total - total == 0.0:
+            activated = degrees
+        else:
+            activated = [d if d - d == 0.0 else nan_to_num(d) for d in degrees]
+        y = []
+        for out, plan, before in zip(self.system.outputs, self.outputs, previous, strict=True):
+            raw = NAN if plan is None else plan(activated, x)
+            y.append(finalise(out, raw, before))
+        return y
 
     def _nan_inputs(self, row: list[float], y: list[float]) -> list[float]:
         affected = []
@@ -215,7 +283,12 @@ def _consequent(kind: str, ts_type: str, params: list[float], height: float, n: 
         return lambda w, x: scalar.tsukamoto(kind, w, params, height)
     if kind == "constant":
         value = params[0]
-        return lambda w, x: 1.0 * value
+
+        def constant(w: float, x: list[float]) -> float:
+            return 1.0 * value
+
+        constant.constant = 1.0 * value  # type: ignore[attr-defined]
+        return constant
     if kind == "linear":
         if len(params) != n + 1:
             raise Unsupported("linear terms with a coefficient count other than inputs + 1")

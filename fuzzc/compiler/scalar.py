@@ -325,7 +325,54 @@ def membership_function(
     if kind == "gaussian":
         mean, sigma = params
         return lambda x: gaussian(x, mean, sigma, height)
+    if kind in ("s_shape", "z_shape"):
+        return _spline(kind == "s_shape", params[0], params[1], height)
     return lambda x: f(x, *bound)
+
+
+def _spline(rising: bool, s: float, e: float, h: float) -> Callable[[float], float]:
+    """`s_shape` or `z_shape` with its constants worked out once (one call a membership, the
+    rules' commonest kinds). The same numbers: `div(a, e - s)` is only reached where x lies
+    strictly between distinct s and e, so e - s is not 0 there and it is a plain division;
+    the height times `_guard`'s 1.0 is the height, and a NaN x is NaN."""
+    mid = 0.5 * (s + e)
+    w = e - s
+
+    if rising:
+
+        def s_curve(x: float) -> float:
+            if x <= s:
+                y = 0.0
+            elif x <= mid:
+                r = (x - s) / w
+                y = 2.0 * (r * r)
+            elif x < e:
+                r = (x - e) / w
+                y = 1.0 - 2.0 * (r * r)
+            elif x != x:
+                return NAN
+            else:
+                y = 1.0
+            return h * y
+
+        return s_curve
+
+    def z_curve(x: float) -> float:
+        if x <= s:
+            y = 1.0
+        elif x < mid:
+            r = (x - s) / w
+            y = 1.0 - 2.0 * (r * r)
+        elif x < e:
+            r = (x - e) / w
+            y = 2.0 * (r * r)
+        elif x != x:
+            return NAN
+        else:
+            y = 0.0
+        return h * y
+
+    return z_curve
 
 
 def tsukamoto(kind: str, y: float, params: Sequence[float], h: float) -> float | None:

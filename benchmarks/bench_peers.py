@@ -13,7 +13,9 @@ Sections (`--sections peers grid reference latency`, all by default):
   worst ratio, and the five slowest;
 - latency: one row per call (an agent's step, `fuzzc run`), rules/nav.fz, rules/tipper.fz and
   rules/control.fz in exact (float64) and smooth (float32 and float64) mode, the median over
-  --latency-calls calls; pyfuzzylite's one point for comparison.
+  --latency-calls calls; pyfuzzylite's one point for comparison;
+- phases (only when named): where one call's time goes, phase by phase of the stacked plan,
+  for the 2 x 2 and 3 x 2 grids at --phases-rows rows and at 2 rows (the fixed cost).
 
 `--busy` starts a process that spins on one core for the whole run (the situation of a machine
 shared with other work), then measures fuzzc exact f64 on the peers systems in a child process
@@ -622,6 +624,84 @@ def latency_section(args, console: Console, targets: list[Target]) -> None:  # t
                           f"slowest {worst:.1f} us", worst <= 50.0))  # fmt: skip
 
 
+def phases_section(args, console: Console, targets: list[Target]) -> None:  # type: ignore[no-untyped-def]
+    """Where one call's time goes: the small grids at --phases-rows rows and at 2 rows (the
+    fixed cost), each phase of the stacked plan timed by wrapping its function, the median
+    over repeated calls (microseconds of wall time, one thread, no gradients)."""
+    from fuzzc.compiler import stacked
+
+    phases = [
+        (stacked, "_columns", "inputs transposed (numpy)"),
+        (stacked.StackedExact, "_memberships", "memberships"),
+        (stacked.StackedExact, "_degrees", "rule degrees"),
+        (stacked, "_dense_value", "outputs from the product's rows"),
+        (stacked, "_default_and_range", "default and range"),
+        (stacked.StackedExact, "_block", "block"),
+        (stacked.StackedExact, "__call__", "plan"),
+    ]
+    spent: dict[str, float] = {}
+    originals = []
+
+    def timing(function, label):  # type: ignore[no-untyped-def]
+        def timed_phase(*a, **k):  # type: ignore[no-untyped-def]
+            start = time.perf_counter()
+            try:
+                return function(*a, **k)
+            finally:
+                spent[label] = spent.get(label, 0.0) + time.perf_counter() - start
+
+        return timed_phase
+
+    for owner, name, label in phases:
+        originals.append((owner, name, getattr(owner, name)))
+        setattr(owner, name, timing(getattr(owner, name), label))
+    threads_before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    table = Table(title="one call of fuzzc exact f64, by phase: microseconds (median of "
+                  f"{args.phases_calls:,} calls; {load_text()})")  # fmt: skip
+    table.add_column("phase", justify="left")
+    cells = [(n_inputs, n_sets, rows) for n_inputs, n_sets in ((2, 2), (3, 2))
+             for rows in (args.phases_rows, 2)]  # fmt: skip
+    for n_inputs, n_sets, rows in cells:
+        table.add_column(f"grid {n_inputs} x {n_sets}, {rows:,} rows", justify="right")
+    columns = []
+    try:
+        for n_inputs, n_sets, rows in cells:
+            system = grid_case(n_inputs, n_sets).system(args.resolution)
+            module = compile_system(system, "exact", torch.float64)
+            x = points(system, rows)
+            per: dict[str, list[float]] = {}
+            with torch.no_grad():
+                for call in range(args.phases_calls + 100):
+                    spent.clear()
+                    start = time.perf_counter()
+                    module(torch.as_tensor(x, dtype=torch.float64)).double().numpy()
+                    total = time.perf_counter() - start
+                    if call >= 100:  # warm-up first
+                        per.setdefault("the call (as bench_peers times it)", []).append(total)
+                        for label, seconds in spent.items():
+                            per.setdefault(label, []).append(seconds)
+            m = {label: statistics.median(v) * 1e6 for label, v in per.items()}
+            m["module dispatch (the call less the plan)"] = (
+                m["the call (as bench_peers times it)"] - m["plan"]
+            )
+            m["plan outside the block (clamp, finiteness)"] = (
+                m["plan"] - m["block"] - m["inputs transposed (numpy)"]
+            )
+            m["block: the product, views, glue"] = m["block"] - sum(
+                m[label] for label in ("memberships", "rule degrees",
+                                       "outputs from the product's rows", "default and range")
+            )  # fmt: skip
+            columns.append(m)
+    finally:
+        for owner, name, function in originals:
+            setattr(owner, name, function)
+        torch.set_num_threads(threads_before)
+    for label in columns[0]:
+        table.add_row(label, *(f"{m[label]:.1f}" for m in columns))
+    console.print(table)
+
+
 def spinner() -> subprocess.Popen[bytes]:
     """A process that keeps one core busy until terminated, in a session of its own, as
     another program's would be. (With the kernel's autogroup scheduling,
@@ -723,7 +803,9 @@ def main() -> None:
     parser.add_argument("--resolution", type=int, default=1000, help="integration samples")
     parser.add_argument("--busy", action="store_true", help="a spinning process beside the run")
     parser.add_argument("--sections", nargs="+", default=["peers", "grid", "reference", "latency"],
-                        choices=["peers", "grid", "reference", "latency"])  # fmt: skip
+                        choices=["peers", "grid", "reference", "latency", "phases"])  # fmt: skip
+    parser.add_argument("--phases-rows", type=int, default=10_000)
+    parser.add_argument("--phases-calls", type=int, default=600)
     parser.add_argument(
         "--repeats",
         type=int,
@@ -758,7 +840,8 @@ def main() -> None:
         if busy is not None:
             console.print(f"busy: process {busy.pid} spins on a core for the whole run")
         sections = {"peers": peers_section, "grid": grid_section,
-                    "reference": reference_section, "latency": latency_section}  # fmt: skip
+                    "reference": reference_section, "latency": latency_section,
+                    "phases": phases_section}  # fmt: skip
         for name, section in sections.items():
             if name in args.sections:
                 section(args, console, targets)

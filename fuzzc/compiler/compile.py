@@ -348,7 +348,8 @@ class FuzzyModule(nn.Module):
                 f"expected inputs of shape (N, {len(self.input_names)}) for "
                 f"{', '.join(self.input_names)}, got {tuple(x.shape)}"
             )
-        dtype = self.previous_outputs.dtype
+        # (the buffer from its dict: nn.Module's __getattr__ costs a microsecond per look-up)
+        dtype = self._buffers["previous_outputs"].dtype
         if x.dtype != dtype:
             x = x.to(dtype)
         stacked = not trace and self.mode == "exact" and self.stacked is not None
@@ -383,19 +384,20 @@ class FuzzyModule(nn.Module):
             return self._one_row(row, x)
         # No torch.no_grad() needed: nothing here requires a gradient (`_needs_graph`), so no
         # operation records one. The thread count changes only where the call wants another.
+        previous = self._buffers["previous_outputs"]
         configured = torch.get_num_threads()
         wanted = threads_for(rows * prepared.cost_per_row, configured)
         if wanted == configured:
-            y, state = plan(x, prepared, self.previous_outputs)
+            y, state = plan(x, prepared, previous)
         else:
             torch.set_num_threads(wanted)
             try:
-                y, state = plan(x, prepared, self.previous_outputs)
+                y, state = plan(x, prepared, previous)
             finally:
                 torch.set_num_threads(configured)
-        if state is not self.previous_outputs:
+        if state is not previous:
             with torch.no_grad():
-                self.previous_outputs.copy_(state)
+                previous.copy_(state)
         return y
 
     def _one_row(self, row: Any, x: Tensor) -> Tensor:

@@ -195,6 +195,7 @@ class Prepared:
     # max |x_i| per input where every input is locked to a finite range, else None
     largest: list[float] | None = None
     static_fits: int | None = None  # `_fits` of `largest`, once computed
+    dense_reads_inputs: bool = False  # some output's rows of `dense` multiply inputs
     block_rows: int = 0  # rows per block, once computed
 
 
@@ -449,6 +450,9 @@ class StackedExact:
             dense_layout,
             bounds,
             largest,
+            dense_reads_inputs=any(
+                isinstance(o, _WeightedOutput) and o.used_inputs for o in outputs
+            ),
         )
 
     def _unit_safe(
@@ -661,7 +665,7 @@ class StackedExact:
         nan = None
         dense = safe and prepared.dense is not None and fits == 2
         sums = torch.mm(prepared.dense, activated).unbind(0) if dense else None
-        rows_of_columns = columns.unbind(0) if dense else ()
+        rows_of_columns = columns.unbind(0) if dense and prepared.dense_reads_inputs else ()
         for j, out in enumerate(system.outputs):
             plan = prepared.outputs[j]
             if sums is not None:

@@ -9,7 +9,13 @@ Two problems from Jang's ANFIS paper (1993):
   of [-10, 10]^2, all used for training (no validation split, as in the paper); test: a 40 x 40
   grid of cell midpoints (examples/sinc/make_data.py). Rules: examples/sinc/sinc.fz (16
   first-order rules, 4 bells per input). "adam (old default)" is the setting this benchmark
-  used before the hybrid rule (Adam lr 0.1, constant, 1000 epochs).
+  used before the hybrid rule (Adam lr 0.1, constant, 1000 epochs). "hybrid (validated)" is
+  the setting `--suite sinc-validation` picks without the test points (`SINC_VALIDATED`).
+- sinc-validation: model selection for sinc on the 121 training points alone: each candidate
+  setting fits 4/5 of them (`fit`'s seeded 20% validation split, seeds 0-4) for up to 1000
+  epochs; the score at a budget of E epochs is the validation RMSE, pooled over the five splits,
+  of the parameters that a fit without a validation split would return (the epoch of least
+  training error among the first E). The test midpoints are never read.
 - Mackey-Glass (example 3): the series of examples/mackey_glass/make_data.py, generated the
   way Jang's own program made the paper's data (4th-order Runge-Kutta, step 0.1, tau 17,
   x(0) = 1.2, zero history, the delayed value held over each step); inputs x(t-18), x(t-12),
@@ -54,6 +60,7 @@ from rich.console import Console
 from rich.table import Table
 
 from fuzzc.api import load_system
+from fuzzc.errors import FuzzcError
 from fuzzc.ir import FuzzySystem
 from fuzzc.language.parser import parse
 from fuzzc.learning.fit import FitConfig, fit, make_dataset, split
@@ -63,6 +70,20 @@ ROOT = Path(__file__).resolve().parents[1]
 SINC = ROOT / "examples" / "sinc"
 MACKEY_GLASS = ROOT / "examples" / "mackey_glass"
 JANG_NDEI = 0.007
+# sinc: what `--suite sinc-validation` picked: the least pooled validation RMSE over 5 splits
+# of the training points at a budget of 500 epochs (the most whose wall time stays below the old
+# setting's 1000 Adam epochs), among the settings that did not diverge within it
+# (docs/learning.md has the table)
+SINC_VALIDATED = {"method": "hybrid", "lr": 0.01, "schedule": "jang", "epochs": 500}
+SINC_CANDIDATES = {
+    "adam lr 0.1 constant (old default)": {"method": "adam", "lr": 0.1, "lr_final": 1.0},
+    "hybrid lr 0.01 cosine (fit's default), 300 epochs": {"method": "hybrid", "epochs": 300},
+    "hybrid lr 0.01 constant": {"method": "hybrid", "lr": 0.01, "lr_final": 1.0},
+    "hybrid lr 0.03 constant": {"method": "hybrid", "lr": 0.03, "lr_final": 1.0},
+    "hybrid lr 0.1 constant": {"method": "hybrid", "lr": 0.1, "lr_final": 1.0},
+    "hybrid, Jang's step-size rule from 0.01": {"method": "hybrid", "lr": 0.01, "schedule": "jang"},
+    "hybrid, Jang's step-size rule from 0.03": {"method": "hybrid", "lr": 0.03, "schedule": "jang"},
+}
 
 
 # ------------------------------------------------------------------------------------ data
@@ -247,16 +268,71 @@ def sinc_suite(args: argparse.Namespace, console: Console) -> None:
         runs.setdefault("fuzzy adam (old default)", []).append(
             run_fuzzy(system, header, train, test, old, target)
         )
+        validated = FitConfig(**SINC_VALIDATED, **common)  # type: ignore[arg-type]
+        runs.setdefault("fuzzy hybrid (validated: Jang's rule from lr 0.01)", []).append(
+            run_fuzzy(system, header, train, test, validated, target)
+        )
         runs.setdefault("MLP 2-18-1", []).append(
             run_mlp(train, test, 18, 1000, args.mlp_lr, seed, 0.0, target)
         )
     title = (
         f"sinc(x)*sinc(y): 121 training points, 1600 test points, fuzzy {args.sinc_epochs} "
-        f"epochs (lbfgs {args.lbfgs_epochs}, old default and MLP 1000), seeds {args.seeds} "
+        f"epochs (lbfgs {args.lbfgs_epochs}, validated {SINC_VALIDATED['epochs']}, old default "
+        f"and MLP 1000), seeds {args.seeds} "
         "(medians); "
         f"target: training RMSE <= {target}"
     )
     _table(console, title, runs, "test RMSE", "test")
+
+
+def sinc_validation_suite(args: argparse.Namespace, console: Console) -> None:
+    """Model selection on the training points alone (see the module docstring)."""
+    header, train, _ = sinc_rows()  # the test rows are not used here
+    system = load_system(SINC / "sinc.fz")
+    data = make_dataset(system, header, train, [header[-1]])
+    budgets = (300, 500, 1000)
+    table = Table(
+        title="sinc model selection: validation RMSE (pooled over 5 splits of the 121 training "
+        "points, 20% held out, seeds 0-4) at the epoch of least training error within the budget"
+    )
+    for column in ("setting", *(f"{b} epochs" for b in budgets), "per split (whole run)", "wall s"):
+        table.add_column(column, justify="left" if column == "setting" else "right")
+    for name, settings in SINC_CANDIDATES.items():
+        epochs = int(settings.get("epochs", max(budgets)))  # type: ignore[call-overload]
+        scores: dict[int, list[float]] = {b: [] for b in budgets if b <= epochs}
+        per_split: list[str] = []
+        seconds = []
+        for seed in range(5):
+            curve: list[tuple[float, float]] = []  # (train MSE, validation MSE) per epoch
+            config = FitConfig(
+                **{"epochs": epochs, **settings},  # type: ignore[arg-type]
+                val_fraction=0.2,
+                patience=10**6,
+                seed=seed,
+            )
+            start = time.perf_counter()
+            diverged = ""
+            try:
+                fit(
+                    system,
+                    data,
+                    config,
+                    on_epoch=lambda e, t, st, c=curve: c.append((st["train"], st["val"])),
+                )
+            except FuzzcError:  # the loss became NaN: score what it reached before, and say so
+                diverged = f" (NaN at epoch {len(curve) + 1})"
+            seconds.append(time.perf_counter() - start)
+            for budget in scores:
+                if curve[:budget]:
+                    scores[budget].append(min(curve[:budget])[1])
+            per_split.append(f"{math.sqrt(min(curve)[1]):.4f}{diverged}")
+        cells = []
+        for budget in budgets:
+            values = scores.get(budget)
+            cells.append(f"{math.sqrt(statistics.mean(values)):.4f}" if values else "-")
+        table.add_row(name, *cells, " ".join(per_split), f"{statistics.median(seconds):.2f}")
+    console.print(table)
+    console.print(f"load average after this table: {_load()}")
 
 
 def mackey_glass_suite(args: argparse.Namespace, console: Console) -> None:
@@ -385,6 +461,8 @@ def main() -> None:
     torch.set_num_threads(1)
     console = Console(width=160)
     console.print(f"load average at start: {_load()}")
+    if "sinc-validation" in args.suite:
+        sinc_validation_suite(args, console)
     if "sinc" in args.suite:
         sinc_suite(args, console)
     if "mackey-glass" in args.suite:

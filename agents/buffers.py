@@ -196,18 +196,21 @@ class ReplayBuffer:
 
     def sample(self, batch_size: int) -> Transitions:
         index = torch.randint(0, self.size, (batch_size,))
+
+        def rows(t: Tensor | None, kept: bool = True) -> Tensor | None:
+            # index_select: the same rows as t[index], without advanced indexing's set-up.
+            return t.index_select(0, index) if t is not None and kept else None
+
         return Transitions(
-            self.obs[index],
-            self.actions[index],
-            self.rewards[index],
-            self.next_obs[index],
-            self.terminated[index],
-            self.features[index] if self.features is not None else None,
-            self.next_features[index] if self.next_features is not None else None,
-            self.context[index] if self.context is not None and self.context_kept else None,
-            self.next_context[index]
-            if self.next_context is not None and self.next_context_kept
-            else None,
+            self.obs.index_select(0, index),
+            self.actions.index_select(0, index),
+            self.rewards.index_select(0, index),
+            self.next_obs.index_select(0, index),
+            self.terminated.index_select(0, index),
+            rows(self.features),
+            rows(self.next_features),
+            rows(self.context, self.context_kept),
+            rows(self.next_context, self.next_context_kept),
         )
 
     def state_dict(self) -> dict[str, object]:

@@ -17,8 +17,8 @@ The interfaces the learners call (`distribution`, `sample`, `deterministic`) are
 ppo.py and sac.py; every method takes `(obs, features)`, features being None unless the learner
 was given feature names.
 
-Critics: ValueCritic (PPO, V(s)) and TwinQCritic (SAC, two Q(s, a) networks evaluated as one
-batched ensemble, so both cost one matrix product per layer).
+Critics: ValueCritic (PPO, V(s)) and TwinQCritic (SAC, two Q(s, a) networks held as one
+ensemble: one weight tensor per layer, one call per layer, a matrix product per member).
 
 Initialisation follows the implementations compared against: orthogonal weights for PPO
 (gain sqrt(2) in hidden layers, 0.01 on the policy head, 1 on the value head), PyTorch's default
@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -41,13 +42,23 @@ ACTIVATIONS: dict[str, Callable[[Tensor], Tensor]] = {
     "relu": torch.relu,
     "elu": nn.functional.elu,
 }
+# The same functions, writing over their input: where the input is a layer's fresh output that
+# nothing else holds (its backward needs only the layer's input and weights, and these two
+# activations' backward needs only their own output), the copy is saved: one pass over memory
+# less per layer, bit for bit the same values and gradients. (ELU's in-place backward works
+# from its output and differs in the last bits from ELU's own: it stays as it is.)
+INPLACE_ACTIVATIONS: dict[str, Callable[[Tensor], Tensor]] = {
+    "tanh": torch.tanh_,
+    "relu": torch.relu_,
+    "elu": nn.functional.elu,
+}
 LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
 
 
-def activation_function(name: str) -> Callable[[Tensor], Tensor]:
+def activation_function(name: str, inplace: bool = False) -> Callable[[Tensor], Tensor]:
     if name not in ACTIVATIONS:
         raise ValueError(f"unknown activation {name!r}; expected one of {', '.join(ACTIVATIONS)}")
-    return ACTIVATIONS[name]
+    return INPLACE_ACTIVATIONS[name] if inplace else ACTIVATIONS[name]
 
 
 def orthogonal_(layer: nn.Linear | nn.Conv2d, gain: float) -> nn.Linear | nn.Conv2d:
@@ -75,7 +86,7 @@ class MLPEncoder(nn.Module):
         super().__init__()
         self.in_shape = tuple(int(n) for n in in_shape)
         size = int(np.prod(self.in_shape)) if self.in_shape else 1
-        self.activation = activation_function(activation)
+        self.activation = activation_function(activation, inplace=True)
         layers = []
         for width in hidden:
             linear = nn.Linear(size, width)
@@ -289,11 +300,146 @@ class ValueCritic(nn.Module):
         return self.head(self.encoder(obs)).squeeze(-1)
 
 
+class _EnsembleAffine(torch.autograd.Function):
+    """y[k] = x[k] @ weight[k] + bias[k] for each member k, one matrix product per member.
+
+    One `torch.baddbmm` computes the same, but on this CPU's MKL its batched product (and the
+    `bmm`s of its backward) took 1.4 to 1.8 times as long as the members' separate products,
+    and its bias goes through an expanded copy first. Here each member's `addmm` writes its
+    slice of one output, and the backward writes each member's weight gradient straight into
+    its slice of one gradient (no stacking copy) and computes only the gradients asked for:
+    the actor's loss, which holds the critic's weights constant, pays for no weight gradient.
+    """
+
+    @staticmethod
+    def forward(ctx: Any, x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
+        members = weight.shape[0]
+        shared = x.dim() == 2
+        out = x.new_empty(members, x.shape[-2], weight.shape[2])
+        for k in range(members):
+            torch.addmm(bias[k], x if shared else x[k], weight[k], out=out[k])
+        ctx.save_for_backward(x, weight)
+        return out
+
+    @staticmethod
+    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, Tensor | None, Tensor | None]:
+        x, weight = ctx.saved_tensors
+        need_x, need_weight, need_bias = ctx.needs_input_grad
+        members = weight.shape[0]
+        shared = x.dim() == 2
+        grad_x = grad_weight = grad_bias = None
+        if need_x:
+            if shared:  # the input fed every member: its gradient sums theirs
+                grad_x = torch.mm(grad[0], weight[0].t())
+                for k in range(1, members):
+                    grad_x.addmm_(grad[k], weight[k].t())
+            else:
+                grad_x = x.new_empty(x.shape)
+                for k in range(members):
+                    torch.mm(grad[k], weight[k].t(), out=grad_x[k])
+        if need_weight:
+            grad_weight = torch.empty_like(weight)
+            for k in range(members):
+                torch.mm((x if shared else x[k]).t(), grad[k], out=grad_weight[k])
+        if need_bias:
+            grad_bias = grad.sum(1, keepdim=True)
+        return grad_x, grad_weight, grad_bias
+
+
+def _activation_backward_(grad: Tensor, output: Tensor, activation: str) -> Tensor:
+    """grad times the activation's derivative, from its output, written over grad: the kernels
+    autograd's own backward runs (ReLU's and tanh's bit for bit), without a new tensor."""
+    aten = torch.ops.aten
+    if activation == "relu":
+        return aten.threshold_backward.grad_input(grad, output, 0.0, grad_input=grad)
+    if activation == "tanh":
+        return aten.tanh_backward.grad_input(grad, output, grad_input=grad)
+    return aten.elu_backward.grad_input(grad, 1.0, 1.0, 1.0, True, output, grad_input=grad)
+
+
+class _EnsembleMLP(torch.autograd.Function):
+    """A whole ensemble MLP (hidden layers with an activation, then a linear output layer) as
+    one autograd node, member after member.
+
+    The same arithmetic as chaining `_EnsembleAffine` and the activation, organised for this
+    CPU: each member runs all its layers before the next starts (its weights and activations
+    stay in cache between layers), the backward multiplies the gradients by the activation's
+    derivative in place (autograd's `threshold_backward` writes a new tensor per layer), and
+    there is one graph node per pass instead of one per layer and activation. Only the
+    gradients asked for are computed (none for weights held constant; none for an input
+    that needs none).
+    """
+
+    @staticmethod
+    def forward(ctx: Any, x: Tensor, activation: str, *params: Tensor) -> Tensor:
+        weights, biases = params[0::2], params[1::2]
+        act = INPLACE_ACTIVATIONS[activation]
+        members = weights[0].shape[0]
+        shared = x.dim() == 2
+        out = x.new_empty(members, x.shape[-2], weights[-1].shape[2])
+        inputs = []  # inputs[k][layer]: member k's input to that layer
+        for k in range(members):
+            h = x if shared else x[k]
+            seen = [h]
+            for weight, bias in zip(weights[:-1], biases[:-1], strict=True):
+                h = act(torch.addmm(bias[k], h, weight[k]))
+                seen.append(h)
+            torch.addmm(biases[-1][k], h, weights[-1][k], out=out[k])
+            inputs.append(seen)
+        ctx.save_for_backward(x, *weights)
+        ctx.inputs = inputs
+        ctx.activation = activation
+        return out
+
+    @staticmethod
+    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, ...]:
+        x, *weights = ctx.saved_tensors
+        needs = ctx.needs_input_grad
+        need_x = needs[0]
+        members = weights[0].shape[0]
+        shared = x.dim() == 2
+        grad_weights = [
+            torch.empty_like(w) if needs[2 + 2 * i] else None for i, w in enumerate(weights)
+        ]
+        grad_biases = [
+            w.new_empty(members, 1, w.shape[2]) if needs[3 + 2 * i] else None
+            for i, w in enumerate(weights)
+        ]
+        grad_x = None if shared or not need_x else x.new_empty(x.shape)
+        for k in range(members):
+            g = grad[k]
+            seen = ctx.inputs[k]
+            for i in range(len(weights) - 1, -1, -1):
+                h = seen[i]
+                grad_weight, grad_bias = grad_weights[i], grad_biases[i]
+                if grad_weight is not None:
+                    torch.mm(h.t(), g, out=grad_weight[k])
+                if grad_bias is not None:
+                    torch.sum(g, 0, keepdim=True, out=grad_bias[k])
+                if i == 0 and not need_x:
+                    break
+                g = torch.mm(g, weights[i][k].t())
+                if i > 0:
+                    _activation_backward_(g, h, ctx.activation)
+            else:  # reached the input: g is this member's share of its gradient
+                if not shared:
+                    grad_x[k] = g
+                elif grad_x is None:
+                    grad_x = g
+                else:
+                    grad_x.add_(g)
+        grads: list[Tensor | None] = [grad_x, None]
+        for grad_weight, grad_bias in zip(grad_weights, grad_biases, strict=True):
+            grads += [grad_weight, grad_bias]
+        return tuple(grads)
+
+
 class EnsembleLinear(nn.Module):
-    """`members` independent linear layers applied in one batched matrix product.
+    """`members` independent linear layers held as one (members, in, out) weight.
 
     Input (members, N, in) or (N, in) (shared by every member); output (members, N, out).
-    Initialised like `nn.Linear` (uniform in +-1/sqrt(in)) member by member.
+    Initialised like `nn.Linear` (uniform in +-1/sqrt(in)) member by member. Computed member
+    by member (`_EnsembleAffine`), which measured faster than one batched product here.
     """
 
     def __init__(self, members: int, in_features: int, out_features: int) -> None:
@@ -305,9 +451,7 @@ class EnsembleLinear(nn.Module):
         self.bias = nn.Parameter(torch.empty(members, 1, out_features).uniform_(-bound, bound))
 
     def forward(self, x: Tensor) -> Tensor:
-        if x.dim() == 2:
-            x = x.unsqueeze(0).expand(self.weight.shape[0], -1, -1)
-        return torch.baddbmm(self.bias, x, self.weight)
+        return _EnsembleAffine.apply(x, self.weight, self.bias)
 
 
 class TwinQCritic(nn.Module):
@@ -334,7 +478,8 @@ class TwinQCritic(nn.Module):
         high_t = torch.as_tensor(np.asarray(high, dtype=np.float32)).reshape(-1)
         self.register_buffer("action_scale", (high_t - low_t) / 2.0)
         self.register_buffer("action_bias", (high_t + low_t) / 2.0)
-        self.activation = activation_function(activation)
+        activation_function(activation)  # refuses an unknown name here, not at the first call
+        self.activation_name = activation
         layers = []
         size = obs_dim + low_t.numel()
         for width in (*hidden, 1):
@@ -345,9 +490,8 @@ class TwinQCritic(nn.Module):
     def forward(self, obs: Tensor, action: Tensor, features: Tensor | None = None) -> Tensor:
         scaled = (action - self.action_bias) / self.action_scale
         x = torch.cat([self.encoder(obs), scaled], dim=-1)
-        for layer in self.layers[:-1]:
-            x = self.activation(layer(x))
-        return self.layers[-1](x).squeeze(-1)
+        params = [t for layer in self.layers for t in (layer.weight, layer.bias)]
+        return _EnsembleMLP.apply(x, self.activation_name, *params).squeeze(-1)
 
 
 class Flatten(nn.Module):

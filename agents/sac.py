@@ -304,10 +304,12 @@ class SAC(Learner):
         alpha = self.alpha
         alpha_loss = torch.zeros(())
         if self.alpha_optimizer is not None:
-            alpha_loss = -(self.log_alpha * (log_pi.detach() + self.target_entropy)).mean()
-            self.log_alpha.grad = None
-            alpha_loss.backward()
-            self.alpha_optimizer.step()
+            # The loss is linear in log alpha: its gradient is written down rather than
+            # taken by a backward pass (three graph nodes and the engine's start-up per update).
+            entropy_gap = log_pi.detach() + self.target_entropy
+            alpha_loss = -(self.log_alpha.detach() * entropy_gap).mean()
+            self.log_alpha.grad = -entropy_gap.mean()
+            adam_step(self.alpha_optimizer)
 
         with torch.no_grad():
             if batch.next_context is None:
@@ -324,7 +326,7 @@ class SAC(Learner):
         for parameter in self.critic_parameters:
             parameter.grad = None
         critic_loss.backward()
-        self.critic_optimizer.step()
+        adam_step(self.critic_optimizer)
 
         for parameter in self._trainable_critic:  # constants in the actor's loss
             parameter.requires_grad_(False)
@@ -335,7 +337,7 @@ class SAC(Learner):
         for parameter in self.actor_parameters:
             parameter.grad = None
         actor_loss.backward()
-        self.actor_optimizer.step()
+        adam_step(self.actor_optimizer)
         # The fused kernel writes the parameters without moving their version counters, on which
         # the compiled rules key their graph-free plan (next actions, rollouts): move them here.
         torch.autograd.graph.increment_version(self.actor_parameters)
@@ -442,3 +444,57 @@ class SAC(Learner):
 
 
 LOSS_NAMES = ("critic_loss", "actor_loss", "alpha", "alpha_loss", "q_mean")
+
+
+def adam_step(optimizer: torch.optim.Optimizer) -> None:
+    """`optimizer.step()` for the fused Adam optimisers built above, without its bookkeeping.
+
+    `Optimizer.step` spends about 0.15 ms a call here in Python (hooks, profiling labels, the
+    per-group gathering and checks) around a fused kernel of under 0.1 ms, three times an
+    update. Where its state is in place (every step after the first) and the settings are
+    those this learner builds, this makes exactly the calls Adam's fused path makes: one
+    increment of the step counts and one `torch._fused_adam_` per group, over the parameters
+    that have a gradient (Adam skips the others), so parameters and state come out bit for
+    bit the same (tests compare them). Anything else goes through `optimizer.step()`.
+    """
+    if not isinstance(optimizer, torch.optim.Adam):
+        optimizer.step()
+        return
+    state = optimizer.state
+    calls = []
+    for group in optimizer.param_groups:
+        if not group["fused"] or group["amsgrad"] or group["maximize"] or group["capturable"]:
+            optimizer.step()
+            return
+        if group["differentiable"] or group.get("decoupled_weight_decay", False):
+            optimizer.step()
+            return
+        params = [p for p in group["params"] if p.grad is not None]
+        if not params:
+            continue
+        states = [state.get(p) for p in params]
+        if any(not s for s in states):  # the first step creates the state
+            optimizer.step()
+            return
+        calls.append((group, params, states))
+    for group, params, states in calls:
+        steps = [s["step"] for s in states]
+        beta1, beta2 = group["betas"]
+        torch._foreach_add_(steps, 1)
+        torch._fused_adam_(
+            params,
+            [p.grad for p in params],
+            [s["exp_avg"] for s in states],
+            [s["exp_avg_sq"] for s in states],
+            [],
+            steps,
+            amsgrad=False,
+            lr=group["lr"],
+            beta1=beta1,
+            beta2=beta2,
+            weight_decay=group["weight_decay"],
+            eps=group["eps"],
+            maximize=False,
+            grad_scale=None,
+            found_inf=None,
+        )

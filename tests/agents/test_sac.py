@@ -22,7 +22,7 @@ from fuzzc.agents.networks import (
     SquashedGaussianPolicy,
     TwinQCritic,
 )
-from fuzzc.agents.sac import SAC, SACConfig
+from fuzzc.agents.sac import SAC, SACConfig, adam_step
 
 TINY = {"hidden": (32, 32), "batch_size": 32, "learning_starts": 20}
 
@@ -320,3 +320,53 @@ def test_an_interrupted_run_resumes_to_the_unbroken_runs_result(tmp_path: Path) 
     state = torch.load(checkpoint, weights_only=True)
     assert state["algo"] == "sac" and state["step"] == 240
     assert copy.deepcopy(state["buffer"]["size"]) == 240
+
+
+# ---- the update's fast paths --------------------------------------------------------------------
+def test_adam_step_is_torchs_fused_adam_bit_for_bit() -> None:
+    torch.manual_seed(3)
+    params = [torch.randn(4, 3, requires_grad=True), torch.randn(3, requires_grad=True)]
+    frozen = torch.randn(2, requires_grad=True)  # never gets a gradient: Adam skips it
+    twins = [p.detach().clone().requires_grad_(True) for p in (*params, frozen)]
+    ours = torch.optim.Adam([*params, frozen], lr=1e-2, fused=True)
+    theirs = torch.optim.Adam(twins, lr=1e-2, fused=True)
+    for step in range(5):
+        grads = [torch.randn_like(p) for p in params]
+        for p, q, g in zip(params, twins, grads, strict=False):
+            p.grad, q.grad = g.clone(), g.clone()
+        adam_step(ours)  # the first call finds no state yet and goes through Adam's own step
+        theirs.step()
+        for p, q in zip((*params, frozen), twins, strict=True):
+            assert torch.equal(p, q), step
+    assert torch.equal(frozen, twins[2])
+    state, twin_state = ours.state_dict()["state"], theirs.state_dict()["state"]
+    assert state.keys() == twin_state.keys() == {0, 1}
+    for key in state:
+        for name in ("step", "exp_avg", "exp_avg_sq"):
+            assert torch.equal(state[key][name], twin_state[key][name])
+
+
+def test_alpha_moves_as_adam_on_the_alpha_losss_autograd_gradient() -> None:
+    agent = SAC(Drift, SACConfig(total_steps=60, **TINY, seed=0))
+    agent.learn()
+    assert agent.alpha_optimizer is not None
+    twin = agent.log_alpha.detach().clone().requires_grad_(True)
+    reference = torch.optim.Adam([twin], lr=agent.config.learning_rate)
+    reference.load_state_dict(copy.deepcopy(agent.alpha_optimizer.state_dict()))
+    drawn: list[Tensor] = []
+    sample = agent.policy.sample
+
+    def recording(obs: Tensor, features: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        action, log_prob = sample(obs, features)
+        drawn.append(log_prob.detach().clone())
+        return action, log_prob
+
+    agent.policy.sample = recording  # type: ignore[method-assign]
+    before = agent.log_alpha.detach().clone()
+    with agent.random.active():
+        agent.update()
+    (-(twin * (drawn[0] + agent.target_entropy)).mean()).backward()
+    reference.step()
+    assert not torch.equal(agent.log_alpha.detach(), before)  # it moved
+    assert torch.allclose(agent.log_alpha.detach(), twin.detach(), rtol=0, atol=1e-7)
+    agent.close()

@@ -67,6 +67,12 @@ _WEIGHTED_BLOCK_VALUES = 1 << 17
 _NARROW = 16
 _MIN_BLOCK_ROWS = 256
 
+# Rows from which inputs locked to finite ranges are checked by their extremes before clamping
+# (see `StackedExact.__call__`): bench_peers --sections phases, alternating with the clamp and
+# sum, 22 against 26 us for the 2 x 2 grid at 10,000 rows, 9.5 against 8.4 us at 2 rows (two
+# `tolist` and the comparisons in Python cost more than the passes they save on few rows).
+_EXTREMES_ROWS = 2048
+
 # (variable, term) -> (parameter values, height), as Python floats.
 FloatValues = dict[tuple[str, str], tuple[list[float], float]]
 
@@ -196,6 +202,8 @@ class Prepared:
     largest: list[float] | None = None
     static_fits: int | None = None  # `_fits` of `largest`, once computed
     dense_reads_inputs: bool = False  # some output's rows of `dense` multiply inputs
+    # (minimum, maximum) per input where every input is locked to a finite range, else None
+    ranges: list[tuple[float, float]] | None = None
     block_rows: int = 0  # rows per block, once computed
 
 
@@ -432,9 +440,10 @@ class StackedExact:
                             zip(system.inputs, locks, strict=True)]).reshape(-1, 1)  # fmt: skip
             upper = tensor([v.maximum if lock else math.inf for v, lock in
                             zip(system.inputs, locks, strict=True)]).reshape(-1, 1)  # fmt: skip
-        largest = None
+        largest = ranges = None
         if all(locks) and all(math.isfinite(v.minimum + v.maximum) for v in system.inputs):
             largest = [max(abs(v.minimum), abs(v.maximum)) for v in system.inputs]
+            ranges = [(v.minimum, v.maximum) for v in system.inputs]
         return Prepared(
             groups,
             rules,
@@ -453,6 +462,7 @@ class StackedExact:
             dense_reads_inputs=any(
                 isinstance(o, _WeightedOutput) and o.used_inputs for o in outputs
             ),
+            ranges=ranges,
         )
 
     def _unit_safe(
@@ -596,7 +606,19 @@ class StackedExact:
                 rows = max(_MIN_BLOCK_ROWS, values // width)
             prepared.block_rows = rows
         columns, copied = _columns(x)
-        if prepared.lower is not None:
+        inside = False
+        if n >= _EXTREMES_ROWS and prepared.ranges is not None:
+            # Every input locked to a finite range: its extremes (two reading passes) say
+            # whether clamping would change anything and whether every input is finite (NaN
+            # reaches them and fails the comparisons), where the clamp and a sum are three
+            # passes, two of them writing. An extreme on a zero bound is clamped all the same
+            # (clamp gives the bound's sign of zero).
+            lows, highs = columns.amin(dim=1).tolist(), columns.amax(dim=1).tolist()
+            inside = all(
+                lo <= a and b <= hi and not (a == lo == 0.0 or b == hi == 0.0)
+                for (lo, hi), a, b in zip(prepared.ranges, lows, highs, strict=True)
+            )
+        if prepared.lower is not None and not inside:
             # clamp(x, lower, upper) as two passes: its (n, 1)-bounds kernel takes 2x as long;
             # in place on this call's own copy
             if copied:
@@ -615,7 +637,7 @@ class StackedExact:
         else:
             # One sum says whether every input is finite (a NaN or an infinity makes it NaN or
             # infinite, as does an overflow: then the careful path, which is right either way).
-            finite = n == 0 or math.isfinite(float(columns.sum()))
+            finite = n == 0 or inside or math.isfinite(float(columns.sum()))
             if prepared.bounds and prepared.largest is not None:  # inputs within their ranges
                 if prepared.static_fits is None:
                     prepared.static_fits = _fits(prepared, prepared.largest)

@@ -5,6 +5,7 @@ differentiate builds no graph (the stacked path runs without torch.no_grad()).""
 from __future__ import annotations
 
 import math
+import warnings
 
 import torch
 
@@ -76,3 +77,19 @@ def test_squared_difference_is_the_subtraction_then_the_square_bit_for_bit() -> 
     assert got.shape == expected.shape
     assert torch.equal(got.isnan(), expected.isnan())
     assert torch.equal(got.nan_to_num(nan=-1.0), expected.nan_to_num(nan=-1.0))
+
+
+def test_inputs_inside_their_locked_ranges_skip_the_clamp_and_agree_with_clamped_ones() -> None:
+    module = compile_system(_one_input(lock=True), "exact", torch.float64)
+    inside = torch.tensor([[0.0], [0.3], [1.0], [-0.0], [0.75]] * 1000, dtype=torch.float64)
+    outside = torch.tensor([[-5.0], [0.3], [1.5], [-0.0], [0.75]] * 1000, dtype=torch.float64)
+    with torch.no_grad():
+        y_inside, y_outside = module(inside), module(outside)
+    slow, _ = module(inside, trace=True)
+    torch.testing.assert_close(y_inside, slow.detach(), rtol=1e-13, atol=1e-13)
+    assert torch.equal(y_inside, y_outside)  # -5 and 1.5 clamped to the range's ends
+    with_nan = torch.tensor([[0.5], [math.nan]] * 2000, dtype=torch.float64)
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the NaN row's default, with its warning
+        y = module(with_nan)
+    assert math.isfinite(float(y[0, 0])) and math.isnan(float(y[1, 0]))  # default: NaN

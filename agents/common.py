@@ -143,9 +143,13 @@ def read_features(info: Mapping[str, Any], names: Sequence[str] | None) -> Tenso
     features = info.get("features")
     if features is None:
         raise KeyError("the environment puts no 'features' in info; it has no named features")
-    missing = [name for name in names if name not in features]
-    if missing:
-        raise KeyError(f"no feature(s) {', '.join(missing)}; have {', '.join(features)}")
+    try:  # one array of every name's values (a rollout reads this on every vector step)
+        rows = np.array([features[name] for name in names], dtype=np.float32)
+    except KeyError:
+        missing = [name for name in names if name not in features]
+        raise KeyError(f"no feature(s) {', '.join(missing)}; have {', '.join(features)}") from None
+    if rows.ndim == 2:
+        return torch.from_numpy(rows.T.copy())
     columns = [np.asarray(features[name], dtype=np.float32) for name in names]
     return torch.from_numpy(np.stack(columns, axis=-1).reshape(len(columns[0]), len(names)))
 

@@ -70,6 +70,10 @@ class Binding:
         if not self.sources:
             sources = tuple(("feature", k) for k in range(len(self.features)))
             object.__setattr__(self, "sources", sources)
+        # Whether the rules read the features as they come (worked out once: `gather` runs on
+        # every step of a rollout).
+        identity = not self.reads_observation and self._identity()
+        object.__setattr__(self, "_features_as_given", identity)
 
     @property
     def reads_observation(self) -> bool:
@@ -77,7 +81,7 @@ class Binding:
 
     def gather(self, obs: torch.Tensor | None, features: torch.Tensor | None) -> torch.Tensor:
         """The (N, inputs) matrix the rules read, from a batch of observations and features."""
-        if not self.reads_observation and features is not None and self._identity():
+        if features is not None and self._features_as_given:
             return features
         columns = []
         flat = obs.reshape(obs.shape[0], -1).float() if obs is not None else None

@@ -412,30 +412,34 @@ class FuzzyLayer(nn.Module):
         it (float64 arithmetic rounded once to float32 is the float32 result of +, - and *);
         None where the one-row plan does not take the rows."""
         plan = self.logit_plan
-        fast = self._fast[0] if self._fast else None
-        if plan is None or fast is None or self.learning():
+        if plan is None or not self._fast or self.learning():
             return None
-        y = fast.floats(x)
+        y = self._fast[0].floats(x)
         if y is None:
             return None
         width, indices, scale = plan.width, plan.indices, plan.scale
         n, rows = len(indices), len(y)
-        outputs = [row[:width] if len(row) != width else row for row in y]
-        values = _float32([v for row in outputs for v in row])
-        advice = values[plan.column :: width]
-        bias = _float32([e * e for e in _float32([v - k for v in advice for k in indices])])
-        bias = _float32([scale * e for e in bias])
+        if width == 1:
+            values = advice = _float32([row[0] for row in y])
+        else:
+            values = _float32([v for row in y for v in row[:width]])
+            advice = values[plan.column :: width]
+        squares = _float32([e * e for e in _float32([v - k for v in advice for k in indices])])
+        bias = _float32([scale * e for e in squares])
         if any(v != v for v in advice):  # no advice: the actor's logits (plus 0)
             bias = [0.0 if advice[i // n] != advice[i // n] else b for i, b in enumerate(bias)]
         lam = self._lambda()
         assert isinstance(lam, float)
-        shift = bias if lam == 1.0 else [lam * b for b in bias]  # rounded by np.float32
-        context = [
-            values[i * width : (i + 1) * width] + bias[i * n : (i + 1) * n] for i in range(rows)
-        ]
+        # The shift (rounded by float32 below), then each row's outputs and bias: one array.
+        flat = bias[:] if lam == 1.0 else [lam * b for b in bias]
+        for i in range(rows):
+            flat += values[i * width : (i + 1) * width]
+            flat += bias[i * n : (i + 1) * n]
+        block = np.array(flat, dtype=np.float32)
+        cut = rows * n
         return (
-            torch.from_numpy(np.array(shift, dtype=np.float32).reshape(rows, n)),
-            torch.from_numpy(np.array(context, dtype=np.float32)),
+            torch.from_numpy(block[:cut].reshape(rows, n)),
+            torch.from_numpy(block[cut:].reshape(rows, width + n)),
         )
 
     # ---------------------------------------------------------------------- parameters
@@ -1087,15 +1091,15 @@ class RolloutOutputs:
         """What `rows(x)` gives, before it is a tensor: each row's outputs on the one-row
         plan, in float64 (a float32 tensor of them is `rows(x)`); None where `rows` would not
         take the one-row plan (more rows, NaN inputs, another device, a retired path)."""
-        if self.retired or x.device.type != "cpu":
+        if self.retired or not x.is_cpu or x.dim() != 2:
             return None
         if self._versions() != self.seen and not self._copy():
             self.retired = True
             return None
-        if x.shape[0] > ROWS_ONE_BY_ONE or x.dim() != 2 or x.shape[1] != self.n_inputs:
+        values = x.tolist()
+        if not 0 < len(values) <= ROWS_ONE_BY_ONE or len(values[0]) != self.n_inputs:
             return None
         row = self._one_row()
-        values = x.tolist()
         if row is None or _has_nan(values):
             return None
         return row.many(values, checked=True)

@@ -181,10 +181,12 @@ class PPO(Learner):
             critic = ValueCritic(make_encoder(obs_space, cfg.hidden, cfg.activation))
         self.policy, self.critic = policy, critic
         if hasattr(policy, "param_groups"):
-            groups = [
-                *policy.param_groups(cfg.learning_rate),
-                {"params": list(critic.parameters())},
-            ]
+            groups = _merged(
+                [
+                    *policy.param_groups(cfg.learning_rate),
+                    {"params": list(critic.parameters()), "lr": cfg.learning_rate},
+                ]
+            )
         else:  # one group: each group costs the optimiser step a pass of Python bookkeeping
             groups = [{"params": [*policy.parameters(), *critic.parameters()]}]
         # The fused kernel updates every parameter in one call: 4x faster than the loop over
@@ -427,3 +429,18 @@ class PPO(Learner):
 
 
 LOSS_NAMES = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")
+
+
+def _merged(groups: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Parameter groups with the same settings as one (a fused policy's actor and the critic
+    at the same rate): each group costs every optimiser step a pass of Python bookkeeping."""
+    merged: list[dict[str, Any]] = []
+    for group in groups:
+        settings = {k: v for k, v in group.items() if k != "params"}
+        for kept in merged:
+            if {k: v for k, v in kept.items() if k != "params"} == settings:
+                kept["params"] = [*kept["params"], *group["params"]]
+                break
+        else:
+            merged.append({**group, "params": list(group["params"])})
+    return merged

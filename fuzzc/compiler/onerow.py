@@ -128,6 +128,10 @@ class RowExact:
                 self.outputs.append(self._weighted(out, mine, values))
         self.locked = [j for j, o in enumerate(system.outputs) if o.lock_previous]
         self.clamps = any(b is not None for b in self.bounds)
+        # clamp(v, -inf, inf) is v (NaN included): one comprehension clamps every input.
+        self.lows = [-math.inf if b is None else b[0] for b in self.bounds]
+        self.highs = [math.inf if b is None else b[1] for b in self.bounds]
+        self.direct = self._direct(weights)
         self._unset = [NAN] * len(system.outputs)  # the previous values `many` never reads
         self.reads = [
             [i for i, v in enumerate(system.inputs) if v.name in engine.dependencies[o.name]]
@@ -174,6 +178,7 @@ class RowExact:
                 y = scalar.div(total, weights)
                 return y * weights if weighted_sum else y
 
+            constants.fixed = (fixed, weighted_sum)  # type: ignore[attr-defined]
             return constants
 
         def value(activated: list[float], x: list[float]) -> float:
@@ -212,16 +217,66 @@ class RowExact:
         unset = self._unset
         return [self._outputs(row, unset) for row in rows]
 
+    def _direct(self, weights: list[float]):  # type: ignore[no-untyped-def]
+        """Where every rule reads one term with a weight in [0, 1] and every output is a
+        `constants` one: per output, its groups as (membership, weight or None) pairs, so a
+        row whose memberships are finite goes from them to the outputs with no degree list
+        (its degrees are finite then, and nan_to_num keeps them). None elsewhere."""
+        if self.simple is None or self.extra:
+            return None
+        ks = self.simple[0]
+        scaled = dict(self.simple[1])
+        if not all(0.0 <= w <= 1.0 for w in scaled.values()):
+            return None
+        direct = []
+        for out, plan in zip(self.system.outputs, self.outputs, strict=True):
+            fixed = getattr(plan, "fixed", None)
+            if fixed is None:
+                return None
+            groups, weighted_sum = fixed
+            pairs = [([(ks[r], scaled.get(r)) for r in rows], c) for rows, c in groups]
+            direct.append((out, pairs, weighted_sum))
+        return direct
+
     def _outputs(self, row: list[float], previous: list[float]) -> list[float]:
         """The outputs after default and range, before a NaN input's default."""
         if self.clamps:
             x = [
-                value if bounds is None else clamp(value, bounds[0], bounds[1])
-                for value, bounds in zip(row, self.bounds, strict=True)
+                lo if v < lo else (hi if v > hi else v)
+                for v, lo, hi in zip(row, self.lows, self.highs, strict=True)
             ]
         else:
             x = row
         m = [f(x[i]) for i, f in self.terms]
+        direct = self.direct
+        if direct is not None:
+            total = sum(m)
+            if total - total == 0.0:
+                return self._direct_outputs(direct, m, previous)
+        return self._degrees_outputs(x, m, previous)
+
+    @staticmethod
+    def _direct_outputs(direct, m: list[float], previous: list[float]) -> list[float]:  # type: ignore[no-untyped-def]
+        """`constants` of each output, read from the memberships (see `_direct`)."""
+        y = []
+        for (out, pairs, weighted_sum), before in zip(direct, previous, strict=True):
+            total = weights = 0.0
+            for members, c in pairs:
+                k, scale = members[0]
+                w = m[k] if scale is None else scale * m[k]
+                for k, scale in members[1:]:
+                    a = m[k] if scale is None else scale * m[k]
+                    if not w >= a:
+                        w = a
+                total = total + w * c
+                weights = weights + w
+            value = total / weights if weights else scalar.div(total, weights)
+            y.append(finalise(out, value * weights if weighted_sum else value, before))
+        return y
+
+    def _degrees_outputs(
+        self, x: list[float], m: list[float], previous: list[float]
+    ) -> list[float]:
         simple = self.simple
         if simple is not None:
             degrees = [m[k] for k in simple[0]]

@@ -98,7 +98,7 @@ def test_the_shipped_cartpole_rules_take_every_short_way() -> None:
     found = plans(load(ROOT / "rules" / "control.fz"))
     assert found is not None
     row, slow = found
-    assert row.simple is not None
+    assert row.simple is not None and row.direct is not None
     assert [o.__name__ for o in slow.outputs] == ["value"]
     assert [o.__name__ for o in row.outputs] == ["constants"]
 

@@ -26,7 +26,9 @@ Speed on a shared machine: a full run takes minutes, and the load other work put
 changes between one learner's run and the other's. `--speed-rounds K` adds K short paired runs
 (`--speed-steps`, default 10,240 for PPO and 2,000 for SAC), alternating which learner goes
 first, and prints the median of the per-round ratios, which such drift disturbs far less.
-`--seeds 0` runs only those.
+`--seeds 0` runs only those. `--interleaved N` (SAC) goes further: both learners side by side,
+one step each in turns, N timed steps each, and the ratio of their low percentiles (see
+`interleaved_sac_speed`).
 """
 
 from __future__ import annotations
@@ -328,6 +330,101 @@ def paired_speed(task: Task, rounds: int, steps: int) -> dict[str, Any]:
     return {"algo": task.algo, "steps": steps, "ratios": ratios, "median_ratio": median}
 
 
+def interleaved_sac_speed(steps: int, warmup: int = 500) -> dict[str, Any]:
+    """SAC only: both learners built side by side, warmed up `warmup` steps, then stepped one
+    environment step (and its update) at a time in turns, `steps` times each, each step timed.
+
+    Load on a shared machine drifts over seconds; here both learners see the same drift within
+    milliseconds of each other, and the low percentiles of each one's step times approach its
+    cost on an idle machine. Stable-Baselines3's step is what its `learn` loop does per step
+    (`collect_rollouts` for one step, then `train` for one gradient step), called directly.
+    """
+    from stable_baselines3 import SAC as SB3SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_util import make_vec_env
+
+    class Nothing(BaseCallback):
+        def _on_step(self) -> bool:
+            return True
+
+    s = SAC_SETTINGS
+    ours = SAC("Pendulum-v1", SACConfig(total_steps=warmup + steps + 1, seed=0, **s))
+    with ours.random.active():
+        while ours.step < warmup:
+            with torch.inference_mode():
+                ours.collect()
+            if ours.step > s["learning_starts"]:
+                ours.update()
+
+    def our_step() -> None:
+        with ours.random.active():
+            with torch.inference_mode():
+                ours.collect()
+            ours.update()
+
+    model: Any = SB3SAC(
+        "MlpPolicy",
+        make_vec_env("Pendulum-v1", n_envs=1, seed=0),
+        learning_rate=s["learning_rate"],
+        buffer_size=s["buffer_size"],
+        batch_size=s["batch_size"],
+        learning_starts=s["learning_starts"],
+        tau=s["tau"],
+        gamma=s["gamma"],
+        train_freq=1,
+        gradient_steps=s["updates_per_step"],
+        ent_coef=f"auto_{s['alpha']}",
+        policy_kwargs={"net_arch": list(s["hidden"])},
+        seed=0,
+        device="cpu",
+    )
+    torch.set_num_threads(1)
+    model.learn(total_timesteps=warmup)
+    _, callback = model._setup_learn(10**9, Nothing(), reset_num_timesteps=False)
+    callback.on_training_start(locals(), globals())
+
+    def their_step() -> None:
+        model.collect_rollouts(
+            model.env,
+            callback=callback,
+            train_freq=model.train_freq,
+            replay_buffer=model.replay_buffer,
+            action_noise=None,
+            learning_starts=0,
+            log_interval=None,
+        )
+        model.train(gradient_steps=s["updates_per_step"], batch_size=s["batch_size"])
+
+    times: dict[str, list[float]] = {"ours": [], "sb3": []}
+    runs = [("ours", our_step), ("sb3", their_step)]
+    for i in range(steps):
+        for name, run in runs if i % 2 == 0 else runs[::-1]:
+            started = time.perf_counter()
+            run()
+            times[name].append(time.perf_counter() - started)
+    model.get_env().close()
+    ours.close()
+
+    def percentile(values: list[float], q: float) -> float:
+        ordered = sorted(values)
+        return ordered[round(q * (len(ordered) - 1))]
+
+    print(f"sac interleaved speed, {steps:,} steps each after {warmup:,} of warm-up:")
+    summary: dict[str, Any] = {"algo": "sac", "steps": steps, "warmup": warmup}
+    for q in (0.1, 0.25, 0.5):
+        mine, theirs = percentile(times["ours"], q), percentile(times["sb3"], q)
+        summary[f"p{round(q * 100)}"] = {"ours_ms": mine * 1e3, "sb3_ms": theirs * 1e3}
+        print(
+            f"  p{round(q * 100):<3} ours {mine * 1e3:.2f} ms/step ({1 / mine:,.0f} steps/s), "
+            f"sb3 {theirs * 1e3:.2f} ms/step ({1 / theirs:,.0f} steps/s): "
+            f"ratio {theirs / mine:.2f}x"
+        )
+    per_pair = statistics.median(b / a for a, b in zip(times["ours"], times["sb3"], strict=True))
+    summary["median_per_pair_ratio"] = per_pair
+    print(f"  median per-pair ratio ours / sb3 {per_pair:.2f}x (target >= 1.5x; load {_load()})")
+    return summary
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", choices=["ppo", "sac", "both"], default="both")
@@ -340,11 +437,20 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     parser.add_argument("--speed-rounds", type=int, default=0, help="short paired speed runs")
     parser.add_argument("--speed-steps", type=int, default=None)
+    parser.add_argument(
+        "--interleaved",
+        type=int,
+        default=0,
+        metavar="N",
+        help="SAC only: N steps of each learner in turns, each timed (see interleaved_sac_speed)",
+    )
     args = parser.parse_args()
     if args.seeds < 0 or (args.steps is not None and args.steps < 1) or args.speed_rounds < 0:
         parser.error("--seeds and --speed-rounds must be >= 0, --steps at least 1")
-    if args.seeds == 0 and args.speed_rounds == 0:
-        parser.error("nothing to run: --seeds 0 needs --speed-rounds")
+    if args.seeds == 0 and args.speed_rounds == 0 and args.interleaved == 0:
+        parser.error("nothing to run: --seeds 0 needs --speed-rounds or --interleaved")
+    if args.interleaved < 0 or (args.interleaved and args.algo != "sac"):
+        parser.error("--interleaved takes a positive number of steps and --algo sac")
     torch.set_num_threads(1)
 
     algos = ["ppo", "sac"] if args.algo == "both" else [args.algo]
@@ -377,6 +483,9 @@ def main() -> None:
                 paired_speed(task, args.speed_rounds, args.speed_steps or SPEED_STEPS[algo])
             ]
             print()
+    if args.interleaved:
+        report["interleaved"] = interleaved_sac_speed(args.interleaved)
+        print()
     report["load_average_at_end"] = os.getloadavg()
     print(f"load average at start {report['load_average_at_start']}, at end {os.getloadavg()}")
     if args.json is not None:

@@ -449,6 +449,11 @@ class SmoothInference(nn.Module):
                 )
                 pieces.append(_safe_log(mu)[:, None])
             else:
+                # term-major columns here too: elementwise ops keep their input's layout, so
+                # the membership formulas run along the batch
+                if by_input is None:
+                    by_input = x.T.contiguous()
+                columns = by_input.index_select(0, picks).T
                 log_h = stack.log_heights()
                 pieces.append(_log_membership(group.kind, columns, params, heights, log_h))
         if not pieces:

@@ -1,7 +1,8 @@
 """Fitting benchmarks: fuzzc fit (each method) against an MLP of about the same size, one run.
 
-    python benchmarks/bench_fit.py [--suite sinc mackey-glass plant plant3] [--seeds 0 1 2]
-        [--methods hybrid adam lbfgs] [--sinc-epochs 300] [--mg-epochs 2000] [--lbfgs-epochs 100]
+    python benchmarks/bench_fit.py [--suite sinc mackey-glass plant plant3 sinc-validation]
+        [--seeds 0 1 2] [--methods hybrid adam lbfgs] [--sinc-epochs 300] [--mg-epochs 2000]
+        [--lbfgs-epochs 100]
 
 Two problems from Jang's ANFIS paper (1993):
 

@@ -53,6 +53,9 @@ class FusedPolicy(nn.Module):
     ) -> None:
         super().__init__()
         self.actor, self.layer = actor, layer
+        # The hot path's own references: a submodule read as an attribute goes through
+        # nn.Module.__getattr__ (a fraction of a microsecond, several times a step).
+        self.__dict__["_parts"] = (actor, layer)
         self.fuzzy_lr = fuzzy_lr
         self.learn_fuzzy = learn_fuzzy
         self.intervention_penalty = float(intervention_penalty)
@@ -117,7 +120,7 @@ class FusedPolicy(nn.Module):
         return not any(v.lock_previous for v in self.layer.system.outputs)
 
     def context(self, obs: Tensor, features: Tensor | None) -> Tensor:
-        layer = self.layer
+        layer = self._parts[1]
         if layer.logit_plan is not None:
             block = self.tally.block
             if block is not None and block[0] is obs and block[1] is features:
@@ -157,7 +160,7 @@ class FusedPolicy(nn.Module):
     def distribution(
         self, obs: Tensor, features: Tensor | None = None, context: Tensor | None = None
     ) -> Distribution:
-        layer = self.layer
+        layer = self._parts[1]
         if layer.logit_plan is not None:
             fused = self._biased(obs, features, context)
             if fused is not None:
@@ -184,14 +187,14 @@ class FusedPolicy(nn.Module):
         addition. A rollout step takes the bias from the rules' floats (`logit_rows`), an
         update from the stored context where nothing in the rules learns. None: the general
         path."""
-        layer = self.layer
+        actor, layer = self._parts
         if context is not None:
             if layer.learns():
                 return None
             bias = context[:, layer.context_width :]
             lam = layer._lambda()
             shift = bias if lam == 1.0 else lam * bias
-            return GumbelCategorical(self.actor(obs, features) + shift)
+            return GumbelCategorical(actor(obs, features) + shift)
         if torch.is_grad_enabled():
             return None
         found = layer.logit_rows(layer.binding.gather(obs, features))
@@ -199,7 +202,7 @@ class FusedPolicy(nn.Module):
             return None
         shift, context = found
         self.tally.block = (obs, features, context)
-        proposal = self.actor(obs, features)
+        proposal = actor(obs, features)
         dist = GumbelCategorical(proposal + shift)
         self._note(dist.logits, proposal, discrete=True)
         return dist
@@ -239,7 +242,7 @@ class FusedPolicy(nn.Module):
         self, action: Tensor, obs: Tensor, features: Tensor | None
     ) -> tuple[Tensor, Tensor | None]:
         tally = self.tally
-        if self.layer.shield_never_acts:  # a Discrete sample is an index the shield keeps
+        if self._parts[1].shield_never_acts:  # a Discrete sample is an index the shield keeps
             tally.steps += int(action.shape[0])
             return action, None
         advice = self.advise(obs, features)

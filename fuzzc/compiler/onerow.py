@@ -215,7 +215,23 @@ class RowExact:
         if nan_default and any(v != v for row in rows for v in row):
             return [self(row, self._unset)[0] for row in rows]
         unset = self._unset
-        return [self._outputs(row, unset) for row in rows]
+        direct = self.direct
+        if direct is None:
+            return [self._outputs(row, unset) for row in rows]
+        # `_outputs` row after row, with its lookups done once.
+        lows, highs, terms, found = self.lows, self.highs, self.terms, []
+        for row in rows:
+            x = [
+                lo if v < lo else (hi if v > hi else v)
+                for v, lo, hi in zip(row, lows, highs, strict=True)
+            ]
+            m = [f(x[i]) for i, f in terms]
+            total = sum(m)
+            if total - total == 0.0:
+                found.append(_direct_outputs(direct, m, unset))
+            else:
+                found.append(self._degrees_outputs(x, m, unset))
+        return found
 
     def _direct(self, weights: list[float]):  # type: ignore[no-untyped-def]
         """Where every rule reads one term with a weight in [0, 1] and every output is a
@@ -252,27 +268,8 @@ class RowExact:
         if direct is not None:
             total = sum(m)
             if total - total == 0.0:
-                return self._direct_outputs(direct, m, previous)
+                return _direct_outputs(direct, m, previous)
         return self._degrees_outputs(x, m, previous)
-
-    @staticmethod
-    def _direct_outputs(direct, m: list[float], previous: list[float]) -> list[float]:  # type: ignore[no-untyped-def]
-        """`constants` of each output, read from the memberships (see `_direct`)."""
-        y = []
-        for (out, pairs, weighted_sum), before in zip(direct, previous, strict=True):
-            total = weights = 0.0
-            for members, c in pairs:
-                k, scale = members[0]
-                w = m[k] if scale is None else scale * m[k]
-                for k, scale in members[1:]:
-                    a = m[k] if scale is None else scale * m[k]
-                    if not w >= a:
-                        w = a
-                total = total + w * c
-                weights = weights + w
-            value = total / weights if weights else scalar.div(total, weights)
-            y.append(finalise(out, value * weights if weighted_sum else value, before))
-        return y
 
     def _degrees_outputs(
         self, x: list[float], m: list[float], previous: list[float]
@@ -316,6 +313,25 @@ class RowExact:
                 stacklevel=8,  # the caller of module(x), past torch's Module.__call__
             )
         return y
+
+
+def _direct_outputs(direct, m: list[float], previous: list[float]) -> list[float]:  # type: ignore[no-untyped-def]
+    """`constants` of each output, read from the memberships (see `RowExact._direct`)."""
+    y = []
+    for (out, pairs, weighted_sum), before in zip(direct, previous, strict=True):
+        total = weights = 0.0
+        for members, c in pairs:
+            k, scale = members[0]
+            w = m[k] if scale is None else scale * m[k]
+            for k, scale in members[1:]:
+                a = m[k] if scale is None else scale * m[k]
+                if not w >= a:
+                    w = a
+            total = total + w * c
+            weights = weights + w
+        value = total / weights if weights else scalar.div(total, weights)
+        y.append(finalise(out, value * weights if weighted_sum else value, before))
+    return y
 
 
 def finalise(out: ir.OutputVariable, raw: float, previous: float) -> float:

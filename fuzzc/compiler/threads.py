@@ -16,6 +16,13 @@ each operation is long enough for a fork and join to pay) and cores are idle, no
 core of two runs on one thread). A second core that is busy, or was lately, costs a call
 nothing; the price is that a sustained run of large calls on an otherwise idle machine raises
 the average itself and then alternates between two threads and one.
+Where that allows more than one thread, whether more threads are faster is measured, not
+assumed (`Choice`): a call site times its first large call on one thread and the next on the
+allowed count, keeps the faster per unit of work for calls of that size, and times the other
+again every `REPROBE` calls (the machine's load changes). On the 2-core machine this project
+runs on, with OMP_WAIT_POLICY=PASSIVE, two threads made an exact Mamdani call with Einstein
+norms 2.2x slower than one (investment_portfolio at 10,000 rows: 161 against 73 ms, quiet),
+where the work-size rule alone would have chosen two.
 `torch.set_num_threads` is process-wide: the setting is changed for the call and restored after
 it, which costs well under a microsecond; a program that calls modules from several Python
 threads at once may see one of them run on one thread where it would have had two, nothing
@@ -28,6 +35,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -113,3 +121,61 @@ def threads(work: int) -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(configured)
+
+
+# After this many calls of a size, the thread count not in use is timed again once.
+REPROBE = 64
+
+
+class Choice:
+    """For one call site and size of call: seconds per unit of work measured on one thread and
+    on more, and which to use next (see the module docstring)."""
+
+    __slots__ = ("calls", "seconds")
+
+    def __init__(self) -> None:
+        self.calls = 0
+        self.seconds: dict[int, float] = {}  # thread count -> seconds per unit of work
+
+    def pick(self, allowed: int) -> int:
+        """The thread count for the next call, `allowed` (more than one) being the most."""
+        one, many = self.seconds.get(1), self.seconds.get(allowed)
+        if one is None:
+            return 1
+        if many is None:
+            return allowed
+        self.calls += 1
+        faster, slower = (1, allowed) if one <= many else (allowed, 1)
+        return slower if self.calls % REPROBE == 0 else faster
+
+    def record(self, count: int, work: int, seconds: float) -> None:
+        rate = seconds / work
+        previous = self.seconds.get(count)
+        # Half the weight to the newest: one slow call (a neighbour's burst) does not decide.
+        self.seconds[count] = rate if previous is None else 0.5 * (previous + rate)
+
+
+@contextmanager
+def measured(choices: dict[int, Choice], work: int, allowed: int) -> Iterator[None]:
+    """Run the block on the thread count this call site's `Choice` gives for `work` element
+    operations, at most `allowed` (`threads_for`'s bound, more than one), and time it;
+    `choices` is kept by the caller, one entry per power of two of work. A context manager,
+    not a wrapper, so the block's warnings keep their stack levels."""
+    configured = torch.get_num_threads()
+    choice = None
+    count = allowed
+    if _fixed() is None:
+        choice = choices.get(work.bit_length())
+        if choice is None:
+            choice = choices[work.bit_length()] = Choice()
+        count = choice.pick(allowed)
+    if count != configured:
+        torch.set_num_threads(count)
+    started = time.perf_counter()
+    try:
+        yield
+    finally:
+        if count != configured:
+            torch.set_num_threads(configured)
+    if choice is not None:
+        choice.record(count, work, time.perf_counter() - started)

@@ -115,3 +115,48 @@ def test_large_calls_wait_for_a_core_idle_for_the_last_minute(
     assert threads.threads_for(10 * threads.PARALLEL_WORK) == 2
     monkeypatch.setattr("builtins.open", loadavg("1.40 1.10 0.90 1/120 4242\n"))
     assert threads.threads_for(10 * threads.PARALLEL_WORK) == 1
+
+
+def test_a_call_site_keeps_the_thread_count_that_measured_faster() -> None:
+    choice = threads.Choice()
+    assert choice.pick(2) == 1  # nothing measured: one thread first
+    choice.record(1, 1000, 0.010)
+    assert choice.pick(2) == 2  # then the allowed count
+    choice.record(2, 1000, 0.020)  # two threads slower (as on the 2-core machine, passive)
+    picks = [choice.pick(2) for _ in range(2 * threads.REPROBE)]
+    assert picks.count(1) == 2 * threads.REPROBE - 2  # one thread, but the other timed again
+    assert picks.count(2) == 2
+    choice.record(2, 1000, 0.002)  # the machine changed: two threads now much faster
+    assert choice.seconds[2] == pytest.approx(0.5 * (0.020 + 0.002) / 1000)
+    assert choice.pick(2) == 1  # one fast call halves the gap, does not decide
+    choice.record(2, 1000, 0.002)
+    assert choice.pick(2) == 2
+
+
+def test_a_measured_call_times_one_thread_then_more_and_restores_the_setting(
+    two_threads: None,
+) -> None:
+    choices: dict[int, threads.Choice] = {}
+    work = threads.PARALLEL_WORK
+    seen = []
+    for _ in range(3):
+        with threads.measured(choices, work, 2):
+            seen.append(torch.get_num_threads())
+    assert seen[:2] == [1, 2] and seen[2] in (1, 2)
+    assert set(choices[work.bit_length()].seconds) == {1, 2}
+    assert torch.get_num_threads() == 2  # the caller's setting restored
+
+
+def test_large_calls_of_a_module_measure_their_thread_count(
+    two_threads: None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(threads, "idle_cores", lambda: 2)
+    module = compile_system(load(ROOT / "rules" / "tipper.fz"), "exact", torch.float64)
+    with torch.no_grad():
+        module(torch.zeros(2, 2, dtype=torch.float64))  # builds the stacked plan
+        rows = threads.PARALLEL_WORK // module._prepared()[0].cost_per_row + 1
+        x = torch.rand(rows, 2, dtype=torch.float64) * 10
+        first, second = module(x), module(x)
+    assert torch.equal(first, second)
+    (choice,) = module._thread_choices.values()
+    assert set(choice.seconds) == {1, 2}

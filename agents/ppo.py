@@ -420,7 +420,12 @@ class PPO(Learner):
         state = self._read(path)
         self.policy.load_state_dict(state["policy"])
         self.critic.load_state_dict(state["critic"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        saved = state["optimizer"]
+        if len(saved["param_groups"]) != len(self.optimizer.param_groups):
+            # A run saved before groups of the same settings were merged (`_merged`): merged
+            # the same way, its parameter indices line up with this optimiser's groups.
+            saved = {**saved, "param_groups": _merged(saved["param_groups"])}
+        self.optimizer.load_state_dict(saved)
         for group in self.optimizer.param_groups:  # base_lr is restored with the groups
             group.setdefault("base_lr", group["lr"])
         self.iteration = int(state["iteration"])

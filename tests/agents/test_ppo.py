@@ -395,3 +395,52 @@ def test_a_killed_run_resumes_to_the_unbroken_runs_result(tmp_path: Path) -> Non
     pairs = zip(parameters(resumed), parameters(unbroken), strict=True)
     assert all(torch.equal(x, y) for x, y in pairs)
     assert math.isfinite(rows_resumed[-1]["value_loss"])
+
+
+def test_a_checkpoint_saved_before_groups_were_merged_loads_into_the_merged_optimiser(
+    tmp_path: Path,
+) -> None:
+    # Until 2026-12-15 a fused PPO kept the actor, the rules and the critic in three groups;
+    # now the actor and the critic (same settings) share one. Such a run must still resume.
+    from fuzzc.agents.train import TrainConfig, build_agent
+    from fuzzc.api import load_system
+
+    rules = load_system(Path(__file__).resolve().parents[2] / "rules" / "control.fz")
+    config = TrainConfig(
+        env_id="fuzzc/DriftCartPole-v0",
+        out=tmp_path / "run",
+        algo="ppo",
+        steps=128,
+        n_envs=2,
+        fuzzy_lr=1e-4,
+        learner={"n_steps": 64},
+    )
+    first = build_agent(config, rules).learner
+    first.learn()
+    state = first.state_dict()
+    merged = state["optimizer"]
+    assert len(merged["param_groups"]) == 2  # actor + critic, then the rules
+    n_actor = sum(1 for p in first.policy.actor.parameters() if p.requires_grad)
+    both, fuzzy = merged["param_groups"]
+    actor, critic = both["params"][:n_actor], both["params"][n_actor:]
+    order = [*actor, *fuzzy["params"], *critic]  # the old layout's flat order
+    new_index = {old: i for i, old in enumerate(order)}
+    settings = {k: v for k, v in both.items() if k != "params"}
+    old_groups = [
+        {**settings, "params": [new_index[i] for i in actor]},
+        {**{k: v for k, v in fuzzy.items() if k != "params"},
+         "params": [new_index[i] for i in fuzzy["params"]]},
+        {**settings, "params": [new_index[i] for i in critic]},
+    ]  # fmt: skip
+    old = {"state": {new_index[i]: s for i, s in merged["state"].items()},
+           "param_groups": old_groups}  # fmt: skip
+    torch.save({**state, "optimizer": old}, tmp_path / "old.pt")
+
+    second = build_agent(config, rules).learner
+    second.load(tmp_path / "old.pt")
+    params = [p for group in first.optimizer.param_groups for p in group["params"]]
+    loaded = [p for group in second.optimizer.param_groups for p in group["params"]]
+    assert len(params) == len(loaded)
+    for p, q in zip(params, loaded, strict=True):
+        a, b = first.optimizer.state[p], second.optimizer.state[q]
+        assert torch.equal(a["exp_avg"], b["exp_avg"]) and torch.equal(a["step"], b["step"])

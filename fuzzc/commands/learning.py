@@ -69,6 +69,13 @@ def fit_command(
     lr_final: Annotated[
         float, typer.Option(help="The cosine schedule ends at lr * this (1: constant).")
     ] = 0.01,
+    schedule: Annotated[
+        str,
+        typer.Option(
+            help="Adam's step size: cosine (from lr to lr * lr-final), or jang (Jang's rule: "
+            "+10% after 4 decreases of the error, -10% after 2 alternations)."
+        ),
+    ] = "cosine",
     batch_size: Annotated[int, typer.Option(help="Rows per step; 0 = all training rows.")] = 0,
     beta: Annotated[float, typer.Option(help="Weight of L_reg (set width/order/universe).")] = 0.01,
     eta: Annotated[float, typer.Option(help="Weight of L_interp (L1 on rule weights).")] = 0.001,
@@ -108,6 +115,7 @@ def fit_command(
             lr=lr,
             method=method,
             lr_final=lr_final,
+            schedule=schedule,
             batch_size=batch_size,
             beta=beta,
             eta=eta,

@@ -93,3 +93,28 @@ def test_a_jang_fit_follows_the_rule_and_resumes_bit_identical(tmp_path: Path) -
     assert resumed.learned == unbroken.learned and resumed.history == unbroken.history
     with pytest.raises(FuzzcError, match="--schedule"):
         FitConfig(schedule="step")
+
+
+def test_fuzzc_fit_takes_the_schedule_flag(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from fuzzc.cli import app
+
+    rules, data = tmp_path / "ramp.fz", tmp_path / "ramp.csv"
+    rules.write_text(RAMP)
+    data.write_text("x,y\n" + "".join(f"{x},{y}\n" for x, y in _rows()))
+    common = ["fit", str(rules), str(data), "--target", "y", "--epochs", "12", "--lr", "0.02"]
+    common += ["--val-fraction", "0", "--method", "adam", "-q"]
+    runner = CliRunner()
+    texts, outputs = {}, {}
+    for schedule in ("cosine", "jang"):
+        out = tmp_path / f"{schedule}.fz"
+        result = runner.invoke(app, [*common, "--schedule", schedule, "-o", str(out)])
+        assert result.exit_code == 0, result.output
+        texts[schedule], outputs[schedule] = out.read_text(), result.output
+    config = FitConfig(epochs=12, lr=0.02, schedule="jang", val_fraction=0, method="adam")
+    api = fit(parse(RAMP), make_dataset(parse(RAMP), ["x", "y"], _rows(), ["y"]), config)
+    assert texts["jang"] != texts["cosine"]
+    assert f"RMSE train {api.train_rmse:.6g}," in outputs["jang"]  # the flag reached the fit
+    bad = runner.invoke(app, [*common, "--schedule", "step", "-o", str(tmp_path / "x.fz")])
+    assert bad.exit_code == 1 and "--schedule" in bad.output and "Traceback" not in bad.output

@@ -174,9 +174,32 @@ def run_ours(task: Task, seed: int, steps: int, episodes: int, every: int) -> Re
 
 
 # ---------------------------------------------------------------------- Stable-Baselines3
+def sb3_sac(env_id: str, seed: int) -> Any:
+    """Stable-Baselines3's SAC with SAC_SETTINGS (the same as ours), on one environment."""
+    from stable_baselines3 import SAC as SB3SAC
+    from stable_baselines3.common.env_util import make_vec_env
+
+    s = SAC_SETTINGS
+    return SB3SAC(
+        "MlpPolicy",
+        make_vec_env(env_id, n_envs=1, seed=seed),
+        learning_rate=s["learning_rate"],
+        buffer_size=s["buffer_size"],
+        batch_size=s["batch_size"],
+        learning_starts=s["learning_starts"],
+        tau=s["tau"],
+        gamma=s["gamma"],
+        train_freq=1,
+        gradient_steps=s["updates_per_step"],
+        ent_coef=f"auto_{s['alpha']}",
+        policy_kwargs={"net_arch": list(s["hidden"])},
+        seed=seed,
+        device="cpu",
+    )
+
+
 def run_sb3(task: Task, seed: int, steps: int, episodes: int, every: int) -> Result:
     from stable_baselines3 import PPO as SB3PPO
-    from stable_baselines3 import SAC as SB3SAC
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
 
@@ -219,23 +242,7 @@ def run_sb3(task: Task, seed: int, steps: int, episodes: int, every: int) -> Res
             device="cpu",
         )
     else:
-        s = SAC_SETTINGS
-        model = SB3SAC(
-            "MlpPolicy",
-            make_vec_env(task.env_id, n_envs=1, seed=seed),
-            learning_rate=s["learning_rate"],
-            buffer_size=s["buffer_size"],
-            batch_size=s["batch_size"],
-            learning_starts=s["learning_starts"],
-            tau=s["tau"],
-            gamma=s["gamma"],
-            train_freq=1,
-            gradient_steps=s["updates_per_step"],
-            ent_coef=f"auto_{s['alpha']}",
-            policy_kwargs={"net_arch": list(s["hidden"])},
-            seed=seed,
-            device="cpu",
-        )
+        model = sb3_sac(task.env_id, seed)
     torch.set_num_threads(1)
     started = time.perf_counter()
     model.learn(total_timesteps=steps, callback=AfterEachUpdate())
@@ -339,9 +346,7 @@ def interleaved_sac_speed(steps: int, warmup: int = 500) -> dict[str, Any]:
     cost on an idle machine. Stable-Baselines3's step is what its `learn` loop does per step
     (`collect_rollouts` for one step, then `train` for one gradient step), called directly.
     """
-    from stable_baselines3 import SAC as SB3SAC
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.env_util import make_vec_env
 
     class Nothing(BaseCallback):
         def _on_step(self) -> bool:
@@ -362,22 +367,7 @@ def interleaved_sac_speed(steps: int, warmup: int = 500) -> dict[str, Any]:
                 ours.collect()
             ours.update()
 
-    model: Any = SB3SAC(
-        "MlpPolicy",
-        make_vec_env("Pendulum-v1", n_envs=1, seed=0),
-        learning_rate=s["learning_rate"],
-        buffer_size=s["buffer_size"],
-        batch_size=s["batch_size"],
-        learning_starts=s["learning_starts"],
-        tau=s["tau"],
-        gamma=s["gamma"],
-        train_freq=1,
-        gradient_steps=s["updates_per_step"],
-        ent_coef=f"auto_{s['alpha']}",
-        policy_kwargs={"net_arch": list(s["hidden"])},
-        seed=0,
-        device="cpu",
-    )
+    model: Any = sb3_sac("Pendulum-v1", 0)
     torch.set_num_threads(1)
     model.learn(total_timesteps=warmup)
     _, callback = model._setup_learn(10**9, Nothing(), reset_num_timesteps=False)

@@ -64,7 +64,7 @@ from fuzzc.compiler.parameters import (
 )
 from fuzzc.compiler.smooth import SmoothInference
 from fuzzc.compiler.stacked import StackedExact
-from fuzzc.compiler.threads import Choice, measured, threads, threads_for
+from fuzzc.compiler.threads import Choice, threads, threads_for
 from fuzzc.errors import FuzzcError
 from fuzzc.terms import TERM_KINDS
 
@@ -157,7 +157,7 @@ class FuzzyModule(nn.Module):
         else:
             self.engine = SmoothInference(system, clamp=True if clamp is None else clamp)
         self._cost_per_row = _cost_per_row(system)
-        self._thread_choices: dict[int, Choice] = {}  # threads.run's measurements
+        self._thread_choices: dict[int, Choice] = {}  # threads() measures its counts here
         self._track()
 
     def _packs(
@@ -364,12 +364,7 @@ class FuzzyModule(nn.Module):
         # Training (a graph to build) keeps torch's own thread setting: its backward pass runs
         # after this call returns, under the caller's.
         work = 0 if self._needs_graph(x) else x.shape[0] * self._cost_per_row
-        allowed = threads_for(work) if work else 1
-        if allowed > 1:  # whether more threads are faster here is measured
-            scope: Any = measured(self._thread_choices, work, allowed)
-        else:
-            scope = threads(work) if work else contextlib.nullcontext()
-        with scope:
+        with threads(work, self._thread_choices) if work else contextlib.nullcontext():
             if self.mode == "exact":
                 values, weights = self._term_values(), self.rules()
                 y, tr, state = self.engine(x, values, weights, self.previous_outputs)
@@ -393,18 +388,11 @@ class FuzzyModule(nn.Module):
         previous = self._buffers["previous_outputs"]
         configured = torch.get_num_threads()
         work = rows * prepared.cost_per_row
-        wanted = threads_for(work, configured)
-        if wanted > 1:
-            with measured(self._thread_choices, work, wanted):
-                y, state = plan(x, prepared, previous)
-        elif wanted == configured:
+        if threads_for(work, configured) == 1 == configured:
             y, state = plan(x, prepared, previous)
         else:
-            torch.set_num_threads(wanted)
-            try:
+            with threads(work, self._thread_choices):
                 y, state = plan(x, prepared, previous)
-            finally:
-                torch.set_num_threads(configured)
         if state is not previous:
             with torch.no_grad():
                 previous.copy_(state)

@@ -108,21 +108,6 @@ def threads_for(work: int, configured: int | None = None) -> int:
     return min(configured, idle_cores())
 
 
-@contextmanager
-def threads(work: int) -> Iterator[None]:
-    """Run the block on `threads_for(work)` threads, then restore torch's setting."""
-    configured = torch.get_num_threads()
-    wanted = threads_for(work, configured)
-    if wanted == configured:
-        yield
-        return
-    torch.set_num_threads(wanted)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(configured)
-
-
 # After this many calls of a size, the thread count not in use is timed again once.
 REPROBE = 64
 
@@ -156,26 +141,26 @@ class Choice:
 
 
 @contextmanager
-def measured(choices: dict[int, Choice], work: int, allowed: int) -> Iterator[None]:
-    """Run the block on the thread count this call site's `Choice` gives for `work` element
-    operations, at most `allowed` (`threads_for`'s bound, more than one), and time it;
-    `choices` is kept by the caller, one entry per power of two of work. A context manager,
+def threads(work: int, choices: dict[int, Choice] | None = None) -> Iterator[None]:
+    """Run the block on `threads_for(work)` threads, then restore torch's setting. Where that
+    allows more than one and the call site keeps `choices` (one `Choice` per power of two of
+    work), the count is the measured choice and the block is timed for it. A context manager,
     not a wrapper, so the block's warnings keep their stack levels."""
     configured = torch.get_num_threads()
+    wanted = threads_for(work, configured)
     choice = None
-    count = allowed
-    if _fixed() is None:
+    if wanted > 1 and choices is not None and _fixed() is None:
         choice = choices.get(work.bit_length())
         if choice is None:
             choice = choices[work.bit_length()] = Choice()
-        count = choice.pick(allowed)
-    if count != configured:
-        torch.set_num_threads(count)
+        wanted = choice.pick(wanted)
+    if wanted != configured:
+        torch.set_num_threads(wanted)
     started = time.perf_counter()
     try:
         yield
     finally:
-        if count != configured:
+        if wanted != configured:
             torch.set_num_threads(configured)
     if choice is not None:
-        choice.record(count, work, time.perf_counter() - started)
+        choice.record(wanted, work, time.perf_counter() - started)

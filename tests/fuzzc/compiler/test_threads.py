@@ -134,13 +134,14 @@ def test_a_call_site_keeps_the_thread_count_that_measured_faster() -> None:
 
 
 def test_a_measured_call_times_one_thread_then_more_and_restores_the_setting(
-    two_threads: None,
+    two_threads: None, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    monkeypatch.setattr(threads, "idle_cores", lambda: 2)
     choices: dict[int, threads.Choice] = {}
     work = threads.PARALLEL_WORK
     seen = []
     for _ in range(3):
-        with threads.measured(choices, work, 2):
+        with threads.threads(work, choices):
             seen.append(torch.get_num_threads())
     assert seen[:2] == [1, 2] and seen[2] in (1, 2)
     assert set(choices[work.bit_length()].seconds) == {1, 2}

@@ -300,52 +300,6 @@ class ValueCritic(nn.Module):
         return self.head(self.encoder(obs)).squeeze(-1)
 
 
-class _EnsembleAffine(torch.autograd.Function):
-    """y[k] = x[k] @ weight[k] + bias[k] for each member k, one matrix product per member.
-
-    One `torch.baddbmm` computes the same, but on this CPU's MKL its batched product (and the
-    `bmm`s of its backward) took 1.4 to 1.8 times as long as the members' separate products,
-    and its bias goes through an expanded copy first. Here each member's `addmm` writes its
-    slice of one output, and the backward writes each member's weight gradient straight into
-    its slice of one gradient (no stacking copy) and computes only the gradients asked for:
-    the actor's loss, which holds the critic's weights constant, pays for no weight gradient.
-    """
-
-    @staticmethod
-    def forward(ctx: Any, x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
-        members = weight.shape[0]
-        shared = x.dim() == 2
-        out = x.new_empty(members, x.shape[-2], weight.shape[2])
-        for k in range(members):
-            torch.addmm(bias[k], x if shared else x[k], weight[k], out=out[k])
-        ctx.save_for_backward(x, weight)
-        return out
-
-    @staticmethod
-    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, Tensor | None, Tensor | None]:
-        x, weight = ctx.saved_tensors
-        need_x, need_weight, need_bias = ctx.needs_input_grad
-        members = weight.shape[0]
-        shared = x.dim() == 2
-        grad_x = grad_weight = grad_bias = None
-        if need_x:
-            if shared:  # the input fed every member: its gradient sums theirs
-                grad_x = torch.mm(grad[0], weight[0].t())
-                for k in range(1, members):
-                    grad_x.addmm_(grad[k], weight[k].t())
-            else:
-                grad_x = x.new_empty(x.shape)
-                for k in range(members):
-                    torch.mm(grad[k], weight[k].t(), out=grad_x[k])
-        if need_weight:
-            grad_weight = torch.empty_like(weight)
-            for k in range(members):
-                torch.mm((x if shared else x[k]).t(), grad[k], out=grad_weight[k])
-        if need_bias:
-            grad_bias = grad.sum(1, keepdim=True)
-        return grad_x, grad_weight, grad_bias
-
-
 def _activation_backward_(grad: Tensor, output: Tensor, activation: str) -> Tensor:
     """grad times the activation's derivative, from its output, written over grad: the kernels
     autograd's own backward runs (ReLU's and tanh's bit for bit), without a new tensor."""
@@ -359,15 +313,16 @@ def _activation_backward_(grad: Tensor, output: Tensor, activation: str) -> Tens
 
 class _EnsembleMLP(torch.autograd.Function):
     """A whole ensemble MLP (hidden layers with an activation, then a linear output layer) as
-    one autograd node, member after member.
+    one autograd node, member after member: y[k] = x[k] @ weight[k] + bias[k] per layer.
 
-    The same arithmetic as chaining `_EnsembleAffine` and the activation, organised for this
-    CPU: each member runs all its layers before the next starts (its weights and activations
-    stay in cache between layers), the backward multiplies the gradients by the activation's
-    derivative in place (autograd's `threshold_backward` writes a new tensor per layer), and
-    there is one graph node per pass instead of one per layer and activation. Only the
-    gradients asked for are computed (none for weights held constant; none for an input
-    that needs none).
+    One `torch.baddbmm` per layer computes the same, but on this CPU's MKL its batched product
+    (and the `bmm`s of its backward) took 1.4 to 1.8 times as long as the members' separate
+    products, and its bias goes through an expanded copy first. Here each member runs all its
+    layers before the next starts (its weights and activations stay in cache between layers),
+    the backward multiplies the gradients by the activation's derivative in place (autograd's
+    `threshold_backward` writes a new tensor per layer), and there is one graph node per pass
+    instead of one per layer and activation. Only the gradients asked for are computed (none
+    for weights held constant; none for an input that needs none).
     """
 
     @staticmethod
@@ -439,7 +394,8 @@ class EnsembleLinear(nn.Module):
 
     Input (members, N, in) or (N, in) (shared by every member); output (members, N, out).
     Initialised like `nn.Linear` (uniform in +-1/sqrt(in)) member by member. Computed member
-    by member (`_EnsembleAffine`), which measured faster than one batched product here.
+    by member (`_EnsembleMLP` with this one layer), which measured faster than one batched
+    product here.
     """
 
     def __init__(self, members: int, in_features: int, out_features: int) -> None:
@@ -451,7 +407,8 @@ class EnsembleLinear(nn.Module):
         self.bias = nn.Parameter(torch.empty(members, 1, out_features).uniform_(-bound, bound))
 
     def forward(self, x: Tensor) -> Tensor:
-        return _EnsembleAffine.apply(x, self.weight, self.bias)
+        # One layer: no activation is applied (the name only fills the argument).
+        return _EnsembleMLP.apply(x, "relu", self.weight, self.bias)
 
 
 class TwinQCritic(nn.Module):

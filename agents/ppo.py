@@ -339,10 +339,7 @@ class PPO(Learner):
             parameter.grad = None
         loss.backward()
         clip_grad_norm(self.parameters, cfg.max_grad_norm)
-        self.optimizer.step()
-        # The fused kernel writes the parameters without moving their version counters, on which
-        # the compiled rules key their graph-free plan (rollouts, evaluation): move them here.
-        torch.autograd.graph.increment_version(self.parameters)
+        self.optimizer.step()  # fused: fuzzc.compiler.versions' hook moves the version counters
         if stats is None:
             return
         with torch.no_grad():

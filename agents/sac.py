@@ -338,9 +338,6 @@ class SAC(Learner):
             parameter.grad = None
         actor_loss.backward()
         adam_step(self.actor_optimizer)
-        # The fused kernel writes the parameters without moving their version counters, on which
-        # the compiled rules key their graph-free plan (next actions, rollouts): move them here.
-        torch.autograd.graph.increment_version(self.actor_parameters)
         for parameter in self._trainable_critic:
             parameter.requires_grad_(True)
 
@@ -455,7 +452,9 @@ def adam_step(optimizer: torch.optim.Optimizer) -> None:
     those this learner builds, this makes exactly the calls Adam's fused path makes: one
     increment of the step counts and one `torch._fused_adam_` per group, over the parameters
     that have a gradient (Adam skips the others), so parameters and state come out bit for
-    bit the same (tests compare them). Anything else goes through `optimizer.step()`.
+    bit the same (tests compare them), and the stepped parameters' version counters move as
+    `Optimizer.step`'s post-step hook (fuzzc.compiler.versions) moves them. Anything else goes
+    through `optimizer.step()`.
     """
     if not isinstance(optimizer, torch.optim.Adam):
         optimizer.step()
@@ -498,3 +497,5 @@ def adam_step(optimizer: torch.optim.Optimizer) -> None:
             grad_scale=None,
             found_inf=None,
         )
+        # The hook this bypasses: the compiled rules key their graph-free plan on these.
+        torch.autograd.graph.increment_version(params)

@@ -214,24 +214,7 @@ class RowExact:
         nan_default = not checked and self.engine.nan_policy == "default"
         if nan_default and any(v != v for row in rows for v in row):
             return [self(row, self._unset)[0] for row in rows]
-        unset = self._unset
-        direct = self.direct
-        if direct is None:
-            return [self._outputs(row, unset) for row in rows]
-        # `_outputs` row after row, with its lookups done once.
-        lows, highs, terms, found = self.lows, self.highs, self.terms, []
-        for row in rows:
-            x = [
-                lo if v < lo else (hi if v > hi else v)
-                for v, lo, hi in zip(row, lows, highs, strict=True)
-            ]
-            m = [f(x[i]) for i, f in terms]
-            total = sum(m)
-            if total - total == 0.0:
-                found.append(_direct_outputs(direct, m, unset))
-            else:
-                found.append(self._degrees_outputs(x, m, unset))
-        return found
+        return [self._outputs(row, self._unset) for row in rows]
 
     def _direct(self, weights: list[float]):  # type: ignore[no-untyped-def]
         """Where every rule reads one term with a weight in [0, 1] and every output is a

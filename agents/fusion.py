@@ -1072,20 +1072,12 @@ class RolloutOutputs:
         (the same plan, through the module's forward once per row, which costs more than the
         rules: 4 rows of rules/control.fz 150 against 45 us). None where this path does not
         take the rows (`ready` is False)."""
-        if self.retired or x.device.type != "cpu":
-            return None
-        if self._versions() != self.seen and not self._copy():
-            self.retired = True
-            return None
-        if x.shape[0] > ROWS_ONE_BY_ONE or x.dim() != 2 or x.shape[1] != self.n_inputs:
-            return self(x) if not bool(torch.isnan(x).any()) else None  # the module checks
-        values = x.tolist()
-        if any(v != v for r in values for v in r):
+        y = self.floats(x)
+        if y is not None:
+            return torch.tensor(y, dtype=torch.float32)
+        if self.retired or not x.is_cpu or bool(torch.isnan(x).any()):
             return None  # NaN inputs: the trace path (see the class docstring)
-        row = self._one_row()
-        if row is None:
-            return self(x)
-        return torch.tensor(row.many(values), dtype=torch.float32)
+        return self(x)  # more rows, or no one-row plan: the module (it checks the shape)
 
     def floats(self, x: Tensor) -> list[list[float]] | None:
         """What `rows(x)` gives, before it is a tensor: each row's outputs on the one-row

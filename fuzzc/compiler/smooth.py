@@ -266,10 +266,6 @@ class SmoothInference(nn.Module):
             for i, t in enumerate(combination):
                 cells[cell, self.base_columns[(i, t)]] = 1.0
         self.register_buffer("grid_cells", cells, persistent=False)
-        blocks = torch.zeros(self.n_base, len(self.grid_sizes))
-        for (i, _), column in self.base_columns.items():
-            blocks[column, i] = 1.0
-        self.register_buffer("grid_blocks", blocks, persistent=False)
         self.register_buffer(
             "grid_rules", torch.tensor(self.grid, dtype=torch.long), persistent=False
         )
@@ -406,7 +402,6 @@ class SmoothInference(nn.Module):
             coefficients,
             inputs,
             self._buffers["grid_cells"].to(dtype),
-            self._buffers["grid_blocks"].to(dtype),
             tuple(self.grid_sizes),
             out.default,
         )
@@ -755,8 +750,8 @@ class _GridTakagiSugeno(torch.autograd.Function):
     Takes the log-memberships `base` (N, base columns, input by input), the consequents in cell
     order `c` ((cells, inputs + 1) linear, or (cells, 1) constant), the inputs x ((N, inputs),
     or None for constants), the 0/1 matrix `cells` (cells, base columns: the terms each cell
-    reads), `blocks` (base columns, inputs: the input of each column; kept for the callers,
-    the blocks are contiguous row ranges here) and `sizes`, the number of terms of each input.
+    reads) and `sizes`, the number of terms of each input (each input's terms are a contiguous
+    range of base columns).
 
     Each input's log-memberships are shifted by their maximum (so a row far out in every set
     does not underflow; the output does not change when one input's are all shifted alike);
@@ -783,11 +778,9 @@ class _GridTakagiSugeno(torch.autograd.Function):
         coefficients: Tensor,
         inputs: Tensor | None,
         cells: Tensor,
-        blocks: Tensor,
         sizes: tuple[int, ...],
         default: float,
     ) -> tuple[Tensor, Tensor]:
-        del blocks
         terms = base.T.contiguous()  # (base columns, N): free when base is term-major already
         n, k = terms.shape[1], len(sizes)
         width = sizes[0] if len(set(sizes)) == 1 else 0
@@ -840,7 +833,7 @@ class _GridTakagiSugeno(torch.autograd.Function):
             d_c = (g[:-1] @ strengths.T).T
         if need_x and inputs is not None:
             d_x = (mixed[:-1] * q).T
-        return d_base, d_c, d_x, None, None, None, None
+        return d_base, d_c, d_x, None, None, None
 
 
 class _Consequents:

@@ -17,7 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[3] / "benchmarks"))
 from bench_eval import grid_tsk  # noqa: E402
 
 
-def _grid(sizes: list[int]) -> tuple[torch.Tensor, torch.Tensor]:
+def _grid(sizes: list[int]) -> torch.Tensor:
     starts = [sum(sizes[:i]) for i in range(len(sizes))]
     n_cells, n_base = 1, sum(sizes)
     for size in sizes:
@@ -26,10 +26,7 @@ def _grid(sizes: list[int]) -> tuple[torch.Tensor, torch.Tensor]:
     for cell, combination in enumerate(itertools.product(*map(range, sizes))):
         for i, t in enumerate(combination):
             cells[cell, starts[i] + t] = 1.0
-    blocks = torch.zeros(n_base, len(sizes), dtype=torch.float64)
-    for i, (start, size) in enumerate(zip(starts, sizes, strict=True)):
-        blocks[start : start + size, i] = 1.0
-    return cells, blocks
+    return cells
 
 
 def _reference(base, coefficients, inputs, sizes):  # type: ignore[no-untyped-def]
@@ -49,7 +46,7 @@ def _reference(base, coefficients, inputs, sizes):  # type: ignore[no-untyped-de
 @pytest.mark.parametrize("order", [0, 1])
 def test_the_grid_function_matches_autograd(sizes: list[int], order: int) -> None:
     generator = torch.Generator().manual_seed(0)
-    cells, blocks = _grid(sizes)
+    cells = _grid(sizes)
     n = 6
     base = (
         3 * torch.randn(n, sum(sizes), dtype=torch.float64, generator=generator)
@@ -61,7 +58,7 @@ def test_the_grid_function_matches_autograd(sizes: list[int], order: int) -> Non
     if order == 1:
         inputs = torch.randn(n, len(sizes), dtype=torch.float64, generator=generator)
         inputs.requires_grad_()
-    args = (cells, blocks, tuple(sizes), 0.0)
+    args = (cells, tuple(sizes), 0.0)
     y, none_fired = _GridTakagiSugeno.apply(base, coefficients, inputs, *args)
     expected = _reference(base, coefficients, inputs, sizes)
     assert torch.allclose(y, expected, atol=1e-12) and not none_fired.any()
@@ -78,11 +75,11 @@ def test_the_grid_function_matches_autograd(sizes: list[int], order: int) -> Non
 
 
 def test_a_grid_row_with_an_input_out_of_every_set_takes_the_default() -> None:
-    cells, blocks = _grid([2, 2])
+    cells = _grid([2, 2])
     base = torch.tensor([[0.0, -1.0, -0.5, -2.0], [-1e30, -1e30, -0.5, -2.0]], dtype=torch.float64)
     base.requires_grad_()
     coefficients = torch.ones(4, 1, dtype=torch.float64, requires_grad=True)
-    y, none_fired = _GridTakagiSugeno.apply(base, coefficients, None, cells, blocks, (2, 2), 7.0)
+    y, none_fired = _GridTakagiSugeno.apply(base, coefficients, None, cells, (2, 2), 7.0)
     assert none_fired.tolist() == [False, True]
     assert y.tolist() == pytest.approx([1.0, 7.0])
     y.sum().backward()
@@ -153,11 +150,11 @@ def test_the_grid_function_reads_a_term_major_base_alike() -> None:
     the same values and gradients as from a row-major copy."""
     generator = torch.Generator().manual_seed(2)
     sizes = [3, 2]
-    cells, blocks = _grid(sizes)
+    cells = _grid(sizes)
     term_major = torch.randn(5, 7, dtype=torch.float64, generator=generator).requires_grad_()
     coefficients = torch.randn(6, 3, dtype=torch.float64, generator=generator)
     inputs = torch.randn(7, 2, dtype=torch.float64, generator=generator)
-    args = (coefficients, inputs, cells, blocks, tuple(sizes), 0.0)
+    args = (coefficients, inputs, cells, tuple(sizes), 0.0)
     y_view = _GridTakagiSugeno.apply(term_major.T, *args)[0]
     (g_view,) = torch.autograd.grad((y_view * torch.arange(7)).sum(), term_major)
     row_major = term_major.detach().T.contiguous().requires_grad_()
@@ -169,14 +166,12 @@ def test_the_grid_function_reads_a_term_major_base_alike() -> None:
 
 
 def test_a_nan_default_leaves_the_other_rows_gradients_finite() -> None:
-    cells, blocks = _grid([2, 2])
+    cells = _grid([2, 2])
     base = torch.tensor([[0.0, -1.0, -0.5, -2.0], [-1e30, -1e30, -0.5, -2.0]], dtype=torch.float64)
     base.requires_grad_()
     coefficients = torch.ones(4, 3, dtype=torch.float64, requires_grad=True)
     inputs = torch.tensor([[0.2, 0.4], [0.5, 0.5]], dtype=torch.float64)
-    y, none_fired = _GridTakagiSugeno.apply(
-        base, coefficients, inputs, cells, blocks, (2, 2), float("nan")
-    )
+    y, none_fired = _GridTakagiSugeno.apply(base, coefficients, inputs, cells, (2, 2), float("nan"))
     assert none_fired.tolist() == [False, True] and bool(torch.isnan(y[1]))
     assert y[0].item() == pytest.approx(0.2 + 0.4 + 1.0)
     y[0].backward()

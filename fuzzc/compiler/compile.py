@@ -388,11 +388,18 @@ class FuzzyModule(nn.Module):
         previous = self._buffers["previous_outputs"]
         configured = torch.get_num_threads()
         work = rows * prepared.cost_per_row
-        if threads_for(work, configured) == 1 == configured:
-            y, state = plan(x, prepared, previous)
-        else:
+        wanted = threads_for(work, configured)
+        if wanted > 1:
             with threads(work, self._thread_choices):
                 y, state = plan(x, prepared, previous)
+        elif wanted == configured:
+            y, state = plan(x, prepared, previous)
+        else:  # inline, not `threads()`: a generator's set-up is measurable on small calls
+            torch.set_num_threads(wanted)
+            try:
+                y, state = plan(x, prepared, previous)
+            finally:
+                torch.set_num_threads(configured)
         if state is not previous:
             with torch.no_grad():
                 previous.copy_(state)
